@@ -1,0 +1,73 @@
+"""The record type every task produces and the base class of all tasks.
+
+A task maps the joint state ``(q, q̇)`` to acceleration-level QP rows. With task function ``e(q)``,
+its Jacobian ``J = ∂e/∂q`` and the desired task dynamics ``ë* = −Kp e − Kd ė`` (paper eq. 2), the
+rows are ``A = J`` and ``b = ë* − J̇ q̇`` (eq. 6):
+
+- an inequality task asks ``ë ≤ ë*``, i.e. ``A q̈ ≤ b``; its safe set is ``e(q) ≤ 0``;
+- an equality task asks ``ë = ë*``, i.e. ``A q̈ = b``.
+
+Tasks know nothing of the priority level they are put at, nor of the solver.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from typing import NamedTuple
+
+import torch
+
+
+class TaskConfigError(ValueError):
+    """A task was constructed with invalid parameters (the message names the parameter)."""
+
+
+class Rows(NamedTuple):
+    """QP rows of one task, batched: ``A`` is ``(B, m, n)``, ``b`` is ``(B, m)``.
+
+    ``equality`` tells whether the rows mean ``A q̈ = b`` (True) or ``A q̈ ≤ b`` (False).
+    """
+
+    A: torch.Tensor
+    b: torch.Tensor
+    equality: bool
+
+
+class Task(ABC):
+    """Base class: a named task of ``dim`` rows, all equality or all inequality."""
+
+    #: True if the rows are equalities ``A q̈ = b``; False for inequalities ``A q̈ ≤ b``.
+    equality: bool = False
+
+    def __init__(self, name: str):
+        if not isinstance(name, str) or not name:
+            raise TaskConfigError(f"task name must be a non-empty string, got {name!r}")
+        self.name = name
+
+    @property
+    @abstractmethod
+    def dim(self) -> int:
+        """Number of rows this task contributes."""
+
+    @abstractmethod
+    def rows(self, state) -> Rows:
+        """The task's QP rows at ``state`` (a :class:`nullspace_rl.robot.KinematicState`)."""
+
+    @abstractmethod
+    def error(self, state) -> torch.Tensor:
+        """The task error ``e``, shape ``(B, dim)``, signed, in metres or radians (rad/s for velocity
+        limits). For an inequality task ``e ≤ 0`` is safe and ``e > 0`` is a violation by ``e``."""
+
+    def __repr__(self) -> str:
+        return f"{type(self).__name__}(name={self.name!r}, dim={self.dim})"
+
+
+def check_gain(name: str, value: float) -> float:
+    """Return ``value`` as a float if it is a finite positive number, else raise :class:`TaskConfigError`."""
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise TaskConfigError(f"{name} must be a positive number, got {value!r}") from None
+    if not (v > 0.0) or v == float("inf"):
+        raise TaskConfigError(f"{name} must be a finite positive number, got {value!r}")
+    return v
