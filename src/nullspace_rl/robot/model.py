@@ -1,0 +1,389 @@
+"""A serial robot arm read from MJCF, with batched kinematics through pytorch-kinematics.
+
+Limits are read from the compiled model, per joint ``<j>`` (names as compiled, so a prefix added when a
+robot is attached into a scene applies to both the joint and its numerics):
+
+- ``limits="hardware"``: position = the joint's ``range`` (±inf if the joint is not limited); velocity =
+  custom numeric ``<j>:velocity_limit``; acceleration = ``<j>:acceleration_limit``; a missing numeric
+  means no bound (+inf).
+- ``limits="<set>"`` (e.g. ``"controller"``): numerics ``<j>:<set>:range`` (2 values),
+  ``<j>:<set>:velocity_limit`` and ``<j>:<set>:acceleration_limit``; all are required.
+- or a :class:`JointLimits` given directly.
+
+The :class:`Robot` snapshots the model when built: moving the base afterwards (``model.body_pos``)
+needs a new ``Robot.from_model``.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Sequence
+from importlib import resources
+from typing import NamedTuple
+
+import mujoco
+import numpy as np
+import pytorch_kinematics as pk
+import torch
+
+from nullspace_rl.robot.errors import RobotModelError
+from nullspace_rl.robot.kinematics import KinematicState
+from nullspace_rl.robot.mjcf_chain import (
+    _body_joints,
+    _pose,
+    body_name,
+    body_path,
+    joint_name,
+    serial_chain_from_model,
+)
+from nullspace_rl.robot.types import JointLimits, PointRef
+
+ASSETS = ("planar3", "panda")
+_DTYPE = torch.float64
+
+
+def asset_path(name: str) -> str:
+    """Path of a shipped MJCF asset: ``"planar3"`` or ``"panda"``."""
+    if name not in ASSETS:
+        raise RobotModelError(f"no shipped robot named {name!r}; available: {list(ASSETS)}")
+    return str(resources.files("nullspace_rl.robot") / "assets" / f"{name}.xml")
+
+
+def load_robot(name: str, *, end_effector: str = "ee", limits: str | JointLimits = "hardware") -> Robot:
+    """A shipped robot: ``load_robot("planar3")``, ``load_robot("panda", limits="controller")``."""
+    return Robot.from_mjcf(asset_path(name), end_effector=end_effector, limits=limits)
+
+
+class _Tables(NamedTuple):
+    """Index and mask tensors precomputed once per robot (see :mod:`nullspace_rl.robot.kinematics`)."""
+
+    joint_frames: torch.Tensor  # (n,) long: pk frame of each joint (origin = joint anchor)
+    axes: torch.Tensor  # (n, 3): joint axes in their frames
+    revolute: torch.Tensor  # (n, 1) 1.0 for revolute joints
+    prismatic: torch.Tensor  # (n, 1) 1.0 for prismatic joints
+    predecessors: torch.Tensor  # (n, n): P[i, j] = 1 if joint j comes before joint i
+    link_frames: torch.Tensor  # (L,) long: pk frame of each link
+    ancestors: torch.Tensor  # (L, n): A[l, i] = 1 if joint i moves link l
+
+
+class Robot:
+    """A serial chain from the world body to an end effector, and its batched kinematics.
+
+    Build with :meth:`from_mjcf`, :meth:`from_model` or :func:`load_robot`. Links are the MuJoCo bodies
+    on the path from the world to the end effector's body (world excluded), in chain order; other bodies
+    of the scene are ignored. Joints are the hinge/slide joints on that path (or ``joint_names``).
+    """
+
+    def __init__(
+        self,
+        model: mujoco.MjModel,
+        end_effector: str = "ee",
+        joint_names: Sequence[str] | None = None,
+        limits: str | JointLimits = "hardware",
+    ):
+        self.model = model
+        ee_body, ee_offset = self._resolve_end_effector(model, end_effector)
+        path = body_path(model, ee_body)
+        path_joints = [j for b in path for j in _body_joints(model, b)]
+        path_joint_names = [joint_name(model, j) for j in path_joints]
+        if joint_names is None:
+            dof_joints = path_joints
+        else:
+            joint_names = list(joint_names)
+            unknown = [n for n in joint_names if n not in path_joint_names]
+            if unknown:
+                raise RobotModelError(
+                    f"joints {unknown} are not on the chain to {end_effector!r}; chain joints: {path_joint_names}"
+                )
+            order = [path_joint_names.index(n) for n in joint_names]
+            if order != sorted(order) or len(set(order)) != len(order):
+                raise RobotModelError(
+                    f"joint_names must list distinct chain joints in chain order {path_joint_names}; got {joint_names}"
+                )
+            dof_joints = [path_joints[i] for i in order]
+
+        self.chain: pk.SerialChain = serial_chain_from_model(model, ee_body, joints=dof_joints)
+        pk_joint_names = list(self.chain.get_joint_parameter_names())
+        self._joint_ids = dof_joints
+        self.joint_names: tuple[str, ...] = tuple(joint_name(model, j) for j in dof_joints)
+        assert pk_joint_names == list(self.joint_names), (pk_joint_names, self.joint_names)
+        self.link_names: tuple[str, ...] = tuple(body_name(model, b) for b in path)
+        self._link_body_ids = dict(zip(self.link_names, path))
+        self._link_to_index = {name: i for i, name in enumerate(self.link_names)}
+        self.qpos_indices = np.array([model.jnt_qposadr[j] for j in dof_joints], dtype=np.int64)
+        self.qvel_indices = np.array([model.jnt_dofadr[j] for j in dof_joints], dtype=np.int64)
+        self.qpos_indices.setflags(write=False)
+        self.qvel_indices.setflags(write=False)
+        self._tables = self._build_tables()
+        self.end_effector = PointRef(body_name(model, ee_body), torch.as_tensor(ee_offset, dtype=_DTYPE))
+        self.limits = self._read_limits(limits)
+
+    # ----------------------------------------------------------------------------------------- building
+    @classmethod
+    def from_mjcf(
+        cls,
+        source: str | os.PathLike,
+        end_effector: str = "ee",
+        joint_names: Sequence[str] | None = None,
+        limits: str | JointLimits = "hardware",
+        assets: dict[str, bytes] | None = None,
+    ) -> Robot:
+        """From an MJCF file path or an XML string (anything containing ``<mujoco``), robot or whole scene."""
+        text = os.fspath(source)
+        if "<mujoco" in text:
+            model = mujoco.MjModel.from_xml_string(text, assets=assets)
+        else:
+            model = mujoco.MjModel.from_xml_path(text, assets=assets)
+        return cls(model, end_effector=end_effector, joint_names=joint_names, limits=limits)
+
+    @classmethod
+    def from_model(
+        cls,
+        model: mujoco.MjModel,
+        end_effector: str = "ee",
+        joint_names: Sequence[str] | None = None,
+        limits: str | JointLimits = "hardware",
+    ) -> Robot:
+        """From an already compiled :class:`mujoco.MjModel` (e.g. the env's physics model)."""
+        return cls(model, end_effector=end_effector, joint_names=joint_names, limits=limits)
+
+    @staticmethod
+    def _resolve_end_effector(model: mujoco.MjModel, name: str) -> tuple[int, np.ndarray]:
+        sid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, name)
+        if sid >= 0:
+            return int(model.site_bodyid[sid]), np.array(model.site_pos[sid], dtype=np.float64)
+        bid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, name)
+        if bid > 0:
+            return bid, np.zeros(3)
+        sites = [model.site(i).name for i in range(model.nsite)]
+        bodies = [model.body(i).name for i in range(1, model.nbody)]
+        raise RobotModelError(
+            f"end effector {name!r} is neither a site nor a body of the model; sites: {sites}; bodies: {bodies}"
+        )
+
+    def _build_tables(self) -> _Tables:
+        chain = self.chain
+        n = len(self.joint_names)
+        frame_of = chain.frame_to_idx
+        joint_frames = []
+        for j in self._joint_ids:
+            b = int(self.model.jnt_bodyid[j])
+            anchored = f"{body_name(self.model, b)}@{joint_name(self.model, j)}"
+            joint_frames.append(frame_of[anchored] if anchored in frame_of else frame_of[body_name(self.model, b)])
+        # Ancestry from pk's per-frame parent lists: joint i moves frame f if its frame is on f's path.
+        ancestors_of = [set(int(x) for x in chain.parents_indices[f]) for f in range(len(chain.parents_indices))]
+        link_frames = [frame_of[name] for name in self.link_names]
+        ancestors = torch.tensor(
+            [[1.0 if joint_frames[i] in ancestors_of[f] else 0.0 for i in range(n)] for f in link_frames],
+            dtype=_DTYPE,
+        ).reshape(len(link_frames), n)
+        predecessors = torch.tensor(
+            [[1.0 if (joint_frames[j] in ancestors_of[joint_frames[i]] and j != i) else 0.0 for j in range(n)]
+             for i in range(n)],
+            dtype=_DTYPE,
+        ).reshape(n, n)
+        revolute = torch.tensor(
+            [1.0 if int(self.model.jnt_type[j]) == int(mujoco.mjtJoint.mjJNT_HINGE) else 0.0 for j in self._joint_ids],
+            dtype=_DTYPE,
+        ).reshape(n, 1)
+        return _Tables(
+            joint_frames=torch.tensor(joint_frames, dtype=torch.long),
+            axes=chain.axes.to(_DTYPE).clone(),
+            revolute=revolute,
+            prismatic=1.0 - revolute,
+            predecessors=predecessors,
+            link_frames=torch.tensor(link_frames, dtype=torch.long),
+            ancestors=ancestors,
+        )
+
+    def _read_limits(self, limits: str | JointLimits) -> JointLimits:
+        n = self.dof
+        if isinstance(limits, JointLimits):
+            fields = {}
+            for field, value in limits._asdict().items():
+                tensor = torch.as_tensor(value, dtype=_DTYPE)
+                if tensor.shape != (n,):
+                    raise RobotModelError(f"limits.{field} must have shape ({n},), got {tuple(tensor.shape)}")
+                fields[field] = tensor
+            return JointLimits(**fields)
+        if not isinstance(limits, str):
+            raise TypeError(f"limits must be a limit-set name or a JointLimits, got {type(limits).__name__}")
+        model = self.model
+        lower, upper, vel, acc = (np.full(n, -np.inf), np.full(n, np.inf), np.full(n, np.inf), np.full(n, np.inf))
+        missing = []
+
+        def numeric(name: str, size: int) -> np.ndarray | None:
+            nid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_NUMERIC, name)
+            if nid < 0:
+                return None
+            adr, sz = int(model.numeric_adr[nid]), int(model.numeric_size[nid])
+            if sz != size:
+                raise RobotModelError(f"custom numeric {name!r} must hold {size} value(s), holds {sz}")
+            return np.array(model.numeric_data[adr : adr + sz], dtype=np.float64)
+
+        for i, (j, name) in enumerate(zip(self._joint_ids, self.joint_names)):
+            if limits == "hardware":
+                if model.jnt_limited[j]:
+                    lower[i], upper[i] = model.jnt_range[j]
+                v = numeric(f"{name}:velocity_limit", 1)
+                a = numeric(f"{name}:acceleration_limit", 1)
+                vel[i] = np.inf if v is None else v[0]
+                acc[i] = np.inf if a is None else a[0]
+            else:
+                prefix = f"{name}:{limits}:"
+                r = numeric(prefix + "range", 2)
+                v = numeric(prefix + "velocity_limit", 1)
+                a = numeric(prefix + "acceleration_limit", 1)
+                for key, val in (("range", r), ("velocity_limit", v), ("acceleration_limit", a)):
+                    if val is None:
+                        missing.append(prefix + key)
+                if r is not None:
+                    lower[i], upper[i] = r
+                if v is not None:
+                    vel[i] = v[0]
+                if a is not None:
+                    acc[i] = a[0]
+        if missing:
+            raise RobotModelError(
+                f"limit set {limits!r} is incomplete: the model lacks custom numerics {missing}"
+            )
+        if np.any(lower > upper) or np.any(vel < 0) or np.any(acc < 0):
+            raise RobotModelError(f"limit set {limits!r} is inconsistent (lower > upper or a negative bound)")
+        return JointLimits(
+            position_lower=torch.as_tensor(lower, dtype=_DTYPE),
+            position_upper=torch.as_tensor(upper, dtype=_DTYPE),
+            velocity=torch.as_tensor(vel, dtype=_DTYPE),
+            acceleration=torch.as_tensor(acc, dtype=_DTYPE),
+        )
+
+    # ------------------------------------------------------------------------------------------- queries
+    @property
+    def dof(self) -> int:
+        return len(self.joint_names)
+
+    def __repr__(self) -> str:
+        return f"Robot(dof={self.dof}, joints={list(self.joint_names)}, end_effector={self.end_effector.link!r})"
+
+    def site(self, name: str) -> PointRef:
+        """A site as a point on a link: ``PointRef(link, offset in the link frame)``.
+
+        The site may sit on a chain link or on a body rigidly attached (no joints) below one.
+        """
+        model = self.model
+        sid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, name)
+        if sid < 0:
+            sites = [model.site(i).name for i in range(model.nsite)]
+            raise RobotModelError(f"no site named {name!r}; sites: {sites}")
+        pose = np.eye(4)
+        pose[:3, 3] = model.site_pos[sid]
+        b = int(model.site_bodyid[sid])
+        start = b
+        link_ids = set(self._link_body_ids.values())
+        while b not in link_ids:
+            if b == 0 or model.body_jntnum[b] > 0 or model.body_mocapid[b] >= 0:
+                raise RobotModelError(
+                    f"site {name!r} is on body {body_name(model, start)!r}, which is neither a link of the "
+                    f"chain nor rigidly attached to one; links: {list(self.link_names)}"
+                )
+            pose = _pose(model.body_pos[b], model.body_quat[b]) @ pose
+            b = int(model.body_parentid[b])
+        return PointRef(body_name(model, b), torch.as_tensor(pose[:3, 3], dtype=_DTYPE))
+
+    def link_indices(self, links: Sequence[str]) -> torch.Tensor:
+        """``(K,)`` long tensor of link indices, to precompute the ``links`` argument of ``points``."""
+        if isinstance(links, str):
+            links = [links]
+        return torch.tensor([self._link_index(name) for name in links], dtype=torch.long)
+
+    def _link_index(self, link: str | int) -> int:
+        if isinstance(link, str):
+            try:
+                return self._link_to_index[link]
+            except KeyError:
+                raise RobotModelError(f"unknown link {link!r}; links: {list(self.link_names)}") from None
+        i = int(link)
+        if not 0 <= i < len(self.link_names):
+            raise RobotModelError(f"link index {i} out of range; links: {list(self.link_names)}")
+        return i
+
+    def _resolve_points(self, links, offsets, batch: int) -> tuple[torch.Tensor, torch.Tensor]:
+        if isinstance(links, torch.Tensor):
+            if links.dtype != torch.long or links.dim() != 1:
+                raise TypeError("links as a tensor must be a 1-D long tensor of link indices")
+            idx = links
+            if idx.numel() and (int(idx.min()) < 0 or int(idx.max()) >= len(self.link_names)):
+                raise RobotModelError(f"link indices {idx.tolist()} out of range; links: {list(self.link_names)}")
+        else:
+            if isinstance(links, str):
+                links = [links]
+            links = list(links)
+            if links and all(isinstance(x, PointRef) for x in links):
+                if offsets is not None:
+                    raise ValueError("offsets must be None when links are PointRefs (they carry their offsets)")
+                offsets = torch.stack([torch.as_tensor(x.offset, dtype=_DTYPE) for x in links])
+                links = [x.link for x in links]
+            idx = torch.tensor([self._link_index(x) for x in links], dtype=torch.long)
+        k = idx.shape[0]
+        if offsets is None:
+            return idx, torch.zeros(k, 3, dtype=_DTYPE)
+        offsets = _as_float64(offsets, "offsets")
+        if not (offsets.shape == (k, 3) or offsets.shape == (batch, k, 3)):
+            raise ValueError(
+                f"offsets must have shape (K, 3) = ({k}, 3) or (B, K, 3) = ({batch}, {k}, 3), "
+                f"got {tuple(offsets.shape)}"
+            )
+        if not bool(torch.isfinite(offsets).all()):
+            raise ValueError("offsets contain NaN or inf")
+        return idx, offsets
+
+    # ------------------------------------------------------------------------------------------ kinematics
+    def state(self, q, qd=None) -> KinematicState:
+        """Kinematics at joint positions ``q`` and velocities ``qd`` (zeros if None).
+
+        Args:
+            q, qd: ``(B, n)`` or ``(n,)`` float64 torch tensors or numpy arrays (float32 raises TypeError;
+                cast explicitly). ``(n,)`` is treated as a batch of one.
+
+        Returns:
+            A :class:`KinematicState`; one batched forward-kinematics call for all links.
+        """
+        q = self._joint_input(q, "q")
+        if qd is None:
+            qd = torch.zeros_like(q)
+        else:
+            qd = self._joint_input(qd, "qd")
+            if qd.shape != q.shape:
+                raise ValueError(f"q and qd must have the same shape, got q {tuple(q.shape)} and qd {tuple(qd.shape)}")
+        if not bool(torch.isfinite(q).all() & torch.isfinite(qd).all()):
+            bad = "q" if not bool(torch.isfinite(q).all()) else "qd"
+            raise ValueError(f"{bad} contains NaN or inf")
+        frames = self.chain.forward_kinematics_tensor(q)
+        return KinematicState(self, q, qd, frames)
+
+    def _joint_input(self, x, name: str) -> torch.Tensor:
+        x = _as_float64(x, name)
+        n = self.dof
+        if x.dim() == 1:
+            x = x.unsqueeze(0)
+        if x.dim() != 2 or x.shape[-1] != n:
+            raise ValueError(f"{name} must have shape (B, {n}) or ({n},), got {tuple(x.shape)}")
+        return x
+
+
+def _as_float64(x, name: str) -> torch.Tensor:
+    """A float64 CPU tensor view of ``x`` (tensor, ndarray, or nested sequence of Python numbers)."""
+    if isinstance(x, torch.Tensor):
+        tensor = x
+    elif isinstance(x, np.ndarray):
+        if x.dtype != np.float64:
+            raise TypeError(f"{name} must be float64, got numpy {x.dtype}")
+        tensor = torch.from_numpy(x)
+    elif isinstance(x, (list, tuple)):
+        tensor = torch.tensor(x, dtype=_DTYPE)
+    else:
+        raise TypeError(f"{name} must be a float64 torch tensor or numpy array, got {type(x).__name__}")
+    if tensor.dtype != _DTYPE:
+        raise TypeError(f"{name} must be float64, got {tensor.dtype}; cast it explicitly (e.g. .double())")
+    if tensor.device.type != "cpu":
+        raise ValueError(f"{name} must be on the CPU, got device {tensor.device}")
+    return tensor
