@@ -22,6 +22,10 @@ class TaskConfigError(ValueError):
     """A task was constructed with invalid parameters (the message names the parameter)."""
 
 
+class CommandError(ValueError):
+    """A task's run-time command (e.g. the policy's acceleration) is missing or malformed."""
+
+
 class Rows(NamedTuple):
     """QP rows of one task, batched: ``A`` is ``(B, m, n)``, ``b`` is ``(B, m)``.
 
@@ -31,6 +35,21 @@ class Rows(NamedTuple):
     A: torch.Tensor
     b: torch.Tensor
     equality: bool
+
+
+class TaskKinematics(NamedTuple):
+    """The task function and its derivatives at ``(q, q̇)``, batched, ``m`` rows:
+
+    - ``error``: ``e``, shape ``(B, m)``;
+    - ``rate``: ``ė = J q̇``, shape ``(B, m)``;
+    - ``jacobian``: ``J = ∂e/∂q``, shape ``(B, m, n)``;
+    - ``bias``: ``J̇ q̇``, the value of ``ë`` at ``q̈ = 0``, shape ``(B, m)``; ``ë = J q̈ + J̇ q̇``.
+    """
+
+    error: torch.Tensor
+    rate: torch.Tensor
+    jacobian: torch.Tensor
+    bias: torch.Tensor
 
 
 class Task(ABC):
@@ -71,3 +90,28 @@ def check_gain(name: str, value: float) -> float:
     if not (v > 0.0) or v == float("inf"):
         raise TaskConfigError(f"{name} must be a finite positive number, got {value!r}")
     return v
+
+
+class PDTask(Task):
+    """A task with PD task dynamics ``ë* = −Kp e − Kd ė`` (eq. 2) on a task function ``e(q)``.
+
+    Subclasses implement :meth:`kinematics`; the rows are ``A = J`` and
+    ``b = −Kp e − Kd ė − J̇ q̇`` (eq. 6), so that ``A q̈ = b`` (or ``≤``) means ``ë = ë*`` (or ``≤``).
+    """
+
+    def __init__(self, name: str, kp: float, kd: float):
+        super().__init__(name)
+        self.kp = check_gain("kp", kp)
+        self.kd = check_gain("kd", kd)
+
+    @abstractmethod
+    def kinematics(self, state) -> TaskKinematics:
+        """``e``, ``ė``, ``J`` and ``J̇ q̇`` at ``state``."""
+
+    def error(self, state) -> torch.Tensor:
+        return self.kinematics(state).error
+
+    def rows(self, state) -> Rows:
+        k = self.kinematics(state)
+        b = -self.kp * k.error - self.kd * k.rate - k.bias
+        return Rows(k.jacobian, b, self.equality)

@@ -1,0 +1,76 @@
+"""The reinforcement-learning task: a commanded task-space acceleration of a point (equality)."""
+
+from __future__ import annotations
+
+import torch
+
+from .base import CommandError, Rows, Task, TaskConfigError, TaskKinematics
+from .geometry import PointSet, as_axes
+
+
+class AccelerationCommand(Task):
+    r"""Equality: make the point's acceleration along ``axes`` equal to a commanded ``a``.
+
+    With the ``(d, 3)`` matrix ``S`` of ``axes`` (rows used as given, e.g. ``[[1, 0, 0], [0, 1, 0]]``
+    for the plane of the planar arm) and the point's kinematics ``p̈ = J q̈ + J̇ q̇``:
+    ``A = S J``, ``b = a − S J̇ q̇``; ``A q̈ = b`` means ``S p̈ = a``. ``a`` is the policy's action
+    (the task dynamics ``ë* = a``, no PD terms), ``(B, d)``, set with :meth:`set_command` before
+    each :meth:`rows`.
+
+    :meth:`error` returns an empty ``(B, 0)`` tensor: the task has no error of its own (the goal
+    lives in the reward). :meth:`kinematics` gives ``S p``, ``S ṗ``, ``S J`` and ``S J̇ q̇``, from
+    which a tracking residual ``S p̈ − a`` can be formed for a solved ``q̈``.
+
+    Args:
+        point: a :class:`~nullspace_rl.robot.types.PointRef`.
+        axes: ``(d, 3)`` row vectors, ``1 ≤ d ≤ 3``.
+    """
+
+    equality = True
+
+    def __init__(self, point, axes, *, name: str = "acceleration_command"):
+        super().__init__(name)
+        self.points = PointSet(point, "point")
+        if len(self.points) != 1:
+            raise TaskConfigError(f"point must be a single PointRef, got {len(self.points)}")
+        self.axes = as_axes("axes", axes)
+        self.command: torch.Tensor | None = None
+
+    @property
+    def dim(self) -> int:
+        return self.axes.shape[0]
+
+    def set_command(self, a: torch.Tensor) -> None:
+        """Set the commanded acceleration ``a``: a finite float64 tensor ``(B, d)`` or ``(d,)``."""
+        d = self.dim
+        if not isinstance(a, torch.Tensor):
+            raise CommandError(f"command must be a torch.Tensor, got {type(a).__name__}")
+        if a.dtype != torch.float64:
+            raise CommandError(f"command must be float64, got {a.dtype}")
+        if not (a.ndim in (1, 2) and a.shape[-1] == d):
+            raise CommandError(f"command must have shape (B, {d}) or ({d},), got {tuple(a.shape)}")
+        if not torch.isfinite(a).all():
+            raise CommandError("command must be finite, got NaN or inf entries")
+        self.command = a
+
+    def clear_command(self) -> None:
+        """Forget the command; :meth:`rows` raises until a new one is set."""
+        self.command = None
+
+    def kinematics(self, state) -> TaskKinematics:
+        """``S p``, ``S ṗ``, ``S J``, ``S J̇ q̇``, each ``(B, d[, n])``."""
+        return self.points.quantity(state).linear(self.axes).flatten()
+
+    def rows(self, state) -> Rows:
+        if self.command is None:
+            raise CommandError(f"{self.name}: no command set; call set_command(a) before rows(state)")
+        k = self.kinematics(state)
+        bsz = k.bias.shape[0]
+        a = self.command.to(k.bias.device)
+        if a.ndim == 2 and a.shape[0] != bsz:
+            raise CommandError(f"command has batch size {a.shape[0]} but the state has {bsz}")
+        return Rows(k.jacobian, a - k.bias, True)
+
+    def error(self, state) -> torch.Tensor:
+        """Empty ``(B, 0)``: the task has no error of its own."""
+        return state.q.new_zeros(state.q.shape[0], 0)

@@ -1,0 +1,63 @@
+"""Keep points inside an axis-aligned box."""
+
+from __future__ import annotations
+
+import torch
+
+from .base import PDTask, TaskConfigError, TaskKinematics
+from .geometry import PointSet, as_vector
+
+_AXES = "xyz"
+
+
+class BoxConstraint(PDTask):
+    r"""Inequality: keep every point ``p`` inside the world-aligned cuboid ``lower ≤ p ≤ upper``.
+
+    Six rows per point, stacked point by point; for each point, in this order:
+
+    - rows 0–2: ``e = lower − p`` (x, y, z), ``J_e = −J_p``, ``J̇_e q̇ = −J̇_p q̇``;
+    - rows 3–5: ``e = p − upper`` (x, y, z), ``J_e = J_p``,  ``J̇_e q̇ = J̇_p q̇``.
+
+    ``e ≤ 0`` safe; ``e > 0`` is how far (metres) the point is outside that face's plane. Rows
+    ``A = J_e``, ``b = −Kp e − Kd ė − J̇_e q̇`` mean ``ë ≤ ë*``.
+
+    Args:
+        points: a :class:`~nullspace_rl.robot.types.PointRef` or a sequence of them.
+        lower, upper: ``(3,)`` corners with ``lower < upper`` on every axis.
+        kp, kd: positive gains.
+    """
+
+    equality = False
+
+    def __init__(self, points, lower, upper, *, kp: float = 1.0, kd: float = 2.0, name: str = "box"):
+        super().__init__(name, kp, kd)
+        self.points = PointSet(points)
+        self.lower = as_vector("lower", lower, 3)
+        self.upper = as_vector("upper", upper, 3)
+        bad = [_AXES[i] for i in range(3) if not self.lower[i] < self.upper[i]]
+        if bad:
+            raise TaskConfigError(
+                f"lower must be < upper on every axis; not on {', '.join(bad)} "
+                f"(lower={self.lower.tolist()}, upper={self.upper.tolist()})"
+            )
+        eye = torch.eye(3, dtype=torch.float64)
+        self._matrix = torch.cat([-eye, eye])  # (6, 3)
+        self._offset = torch.cat([self.lower, -self.upper])  # (6,)
+
+    @property
+    def dim(self) -> int:
+        return 6 * len(self.points)
+
+    @property
+    def row_labels(self) -> list[str]:
+        """``"<link>[k] lower x"`` … ``"<link>[k] upper z"``, one per row."""
+        return [
+            f"{link}[{k}] {side} {ax}"
+            for k, link in enumerate(self.points.links)
+            for side in ("lower", "upper")
+            for ax in _AXES
+        ]
+
+    def kinematics(self, state) -> TaskKinematics:
+        p = self.points.quantity(state)
+        return p.linear(self._matrix, self._offset.to(p.value)).flatten()

@@ -1,0 +1,154 @@
+"""Joint position, velocity and acceleration limits as acceleration-level inequality rows."""
+
+from __future__ import annotations
+
+import torch
+
+from .base import Rows, Task, TaskConfigError, check_gain
+from .geometry import as_tensor
+
+#: The six row groups, in row order; each group has one row per joint (joint order).
+ROW_KINDS = (
+    "position_upper",
+    "position_lower",
+    "velocity_upper",
+    "velocity_lower",
+    "acceleration_upper",
+    "acceleration_lower",
+)
+
+
+class JointLimits(Task):
+    r"""Inequality: six rows per joint keeping ``q``, ``q̇`` and ``q̈`` within limits.
+
+    Rows come in six groups of ``n`` (one row per joint, joint order), ``A`` being ``±I``:
+
+    ========================= ======= ==================================== ========================
+    group (:data:`ROW_KINDS`) ``A``   bound ``b`` before shaping           :meth:`error`
+    ========================= ======= ==================================== ========================
+    ``position_upper``        ``+I``  ``−Kp (q − q_max) − Kd q̇``          ``q − q_max`` (rad)
+    ``position_lower``        ``−I``  ``−Kp (q_min − q) + Kd q̇``          ``q_min − q`` (rad)
+    ``velocity_upper``        ``+I``  ``k_v (q̇_max − q̇)``                ``q̇ − q̇_max`` (rad/s)
+    ``velocity_lower``        ``−I``  ``k_v (q̇_max + q̇)``                ``−q̇ − q̇_max`` (rad/s)
+    ``acceleration_upper``    ``+I``  ``q̈_max``                            ``0``
+    ``acceleration_lower``    ``−I``  ``q̈_max``                            ``0``
+    ========================= ======= ==================================== ========================
+
+    The position rows are PD task dynamics on ``e = q − q_max`` / ``q_min − q`` (``ë ≤ ë*``); the
+    velocity rows ask that one step of length ``1/k_v`` (``k_v = 1/dt`` by default) brings ``q̇``
+    back within ``±q̇_max``. The acceleration rows report error ``0`` (``q̈`` is the decision
+    variable, not a state to monitor); they are kept in :meth:`error` so that its shape matches
+    the rows.
+
+    **Shaping for feasibility.** Writing each row as an interval on ``q̈``, the bounds are shaped so
+    that the six rows of every joint always admit a common ``q̈`` inside ``[−q̈_max, q̈_max]``:
+
+    1. velocity rows: ``b_v ← max(b_v, −q̈_max)`` (never demand more deceleration than allowed);
+    2. position rows: ``b_p ← max(b_p, −q̈_max, −b_v')``, where ``b_v'`` is the shaped bound of the
+       opposite velocity row: a position row never contradicts a velocity row (when both are
+       violated, e.g. beyond ``q_max`` while moving down faster than ``q̇_max``, velocity wins).
+
+    The unshaped upper/lower position pair is consistent when ``q_min < q_max`` and so is the
+    velocity pair, and shaping only relaxes bounds, so every upper bound is ≥ every lower bound.
+    Where no shaping applies, the position rows are exactly ``b = −Kp e − Kd ė``.
+
+    The PD position rows do not account for the braking distance ``q̇²/(2 q̈_max)``: with gains large
+    relative to ``q̈_max`` the joint can reach speeds from which ``q̈_max`` cannot stop it at the
+    limit. Pushing a Panda joint into its upper limit at the top of the allowed interval with
+    ``q̈_max = 1 rad/s²``, ``dt = 0.01`` overshoots by < 1e-4 rad with ``Kp = 1, Kd = 2`` but by about
+    0.7 rad with ``Kp = 16, Kd = 9``.
+
+    Args:
+        limits: a :class:`~nullspace_rl.robot.types.JointLimits` (``robot.limits``): finite, with
+            ``position_lower < position_upper`` and ``velocity``, ``acceleration`` ``> 0``.
+        dt: control period in seconds (``> 0``).
+        kp, kd: positive gains of the position rows.
+        velocity_gain: ``k_v > 0`` (1/s); ``None`` means ``1/dt``.
+    """
+
+    equality = False
+    row_kinds = ROW_KINDS
+
+    def __init__(
+        self,
+        limits,
+        dt: float,
+        *,
+        kp: float = 1.0,
+        kd: float = 2.0,
+        velocity_gain: float | None = None,
+        name: str = "joint_limits",
+    ):
+        super().__init__(name)
+        fields = ("position_lower", "position_upper", "velocity", "acceleration")
+        if not all(hasattr(limits, f) for f in fields):
+            raise TaskConfigError(f"limits must be a JointLimits record with fields {fields}, got {type(limits).__name__}")
+        vals = {f: as_tensor(f"limits.{f}", getattr(limits, f)) for f in fields}
+        n = vals["position_lower"].numel()
+        for f, v in vals.items():
+            if v.ndim != 1 or v.numel() != n or n == 0:
+                raise TaskConfigError(f"limits.{f} must have shape (n,) like limits.position_lower ({n},), got {tuple(v.shape)}")
+        bad = (vals["position_lower"] >= vals["position_upper"]).nonzero().flatten().tolist()
+        if bad:
+            raise TaskConfigError(f"limits.position_lower must be < limits.position_upper; not for joints {bad}")
+        for f in ("velocity", "acceleration"):
+            bad = (vals[f] <= 0).nonzero().flatten().tolist()
+            if bad:
+                raise TaskConfigError(f"limits.{f} must be > 0; not for joints {bad}")
+        self.q_min, self.q_max = vals["position_lower"], vals["position_upper"]
+        self.qd_max, self.qdd_max = vals["velocity"], vals["acceleration"]
+        self.dt = check_gain("dt", dt)
+        self.kp = check_gain("kp", kp)
+        self.kd = check_gain("kd", kd)
+        self.velocity_gain = 1.0 / self.dt if velocity_gain is None else check_gain("velocity_gain", velocity_gain)
+        eye = torch.eye(n, dtype=torch.float64)
+        self._A = torch.cat([eye, -eye] * 3)  # (6n, n)
+
+    @property
+    def n(self) -> int:
+        """Number of joints."""
+        return self.q_min.numel()
+
+    @property
+    def dim(self) -> int:
+        return 6 * self.n
+
+    @property
+    def row_labels(self) -> list[str]:
+        """``"position_upper[j]"`` … ``"acceleration_lower[j]"``, one per row, in row order."""
+        return [f"{kind}[{j}]" for kind in ROW_KINDS for j in range(self.n)]
+
+    def rows_of(self, kind: str) -> slice:
+        """The slice of rows of one group of :data:`ROW_KINDS`."""
+        i = ROW_KINDS.index(kind)
+        return slice(i * self.n, (i + 1) * self.n)
+
+    def _check(self, q: torch.Tensor) -> None:
+        if q.shape[-1] != self.n:
+            raise TaskConfigError(f"limits are for {self.n} joints but the robot state has {q.shape[-1]}")
+
+    def rows(self, state) -> Rows:
+        q, qd = state.q, state.qd
+        self._check(q)
+        q_min, q_max, v, a = (t.to(q) for t in (self.q_min, self.q_max, self.qd_max, self.qdd_max))
+        kv = self.velocity_gain
+        # Bounds as rows "±q̈ ≤ b" (upper rows +q̈, lower rows −q̈).
+        vel_up = torch.maximum(kv * (v - qd), -a)
+        vel_lo = torch.maximum(kv * (v + qd), -a)
+        pos_up = torch.maximum(torch.maximum(-self.kp * (q - q_max) - self.kd * qd, -a), -vel_lo)
+        pos_lo = torch.maximum(torch.maximum(-self.kp * (q_min - q) + self.kd * qd, -a), -vel_up)
+        acc = a.expand_as(q)
+        b = torch.cat([pos_up, pos_lo, vel_up, vel_lo, acc, acc], dim=-1)
+        A = self._A.to(q).expand(q.shape[0], -1, -1)
+        return Rows(A, b, False)
+
+    def error(self, state) -> torch.Tensor:
+        q, qd = state.q, state.qd
+        self._check(q)
+        q_min, q_max, v = (t.to(q) for t in (self.q_min, self.q_max, self.qd_max))
+        zero = torch.zeros_like(q)
+        return torch.cat([q - q_max, q_min - q, qd - v, -qd - v, zero, zero], dim=-1)
+
+
+#: Alias for code that also imports the :class:`~nullspace_rl.robot.types.JointLimits` record.
+JointLimitConstraint = JointLimits

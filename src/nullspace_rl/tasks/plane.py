@@ -1,0 +1,40 @@
+"""Keep points on one side of a plane."""
+
+from __future__ import annotations
+
+from .base import PDTask, TaskKinematics
+from .geometry import PointSet, as_scalar, as_unit_vector
+
+
+class PlaneConstraint(PDTask):
+    r"""Inequality: keep every point ``p`` in the half-space ``n·p ≥ d``.
+
+    ``n`` (normalised at construction) points into the allowed side; ``d`` is the plane's offset
+    along it (the plane is ``{x : n·x = d}``). One row per point, in the order the points are given:
+
+    - ``e = d − n·p`` (metres; ``e ≤ 0`` safe, ``e > 0`` is the depth on the wrong side);
+    - ``J_e = −nᵀ J_p``;  ``J̇_e q̇ = −n·(J̇_p q̇)`` (a plane has no curvature);
+    - rows ``A = J_e``, ``b = −Kp e − Kd ė − J̇_e q̇``, meaning ``ë ≤ ë*``.
+
+    Args:
+        points: a :class:`~nullspace_rl.robot.types.PointRef` or a sequence of them.
+        normal: ``(3,)``, non-zero.
+        offset: ``d`` in metres.
+        kp, kd: positive gains of ``ë* = −Kp e − Kd ė``.
+    """
+
+    equality = False
+
+    def __init__(self, points, normal, offset: float, *, kp: float = 1.0, kd: float = 2.0, name: str = "plane"):
+        super().__init__(name, kp, kd)
+        self.points = PointSet(points)
+        self.normal = as_unit_vector("normal", normal, 3)
+        self.offset = as_scalar("offset", offset)
+
+    @property
+    def dim(self) -> int:
+        return len(self.points)
+
+    def kinematics(self, state) -> TaskKinematics:
+        p = self.points.quantity(state)
+        return p.linear(-self.normal[None, :], self.offset).flatten()

@@ -1,0 +1,41 @@
+"""Joint-space posture task (equality)."""
+
+from __future__ import annotations
+
+import torch
+
+from .base import PDTask, TaskConfigError, TaskKinematics
+from .geometry import as_tensor
+
+
+class Posture(PDTask):
+    r"""Equality: joint-space PD towards ``q_nominal``.
+
+    ``e = q − q_nominal`` (rad, one row per joint), ``J_e = I``, ``J̇_e q̇ = 0``, so
+    ``A = I``, ``b = −Kp (q − q_nominal) − Kd q̇``.
+
+    Args:
+        nominal_q: ``(n,)``.
+        kp, kd: positive gains.
+    """
+
+    equality = True
+
+    def __init__(self, nominal_q, *, kp: float = 1.0, kd: float = 2.0, name: str = "posture"):
+        super().__init__(name, kp, kd)
+        q0 = as_tensor("nominal_q", nominal_q)
+        if q0.ndim != 1 or q0.numel() == 0:
+            raise TaskConfigError(f"nominal_q must have shape (n,), got shape {tuple(q0.shape)}")
+        self.nominal_q = q0
+
+    @property
+    def dim(self) -> int:
+        return self.nominal_q.numel()
+
+    def kinematics(self, state) -> TaskKinematics:
+        q, qd = state.q, state.qd
+        n = self.dim
+        if q.shape[-1] != n:
+            raise TaskConfigError(f"nominal_q has {n} joints but the robot state has {q.shape[-1]}")
+        eye = torch.eye(n, dtype=q.dtype, device=q.device).expand(q.shape[0], n, n)
+        return TaskKinematics(q - self.nominal_q.to(q), qd, eye, torch.zeros_like(q))

@@ -1,0 +1,150 @@
+"""Keep points outside spheres: fixed in the world, or attached to the robot's own links."""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple, Sequence
+
+import torch
+
+from .base import PDTask, TaskConfigError, TaskKinematics
+from .geometry import PointSet, Quantity, as_positive, as_tensor, as_vector, constant, point_quantity
+
+
+class LinkSphere(NamedTuple):
+    """A sphere rigidly attached to ``link``: ``center`` ``(3,)`` in the link frame, ``radius`` in m."""
+
+    link: str
+    center: torch.Tensor
+    radius: float
+
+
+def spheres_along(link: str, start, end, radius: float, spacing: float) -> list[LinkSphere]:
+    """Spheres of ``radius`` centred evenly on the segment ``start → end`` (link frame), at most
+    ``spacing`` apart, both ends included: a chain approximating a capsule of that radius.
+
+    ``spacing`` should be below ``radius`` for the chain's surface to have shallow dents: between two
+    neighbouring centres the covered radius is ``√(r² − (s/2)²)``.
+    """
+    if not isinstance(link, str) or not link:
+        raise TaskConfigError(f"link must be a non-empty link name, got {link!r}")
+    a, b = as_vector("start", start, 3), as_vector("end", end, 3)
+    r = as_positive("radius", radius)
+    s = as_positive("spacing", spacing)
+    length = float(torch.linalg.vector_norm(b - a))
+    count = 1 if length == 0.0 else math.ceil(length / s - 1e-12) + 1
+    t = torch.linspace(0.0, 1.0, count, dtype=torch.float64)
+    return [LinkSphere(link, a + ti * (b - a), r) for ti in t]
+
+
+def _pairs(n_points: int, n_spheres: int) -> tuple[torch.Tensor, torch.Tensor]:
+    """Index of the point and of the sphere for each row, point-major."""
+    pi = torch.arange(n_points).repeat_interleave(n_spheres)
+    si = torch.arange(n_spheres).repeat(n_points)
+    return pi, si
+
+
+def _outside(points: Quantity, centers: Quantity, radii: torch.Tensor) -> TaskKinematics:
+    """``e = r − ‖p − c‖`` per (point, sphere) pair, with exact relative kinematics."""
+    return (points - centers).norm().affine(-1.0, radii.to(points.value)[:, None]).flatten()
+
+
+def _radii(param: str, radius, count: int) -> torch.Tensor:
+    r = as_tensor(param, radius)
+    if r.ndim == 0:
+        r = r.expand(count).clone()
+    if r.shape != (count,):
+        raise TaskConfigError(f"{param} must be a scalar or have shape ({count},), got shape {tuple(r.shape)}")
+    if not (r > 0).all():
+        raise TaskConfigError(f"{param} must be > 0, got {r.tolist()}")
+    return r
+
+
+class SphereConstraint(PDTask):
+    r"""Inequality: keep every point ``p`` outside fixed spheres (centres ``c_j`` in the world).
+
+    One row per (point, sphere), stacked point by point, spheres in the order given:
+    ``e = r_j − ‖p − c_j‖``; with ``u = (p − c)/‖p − c‖``: ``J_e = −uᵀ J_p``,
+    ``J̇_e q̇ = −(u·J̇_p q̇ + (‖ṗ‖² − (u·ṗ)²)/‖p − c‖)``. Rows ``A = J_e``,
+    ``b = −Kp e − Kd ė − J̇_e q̇`` mean ``ë ≤ ë*``.
+
+    Args:
+        points: a :class:`~nullspace_rl.robot.types.PointRef` or a sequence of them.
+        center: ``(3,)`` or ``(S, 3)``.
+        radius: a scalar or ``(S,)``, each ``> 0``.
+        kp, kd: positive gains.
+    """
+
+    equality = False
+
+    def __init__(self, points, center, radius, *, kp: float = 1.0, kd: float = 2.0, name: str = "sphere"):
+        super().__init__(name, kp, kd)
+        self.points = PointSet(points)
+        c = as_tensor("center", center)
+        if c.shape == (3,):
+            c = c[None]
+        if c.ndim != 2 or c.shape[1] != 3 or c.shape[0] == 0:
+            raise TaskConfigError(f"center must have shape (3,) or (S, 3), got shape {tuple(c.shape)}")
+        self.centers = c
+        self.radii = _radii("radius", radius, c.shape[0])
+        self._pi, self._si = _pairs(len(self.points), c.shape[0])
+
+    @property
+    def dim(self) -> int:
+        return len(self.points) * self.centers.shape[0]
+
+    def kinematics(self, state) -> TaskKinematics:
+        p = self.points.quantity(state).take(self._pi)
+        c = constant(self.centers[self._si], p)
+        return _outside(p, c, self.radii[self._si])
+
+
+class SelfCollisionConstraint(PDTask):
+    r"""Inequality: keep a point (e.g. the end effector) outside spheres fixed to the robot's links.
+
+    Both the point ``p`` and each centre ``c_j`` move with ``q``; the rows use their relative
+    kinematics ``w = p − c_j`` (``ẇ = ṗ − ċ_j``, ``J_w = J_p − J_c``, ``J̇_w q̇ = J̇_p q̇ − J̇_c q̇``):
+    ``e = r_j − ‖w‖``, ``J_e = −uᵀ J_w``, ``J̇_e q̇ = −(u·J̇_w q̇ + (‖ẇ‖² − (u·ẇ)²)/‖w‖)``, with
+    ``u = w/‖w‖``. One row per (point, sphere), stacked point by point, spheres in the order given.
+    The point and all centres come from one ``state.points`` call.
+
+    Args:
+        point: a :class:`~nullspace_rl.robot.types.PointRef` (or a sequence of them).
+        spheres: a non-empty sequence of :class:`LinkSphere` (or ``(link, center, radius)`` tuples),
+            e.g. from :func:`spheres_along`.
+        kp, kd: positive gains.
+    """
+
+    equality = False
+
+    def __init__(self, point, spheres: Sequence, *, kp: float = 1.0, kd: float = 2.0, name: str = "self_collision"):
+        super().__init__(name, kp, kd)
+        self.points = PointSet(point, "point")
+        if not isinstance(spheres, (list, tuple)) or not spheres:
+            raise TaskConfigError(f"spheres must be a non-empty sequence of LinkSphere, got {spheres!r}")
+        links, centers, radii = [], [], []
+        for i, s in enumerate(spheres):
+            try:
+                link, center, radius = s
+            except (TypeError, ValueError):
+                raise TaskConfigError(f"spheres[{i}] must be a LinkSphere(link, center, radius), got {s!r}") from None
+            if not isinstance(link, str) or not link:
+                raise TaskConfigError(f"spheres[{i}].link must be a non-empty link name, got {link!r}")
+            links.append(link)
+            centers.append(as_vector(f"spheres[{i}].center", center, 3))
+            radii.append(as_positive(f"spheres[{i}].radius", radius))
+        self.spheres = [LinkSphere(l, c, r) for l, c, r in zip(links, centers, radii)]
+        self._links = self.points.links + links
+        self._offsets = torch.cat([self.points.offsets, torch.stack(centers)])
+        self.radii = torch.tensor(radii, dtype=torch.float64)
+        k = len(self.points)
+        pi, si = _pairs(k, len(links))
+        self._pi, self._ci, self._si = pi, si + k, si
+
+    @property
+    def dim(self) -> int:
+        return len(self.points) * len(self.spheres)
+
+    def kinematics(self, state) -> TaskKinematics:
+        allq = point_quantity(state.points(self._links, self._offsets.to(state.q.device)))
+        return _outside(allq.take(self._pi), allq.take(self._ci), self.radii[self._si])

@@ -1,0 +1,234 @@
+"""Geometric and motion tasks: J_e, ė, J̇_e q̇ against finite differences; errors against geometry."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+import torch
+from test_tasks_harness import ROBOTS, check_task_kinematics, ee_position, get_robot, random_state
+
+from nullspace_rl.robot.types import PointRef
+from nullspace_rl.tasks import (
+    AxisAlignment,
+    BoxConstraint,
+    CylinderConstraint,
+    PlaneConstraint,
+    PointTarget,
+    Posture,
+    SelfCollisionConstraint,
+    SphereConstraint,
+    spheres_along,
+)
+
+F64 = torch.float64
+per_robot = pytest.mark.parametrize("robot_name", ROBOTS)
+
+
+def _unit(g: torch.Generator) -> torch.Tensor:
+    v = torch.randn(3, generator=g, dtype=F64)
+    return v / v.norm()
+
+
+def _perpendicular(a: torch.Tensor, g: torch.Generator) -> torch.Tensor:
+    v = torch.randn(3, generator=g, dtype=F64)
+    v = v - (v @ a) * a
+    return v / v.norm()
+
+
+def _second_point(robot) -> PointRef:
+    """Another point on the end effector's link, 5 cm away from the ``ee`` site."""
+    ee = robot.site("ee")
+    return PointRef(ee.link, ee.offset + torch.tensor([0.05, -0.03, 0.02], dtype=F64))
+
+
+def _setup(robot_name: str, batch: int = 4, seed: int = 0):
+    robot = get_robot(robot_name)
+    q, qd = random_state(robot, batch, seed)
+    return robot, q, qd, ee_position(robot, q)
+
+
+@per_robot
+def test_plane(robot_name):
+    robot, q, qd, p = _setup(robot_name)
+    g = torch.Generator().manual_seed(1)
+    n = _unit(g)
+    task = PlaneConstraint([robot.site("ee"), _second_point(robot)], 2.0 * n, 0.1, kp=3.0, kd=5.0)
+    check_task_kinematics(task, robot, q, qd)
+    e = task.error(robot.state(q, qd))
+    assert e.shape == (4, 2)
+    torch.testing.assert_close(e[:, 0], 0.1 - p @ n)
+
+
+@per_robot
+def test_box(robot_name):
+    robot, q, qd, p = _setup(robot_name)
+    lower, upper = torch.tensor([-0.2, -0.3, 0.1], dtype=F64), torch.tensor([0.4, 0.3, 0.9], dtype=F64)
+    task = BoxConstraint([robot.site("ee"), _second_point(robot)], lower, upper, kp=2.0, kd=3.0)
+    check_task_kinematics(task, robot, q, qd)
+    e = task.error(robot.state(q, qd))
+    assert e.shape == (4, 12) and len(task.row_labels) == 12
+    torch.testing.assert_close(e[:, :6], torch.cat([lower - p, p - upper], dim=-1))
+    assert task.row_labels[0].endswith("lower x") and task.row_labels[5].endswith("upper z")
+
+
+@per_robot
+def test_sphere(robot_name):
+    robot, q, qd, p = _setup(robot_name)
+    g = torch.Generator().manual_seed(2)
+    for i in range(q.shape[0]):
+        centers = torch.stack([p[i] + 0.2 * _unit(g), p[i] + 0.15 * _unit(g)])
+        task = SphereConstraint(robot.site("ee"), centers, [0.1, 0.3], kp=2.0, kd=4.0)
+        check_task_kinematics(task, robot, q[i : i + 1], qd[i : i + 1])
+        e = task.error(robot.state(q[i : i + 1], qd[i : i + 1]))
+        torch.testing.assert_close(e, torch.tensor([[0.1 - 0.2, 0.3 - 0.15]], dtype=F64))
+
+
+@per_robot
+def test_infinite_cylinder(robot_name):
+    robot, q, qd, p = _setup(robot_name)
+    g = torch.Generator().manual_seed(3)
+    for i in range(q.shape[0]):
+        axis = _unit(g)
+        center = p[i] - 0.15 * _perpendicular(axis, g) + 0.3 * axis
+        task = CylinderConstraint(robot.site("ee"), center, 3.0 * axis, radius=0.1, kp=2.0, kd=4.0)
+        check_task_kinematics(task, robot, q[i : i + 1], qd[i : i + 1])
+        e = task.error(robot.state(q[i : i + 1], qd[i : i + 1]))
+        torch.testing.assert_close(e, torch.tensor([[0.1 - 0.15]], dtype=F64))
+
+
+# (region, radial distance ρ, axial coordinate z, expected e) for a cylinder r = 0.2, h = 0.5.
+FINITE_CASES = [
+    ("SIDE", 0.3, 0.25, 0.2 - 0.3),
+    ("TOP", 0.1, 0.6, 0.5 - 0.6),
+    ("BOTTOM", 0.1, -0.08, -0.08),
+    ("TOP_RIM", 0.26, 0.58, -math.hypot(0.06, 0.08)),
+    ("BOTTOM_RIM", 0.29, -0.12, -math.hypot(0.09, 0.12)),
+    ("INSIDE", 0.05, 0.2, 0.15),  # nearest face: side wall
+    ("INSIDE", 0.02, 0.1, 0.1),  # nearest face: bottom cap
+    ("INSIDE", 0.03, 0.42, 0.08),  # nearest face: top cap
+]
+
+
+@per_robot
+@pytest.mark.parametrize("region,rho,z,expected", FINITE_CASES)
+def test_finite_cylinder_region(robot_name, region, rho, z, expected):
+    robot, q, qd, p = _setup(robot_name, batch=3, seed=4)
+    g = torch.Generator().manual_seed(5)
+    for i in range(q.shape[0]):
+        axis = _unit(g)
+        center = p[i] - z * axis - rho * _perpendicular(axis, g)  # so that p − c = z a + ρ u
+        task = CylinderConstraint(robot.site("ee"), center, axis, radius=0.2, height=0.5, kp=2.0, kd=4.0)
+        qi, qdi = q[i : i + 1], qd[i : i + 1]
+        state = robot.state(qi, qdi)
+        assert task.region(state).item() == getattr(CylinderConstraint, region)
+        torch.testing.assert_close(task.error(state), torch.tensor([[expected]], dtype=F64))
+        check_task_kinematics(task, robot, qi, qdi)
+
+
+def test_finite_cylinder_in_point_space():
+    """Geometry alone: e is minus the signed distance, 1-Lipschitz along a path through all regions,
+    and J, J̇q̇ match finite differences for many points in every region."""
+    space = get_robot("point_space")
+    axis = torch.tensor([0.3, -0.2, 0.9], dtype=F64)
+    axis = axis / axis.norm()
+    center = torch.tensor([0.1, 0.2, -0.1], dtype=F64)
+    task = CylinderConstraint(space.site("ee"), center, axis, radius=0.2, height=0.5, kp=2.0, kd=4.0)
+    u = torch.linalg.cross(axis, torch.tensor([1.0, 0, 0], dtype=F64))
+    u = u / u.norm()
+    # A path in the (ρ, z) half-plane looping around the solid's section, then through it.
+    ts = torch.linspace(0, 1, 4001, dtype=F64)
+    rho = 0.2 + 0.15 * torch.cos(2 * math.pi * ts) + 0.05
+    z = 0.25 + 0.45 * torch.sin(2 * math.pi * ts)
+    p = center + z[:, None] * axis + rho[:, None] * u
+    state = space.state(p, torch.zeros_like(p))
+    e = task.error(state)[:, 0]
+    assert set(task.region(state).flatten().tolist()) == set(range(6))
+    step = (p[1:] - p[:-1]).norm(dim=-1)
+    assert ((e[1:] - e[:-1]).abs() <= step + 1e-12).all()
+    # Random points and velocities, keeping those ≥ 1 cm away from every region boundary.
+    g = torch.Generator().manual_seed(8)
+    q = center + 0.5 * torch.randn(400, 3, generator=g, dtype=F64)
+    qd = torch.randn(400, 3, generator=g, dtype=F64)
+    w = q - center
+    zq = w @ axis
+    rq = (w - zq[:, None] * axis).norm(dim=-1)
+    inside_gaps = torch.stack([0.2 - rq, zq, 0.5 - zq], -1).sort(dim=-1).values
+    far = ((rq - 0.2).abs() > 0.01) & (zq.abs() > 0.01) & ((zq - 0.5).abs() > 0.01)
+    far &= (inside_gaps[:, 1] - inside_gaps[:, 0] > 0.01) | (inside_gaps[:, 0] < 0)
+    regions = task.region(space.state(q[far], qd[far]))[:, 0]
+    assert set(regions.tolist()) == set(range(6))
+    check_task_kinematics(task, space, q[far], qd[far])
+
+
+def _body_spheres(robot_name: str, robot):
+    """Spheres on links other than the end effector's (kept away from it at the tested states)."""
+    links = [link for link in robot.link_names if link != robot.site("ee").link]
+    return spheres_along(links[1], [0, 0, 0], [0.1, 0.05, 0], radius=0.05, spacing=0.04)
+
+
+@per_robot
+def test_self_collision(robot_name):
+    robot, q, qd, _ = _setup(robot_name, batch=6, seed=6)
+    spheres = _body_spheres(robot_name, robot)
+    assert len(spheres) >= 3
+    task = SelfCollisionConstraint(robot.site("ee"), spheres, kp=2.0, kd=4.0)
+    # Exact error: radius minus the distance between the two moving points.
+    ee = robot.site("ee")
+    links = [ee.link] + [s.link for s in spheres]
+    offsets = torch.stack([ee.offset] + [s.center for s in spheres])
+    pos = robot.state(q, qd).points(links, offsets).position
+    dist = (pos[:, :1] - pos[:, 1:]).norm(dim=-1)
+    torch.testing.assert_close(task.error(robot.state(q, qd)), 0.05 - dist)
+    keep = dist.min(dim=1).values > 0.03  # away from the singular point p = c
+    assert keep.sum() >= 3
+    check_task_kinematics(task, robot, q[keep], qd[keep])
+
+
+def test_spheres_along():
+    spheres = spheres_along("arm", [0, 0, 0], [0.3, 0, 0], radius=0.05, spacing=0.04)
+    centers = torch.stack([s.center for s in spheres])
+    assert len(spheres) == 9  # ceil(0.3 / 0.04) + 1
+    torch.testing.assert_close(centers[0], torch.zeros(3, dtype=F64))
+    torch.testing.assert_close(centers[-1], torch.tensor([0.3, 0, 0], dtype=F64))
+    assert (centers[1:] - centers[:-1]).norm(dim=-1).max() <= 0.04 + 1e-12
+    assert all(s.link == "arm" and s.radius == 0.05 for s in spheres)
+    assert len(spheres_along("arm", [0, 0, 0], [0, 0, 0], 0.05, 0.04)) == 1
+
+
+@per_robot
+def test_point_target(robot_name):
+    robot, q, qd, p = _setup(robot_name)
+    goal = torch.tensor([-0.2, -0.5, 0.3], dtype=F64)
+    task = PointTarget(robot.site("ee"), goal, kp=2.0, kd=3.0)
+    check_task_kinematics(task, robot, q, qd)
+    torch.testing.assert_close(task.error(robot.state(q, qd)), p - goal)
+    # Two points, each with its own goal, only along y and z.
+    axes = [[0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]
+    goals = torch.tensor([[0.0, -0.39, 0.78], [0.0, -0.25, 0.58]], dtype=F64)
+    task2 = PointTarget([robot.site("ee"), _second_point(robot)], goals, axes=axes)
+    assert task2.dim == 4 and task2.equality
+    check_task_kinematics(task2, robot, q, qd)
+    torch.testing.assert_close(task2.error(robot.state(q, qd))[:, :2], p[:, 1:] - goals[0, 1:])
+
+
+@per_robot
+def test_axis_alignment(robot_name):
+    robot, q, qd, _ = _setup(robot_name)
+    link = robot.site("ee").link
+    task = AxisAlignment(link, [1.0, 0.2, -0.1], [0.0, 0.0, 2.0], kp=2.0, kd=3.0)
+    check_task_kinematics(task, robot, q, qd)
+    rot = robot.state(q, qd).frame(link).rotation
+    u = torch.tensor([1.0, 0.2, -0.1], dtype=F64)
+    torch.testing.assert_close(task.error(robot.state(q, qd)), rot @ (u / u.norm()) - torch.tensor([0, 0, 1.0], dtype=F64))
+
+
+@per_robot
+def test_posture(robot_name):
+    robot, q, qd, _ = _setup(robot_name)
+    nominal = torch.linspace(-0.5, 0.5, robot.dof, dtype=F64)
+    task = Posture(nominal, kp=2.0, kd=3.0)
+    check_task_kinematics(task, robot, q, qd)
+    rows = task.rows(robot.state(q, qd))
+    torch.testing.assert_close(rows.A, torch.eye(robot.dof, dtype=F64).expand(4, -1, -1))
+    torch.testing.assert_close(rows.b, -2.0 * (q - nominal) - 3.0 * qd)
