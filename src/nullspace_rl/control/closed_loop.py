@@ -1,0 +1,89 @@
+"""Run a :class:`HierarchicalController` in closed loop on MuJoCo physics.
+
+Each control step reads ``q, q̇`` from the simulator, solves the stack for ``q̈`` and commands the
+joints' velocity actuators with ``q̇_cmd = q̇ + q̈ · dt`` (the measured velocity integrated over one
+control period), then advances the physics by one control period. The task errors are measured at
+every control step from the simulator's joint state.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Callable
+
+import mujoco
+import numpy as np
+import torch
+
+from nullspace_rl.control.controller import HierarchicalController
+
+
+def velocity_actuators(model: mujoco.MjModel, robot) -> np.ndarray:
+    """Index of the velocity actuator driving each of the robot's joints, in joint order."""
+    joint_ids = [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, n) for n in robot.joint_names]
+    out = []
+    for name, j in zip(robot.joint_names, joint_ids):
+        hits = [
+            a for a in range(model.nu)
+            if model.actuator_trntype[a] == mujoco.mjtTrn.mjTRN_JOINT and model.actuator_trnid[a, 0] == j
+        ]
+        if len(hits) != 1:
+            raise ValueError(f"joint {name!r} needs exactly one actuator, found {len(hits)}")
+        out.append(hits[0])
+    return np.asarray(out)
+
+
+@dataclass
+class ClosedLoopLog:
+    """What a closed-loop run measured.
+
+    ``max_error[name]`` is the largest error of each task's rows over the run (for a constraint,
+    ``> 0`` is a violation by that much); ``partial_failures`` and ``brakes`` count QP failures.
+    """
+
+    steps: int = 0
+    max_error: dict[str, float] = field(default_factory=dict)
+    partial_failures: int = 0
+    brakes: int = 0
+
+
+def run_closed_loop(
+    model: mujoco.MjModel,
+    data: mujoco.MjData,
+    controller: HierarchicalController,
+    steps: int,
+    control_dt: float,
+    command: Callable[[int], np.ndarray] | None = None,
+    constraints_only: bool = True,
+) -> ClosedLoopLog:
+    """Simulate ``steps`` control steps; ``command(step)`` gives the RL task's command at each step.
+
+    The errors recorded are those of the inequality tasks (``constraints_only``) or of all tasks.
+    """
+    robot = controller.robot
+    substeps = round(control_dt / model.opt.timestep)
+    if substeps < 1 or abs(substeps * model.opt.timestep - control_dt) > 1e-9:
+        raise ValueError(
+            f"control_dt={control_dt} must be a whole multiple of the physics timestep {model.opt.timestep}"
+        )
+    actuators = velocity_actuators(model, robot)
+    tasks = [t for t in controller.tasks if not (constraints_only and t.equality)]
+    log = ClosedLoopLog(max_error={t.name: -np.inf for t in tasks})
+    failures0, brakes0 = controller.partial_failure_count, controller.brake_count
+    for step in range(steps):
+        q = torch.from_numpy(data.qpos[robot.qpos_indices].copy())
+        qd = torch.from_numpy(data.qvel[robot.qvel_indices].copy())
+        state = robot.state(q, qd)
+        for t in tasks:
+            e = t.error(state)
+            if e.numel():
+                log.max_error[t.name] = max(log.max_error[t.name], float(e.max()))
+        a = None if command is None else torch.as_tensor(command(step), dtype=torch.float64)
+        out = controller.solve(q, qd, a)
+        data.ctrl[actuators] = qd.numpy() + out.qdd[0].numpy() * control_dt
+        for _ in range(substeps):
+            mujoco.mj_step(model, data)
+        log.steps += 1
+    log.partial_failures = controller.partial_failure_count - failures0
+    log.brakes = controller.brake_count - brakes0
+    return log

@@ -1,0 +1,176 @@
+"""A stack of tasks solved by the strict-priority hierarchical QP, at every control step.
+
+``HierarchicalController`` turns the joint state ``(q, q̇)`` into a joint acceleration ``q̈``:
+
+1. one batched kinematics evaluation of the robot (:meth:`Robot.state`);
+2. every task's rows ``A q̈ ≤ b`` / ``A q̈ = b`` (eq. 2, 6), concatenated per priority level;
+3. :class:`~nullspace_rl.hqp.HierarchicalQP` solves the levels in order (eq. 5–7).
+
+When the QP fails on some level ``p > 0``, the solution of level ``p − 1`` is used: it is still
+optimal for every level above ``p``, so the safety levels are kept. When level 0 itself fails, the
+controller brakes: ``q̈ = clip(−q̇ / dt, −q̈_max, q̈_max)``, the largest deceleration the acceleration
+limits allow. Both cases are counted and logged; neither produces NaN.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+from typing import Sequence
+
+import numpy as np
+import torch
+
+from nullspace_rl.hqp import HierarchicalQP, Level
+from nullspace_rl.robot import Robot
+from nullspace_rl.tasks import AccelerationCommand, Task
+
+log = logging.getLogger(__name__)
+
+
+class ControllerConfigError(ValueError):
+    """The stack given to :class:`HierarchicalController` is malformed."""
+
+
+@dataclass
+class ControlOutput:
+    """Result of one control step for a batch of ``B`` states.
+
+    - ``qdd``: joint accelerations, ``(B, n)`` float64.
+    - ``slacks``: one ``(B, m_p)`` tensor per level (inequality rows, then equality rows).
+    - ``failed_level``: ``(B,)`` int64, −1 where every level solved, else the first failed level.
+    - ``braked``: ``(B,)`` bool, True where level 0 failed and the braking fallback was used.
+    """
+
+    qdd: torch.Tensor
+    slacks: list[torch.Tensor]
+    failed_level: torch.Tensor
+    braked: torch.Tensor
+
+
+class HierarchicalController:
+    """Solve a prioritized stack of tasks for the joint acceleration.
+
+    Args:
+        robot: the robot whose kinematics the tasks use.
+        levels: tasks per priority level, highest priority first.
+        dt: control period in seconds (used by the braking fallback).
+        regularization: λ of the objective ``½(‖w‖² + λ‖q̈‖²)``.
+    """
+
+    def __init__(
+        self,
+        robot: Robot,
+        levels: Sequence[Sequence[Task]],
+        dt: float,
+        regularization: float = 5e-5,
+    ):
+        if not levels:
+            raise ControllerConfigError("levels must hold at least one priority level")
+        self.levels = [list(level) for level in levels]
+        for p, level in enumerate(self.levels):
+            for task in level:
+                if not isinstance(task, Task):
+                    raise ControllerConfigError(f"level {p}: {task!r} is not a Task")
+        names = [t.name for t in self.tasks]
+        duplicated = sorted({n for n in names if names.count(n) > 1})
+        if duplicated:
+            raise ControllerConfigError(f"task names must be unique; repeated: {duplicated}")
+        if not dt > 0:
+            raise ControllerConfigError(f"dt must be positive, got {dt!r}")
+        self.robot = robot
+        self.dt = float(dt)
+        self.qp = HierarchicalQP(robot.dof, regularization=regularization)
+        commands = [t for t in self.tasks if isinstance(t, AccelerationCommand)]
+        if len(commands) > 1:
+            raise ControllerConfigError("at most one AccelerationCommand task per stack")
+        self.command_task: AccelerationCommand | None = commands[0] if commands else None
+        self.solve_count = 0
+        self.partial_failure_count = 0
+        self.brake_count = 0
+
+    @property
+    def tasks(self) -> list[Task]:
+        """All tasks, highest priority first."""
+        return [t for level in self.levels for t in level]
+
+    def level_rows(self, state) -> list[tuple[np.ndarray | None, ...]]:
+        """Per level, the stacked ``(A_ineq, b_ineq, A_eq, b_eq)`` as numpy arrays with a batch axis."""
+        out = []
+        for level in self.levels:
+            ineq, eq = [], []
+            for task in level:
+                rows = task.rows(state)
+                (eq if rows.equality else ineq).append(rows)
+            out.append((*_stack(ineq), *_stack(eq)))
+        return out
+
+    def solve(self, q, qd, command: torch.Tensor | None = None) -> ControlOutput:
+        """Joint accelerations for joint states ``q``, ``qd`` (``(B, n)`` or ``(n,)``).
+
+        ``command`` is the task-space acceleration of the stack's :class:`AccelerationCommand`
+        task (``(B, d)`` or ``(d,)``); it is required exactly when the stack has one.
+        """
+        if self.command_task is not None:
+            if command is None:
+                raise ValueError(f"the stack's task {self.command_task.name!r} needs a command")
+            self.command_task.set_command(command)
+        elif command is not None:
+            raise ValueError("a command was given but the stack has no AccelerationCommand task")
+        state = self.robot.state(q, qd)
+        rows = self.level_rows(state)
+        batch, n = state.q.shape
+        qdd = np.zeros((batch, n))
+        slacks = [np.zeros((batch, _rows_count(r))) for r in rows]
+        failed_level = np.full(batch, -1, dtype=np.int64)
+        braked = np.zeros(batch, dtype=bool)
+        qd_np = state.qd.detach().cpu().numpy()
+        acc_limit = self.robot.limits.acceleration.detach().cpu().numpy()
+        for i in range(batch):
+            levels = [Level(*(None if a is None else a[i] for a in r)) for r in rows]
+            result = self.qp.solve(levels)
+            if result.ok:
+                qdd[i] = result.x
+                for p, w in enumerate(result.slacks):
+                    slacks[p][i] = w
+                continue
+            failed_level[i] = result.failed_level
+            if result.x is None:
+                braked[i] = True
+                qdd[i] = np.clip(-qd_np[i] / self.dt, -acc_limit, acc_limit)
+                self.brake_count += 1
+                log.warning("hierarchical QP failed at level 0; braking (%d so far)", self.brake_count)
+            else:
+                qdd[i] = result.x
+                self.partial_failure_count += 1
+                log.warning(
+                    "hierarchical QP failed at level %d; using level %d's solution (%d so far)",
+                    result.failed_level, result.failed_level - 1, self.partial_failure_count,
+                )
+            for p, level in enumerate(levels):
+                w = result.slacks[p]
+                slacks[p][i] = level.residual(qdd[i]) if w is None else w
+        self.solve_count += batch
+        return ControlOutput(
+            qdd=torch.from_numpy(qdd),
+            slacks=[torch.from_numpy(w) for w in slacks],
+            failed_level=torch.from_numpy(failed_level),
+            braked=torch.from_numpy(braked),
+        )
+
+    def errors(self, q, qd) -> dict[str, torch.Tensor]:
+        """Each task's signed error ``e`` (``(B, dim)``) at ``(q, q̇)``, keyed by task name."""
+        state = self.robot.state(q, qd)
+        return {t.name: t.error(state) for t in self.tasks}
+
+
+def _stack(rows) -> tuple[np.ndarray | None, np.ndarray | None]:
+    if not rows:
+        return None, None
+    A = torch.cat([r.A for r in rows], dim=1).detach().cpu().numpy()
+    b = torch.cat([r.b for r in rows], dim=1).detach().cpu().numpy()
+    return A, b
+
+
+def _rows_count(level_rows) -> int:
+    return sum(0 if a is None else a.shape[1] for a in level_rows[1::2])

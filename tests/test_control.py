@@ -1,0 +1,195 @@
+"""HierarchicalController, the config stack builder, and the closed loop on MuJoCo physics."""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+import pytest
+import torch
+from omegaconf import OmegaConf
+
+from nullspace_rl.control import (
+    ControllerConfigError,
+    HierarchicalController,
+    StackSpecError,
+    build_levels,
+    build_task,
+    run_closed_loop,
+)
+from nullspace_rl.hqp import HQPResult
+from nullspace_rl.robot import Robot, asset_path
+from nullspace_rl.tasks import AccelerationCommand, PlaneConstraint, Posture
+
+STACK = OmegaConf.load("conf/stack/planar3_table1.yaml").levels
+START = np.array([0.3, -0.8, -1.3])
+DT = 0.01
+
+
+@pytest.fixture(scope="module")
+def model():
+    return mujoco.MjModel.from_xml_path(asset_path("planar3"))
+
+
+@pytest.fixture()
+def controller(model):
+    robot = Robot.from_model(model)
+    return HierarchicalController(robot, build_levels(robot, STACK, DT), DT)
+
+
+def test_single_equality_level_is_the_damped_pseudo_inverse(model):
+    robot = Robot.from_model(model)
+    lam = 1e-3
+    controller = HierarchicalController(robot, [[Posture(START, kp=1.0, kd=2.0)]], DT, regularization=lam)
+    q, qd = torch.tensor([0.1, 0.2, -0.3], dtype=torch.float64), torch.tensor([0.5, -0.2, 0.1], dtype=torch.float64)
+    b = -(q - torch.as_tensor(START)) - 2.0 * qd
+    qdd = controller.solve(q, qd).qdd[0]
+    expected = b / (1.0 + lam)  # (AᵀA + λI)⁻¹ Aᵀ b with A = I
+    torch.testing.assert_close(qdd, expected, atol=1e-7, rtol=0)
+
+
+def test_command_reaches_the_end_effector_in_free_space(controller):
+    q = torch.as_tensor(START)
+    qd = torch.zeros(3, dtype=torch.float64)
+    a = torch.tensor([0.3, -0.2], dtype=torch.float64)
+    out = controller.solve(q, qd, a)
+    assert out.failed_level.item() == -1 and not out.braked.item()
+    state = controller.robot.state(q, qd)
+    p = state.points([controller.robot.site("ee").link], controller.robot.site("ee").offset[None])
+    ee_acc = p.jacobian[0, 0] @ out.qdd[0] + p.bias_acceleration[0, 0]
+    # Away from every constraint the command is tracked up to the damping of λ‖q̈‖² (λ = 5e-5 against
+    # squared singular values of J ~ 0.1: a relative error below 1e-3), and the RL level's reported
+    # slack is that residual, up to the ±1e-5 band in which the posture level below may move it.
+    torch.testing.assert_close(ee_acc[:2], a, atol=0, rtol=1e-3)
+    band = controller.qp.equality_band
+    torch.testing.assert_close(out.slacks[2][0], ee_acc[:2] - a, atol=band * 1.01, rtol=0)
+    assert [w.shape[1] for w in out.slacks] == [sum(t.dim for t in level) for level in controller.levels]
+
+
+def test_batch_equals_single_solves(controller):
+    rng = np.random.default_rng(0)
+    q = torch.as_tensor(START + rng.uniform(-0.2, 0.2, (4, 3)))
+    qd = torch.as_tensor(rng.uniform(-0.5, 0.5, (4, 3)))
+    a = torch.as_tensor(rng.uniform(-1, 1, (4, 2)))
+    batch = controller.solve(q, qd, a).qdd
+    single = torch.cat([controller.solve(q[i], qd[i], a[i]).qdd for i in range(4)])
+    torch.testing.assert_close(batch, single, atol=1e-9, rtol=0)
+
+
+def test_level0_failure_brakes_within_acceleration_limits(controller, monkeypatch):
+    failed = HQPResult(x=None, slacks=[None] * 4, ok=False, failed_level=0, status=("x",) * 4, iterations=(0,) * 4)
+    monkeypatch.setattr(controller.qp, "solve", lambda levels: failed)
+    qd = torch.tensor([3.0, -0.001, 0.0], dtype=torch.float64)
+    out = controller.solve(torch.as_tensor(START), qd, torch.zeros(2, dtype=torch.float64))
+    acc = controller.robot.limits.acceleration
+    torch.testing.assert_close(out.qdd[0], torch.clamp(-qd / DT, -acc, acc))
+    assert out.braked.item() and out.failed_level.item() == 0 and controller.brake_count == 1
+    assert all(torch.isfinite(w).all() for w in out.slacks)
+
+
+def test_lower_level_failure_keeps_the_higher_levels_solution(controller, monkeypatch):
+    real_solve = controller.qp.solve
+    q, qd = torch.as_tensor(START), torch.zeros(3, dtype=torch.float64)
+    top = real_solve(controller_levels(controller, q, qd)[:2])
+
+    def fail_from_level_2(levels):
+        r = real_solve(levels[:2])
+        return HQPResult(x=r.x, slacks=[*r.slacks, None, None], ok=False, failed_level=2,
+                         status=("solved", "solved", "PIQP_NUMERICS", "skipped"), iterations=(1, 1, 0, 0))
+
+    monkeypatch.setattr(controller.qp, "solve", fail_from_level_2)
+    out = controller.solve(q, qd, torch.tensor([5.0, 5.0], dtype=torch.float64))
+    np.testing.assert_allclose(out.qdd[0].numpy(), top.x, atol=1e-9)
+    assert out.failed_level.item() == 2 and not out.braked.item() and controller.partial_failure_count == 1
+
+
+def controller_levels(controller, q, qd):
+    from nullspace_rl.hqp import Level
+
+    controller.command_task.set_command(torch.zeros(2, dtype=torch.float64))
+    rows = controller.level_rows(controller.robot.state(q, qd))
+    return [Level(*(None if a is None else a[0] for a in r)) for r in rows]
+
+
+def test_command_errors(controller):
+    q, qd = torch.as_tensor(START), torch.zeros(3, dtype=torch.float64)
+    with pytest.raises(ValueError, match="rl_command"):
+        controller.solve(q, qd)
+    with pytest.raises(ValueError, match="finite|NaN"):
+        controller.solve(q, qd, torch.tensor([float("nan"), 0.0], dtype=torch.float64))
+    with pytest.raises(ValueError, match="shape"):
+        controller.solve(q, qd, torch.zeros(3, dtype=torch.float64))
+    with pytest.raises(ValueError, match="q"):
+        controller.solve(torch.tensor([float("nan"), 0.0, 0.0], dtype=torch.float64), qd, torch.zeros(2, dtype=torch.float64))
+
+
+def test_controller_config_errors(model):
+    robot = Robot.from_model(model)
+    plane = PlaneConstraint(robot.site("ee"), [0, 1, 0], -0.6)
+    with pytest.raises(ControllerConfigError, match="at least one"):
+        HierarchicalController(robot, [], DT)
+    with pytest.raises(ControllerConfigError, match="unique"):
+        HierarchicalController(robot, [[plane], [plane]], DT)
+    with pytest.raises(ControllerConfigError, match="dt"):
+        HierarchicalController(robot, [[plane]], 0.0)
+    a1 = AccelerationCommand(robot.site("ee"), [[1, 0, 0]], name="a1")
+    a2 = AccelerationCommand(robot.site("ee"), [[0, 1, 0]], name="a2")
+    with pytest.raises(ControllerConfigError, match="AccelerationCommand"):
+        HierarchicalController(robot, [[a1], [a2]], DT)
+
+
+@pytest.mark.parametrize(
+    "spec, match",
+    [
+        ({"type": "wall"}, r"levels\[0\]\[0\]\.type: unknown task type 'wall'"),
+        ({"type": "plane", "points": "ee", "normal": [0, 1], "offset": 0.0}, r"levels\[0\]\[0\].*normal"),
+        ({"type": "plane", "points": "ee", "normal": [0, 0, 0], "offset": 0.0}, r"normal"),
+        ({"type": "plane", "points": "nowhere", "normal": [0, 1, 0], "offset": 0.0}, r"levels\[0\]\[0\]\.points.*nowhere"),
+        ({"type": "plane", "points": "ee", "normal": [0, 1, 0], "offset": 0.0, "colour": 1}, r"unknown keys \['colour'\]"),
+        ({"type": "plane", "points": "ee", "normal": [0, 1, 0], "offset": 0.0, "kp": -1.0}, r"kp"),
+        ({"type": "self_collision", "point": "ee", "capsules": [{"link": "link9", "start": [0, 0, 0], "end": [1, 0, 0],
+                                                                 "radius": 0.1, "spacing": 0.1}]}, r"capsules\[0\]\.link"),
+    ],
+)
+def test_stack_spec_errors_name_the_entry(model, spec, match):
+    robot = Robot.from_model(model)
+    with pytest.raises(StackSpecError, match=match):
+        build_levels(robot, [[spec]], DT)
+
+
+def test_build_task_accepts_link_points(model):
+    robot = Robot.from_model(model)
+    task = build_task(robot, {"type": "plane", "points": [{"link": "link3", "offset": [0.2, 0, 0]}, "ee"],
+                              "normal": [0, 1, 0], "offset": -0.6}, DT)
+    state = robot.state(torch.as_tensor(START), torch.zeros(3, dtype=torch.float64))
+    e = task.error(state)[0]
+    assert e.shape == (2,) and torch.allclose(e[0], e[1])
+
+
+def test_closed_loop_random_commands_never_violate_a_constraint(model):
+    """1500 control steps (15 s) of random end-effector commands, held 0.1 s each, at 100 Hz."""
+    data = mujoco.MjData(model)
+    robot = Robot.from_model(model)
+    controller = HierarchicalController(robot, build_levels(robot, STACK, DT), DT)
+    data.qpos[robot.qpos_indices] = START
+    mujoco.mj_forward(model, data)
+    commands = np.random.default_rng(7).uniform(-2.0, 2.0, size=(200, 2))
+    ee = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, "ee")
+    extremes = {"x": [np.inf, -np.inf], "y": [np.inf, -np.inf]}
+
+    def command(step):
+        x, y = data.site_xpos[ee][:2]  # the simulator's own end-effector position
+        extremes["x"] = [min(extremes["x"][0], x), max(extremes["x"][1], x)]
+        extremes["y"] = [min(extremes["y"][0], y), max(extremes["y"][1], y)]
+        return commands[step // 10]
+
+    log = run_closed_loop(model, data, controller, 1500, DT, command=command)
+    assert log.steps == 1500 and log.brakes == 0
+    above_rl = [t.name for level in controller.levels[:2] for t in level]
+    assert set(above_rl) <= set(log.max_error)
+    worst = {name: log.max_error[name] for name in above_rl}
+    assert max(worst.values()) <= 0.02, worst
+    # The workspace planes, read from MuJoCo's site position rather than our kinematics.
+    assert -0.62 <= extremes["x"][0] and extremes["x"][1] <= 0.62, extremes
+    assert -0.62 <= extremes["y"][0] and extremes["y"][1] <= 0.62, extremes
+    q = data.qpos[robot.qpos_indices]
+    assert np.all(np.abs(q) <= 2.0 + 0.02)
