@@ -1,0 +1,21 @@
+"""Strict-priority hierarchical QP on plain numpy arrays (paper Sec. III, eq. 5-7).
+
+Each level holds rows ``A_ineq x <= b_ineq`` and ``A_eq x = b_eq``; levels are solved in
+priority order, each in the set left optimal by the levels above::
+
+    from nullspace_rl.hqp import HierarchicalQP, Level
+
+    qp = HierarchicalQP(n=3)
+    res = qp.solve([Level(A_ineq=G, b_ineq=h), Level(A_eq=J, b_eq=e)])
+    if res.ok:
+        qdd = res.x
+
+Only numpy and PIQP are used; nothing here knows about robots.
+"""
+
+from .errors import HQPConfigError
+from .level import Level
+from .result import HQPResult
+from .solver import HierarchicalQP
+
+__all__ = ["HierarchicalQP", "HQPConfigError", "HQPResult", "Level"]

@@ -1,0 +1,10 @@
+"""Exceptions of the hierarchical QP."""
+
+
+class HQPConfigError(ValueError):
+    """A level or solver parameter is malformed (shape, dtype, non-finite value, sign).
+
+    Raised at construction (:class:`~nullspace_rl.hqp.Level`,
+    :class:`~nullspace_rl.hqp.HierarchicalQP`) or at the start of
+    :meth:`~nullspace_rl.hqp.HierarchicalQP.solve`, never after a solver has run.
+    """

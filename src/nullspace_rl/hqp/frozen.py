@@ -1,0 +1,59 @@
+"""Constraints that keep a solved level at its optimal slack while lower levels are solved."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .level import Level
+
+# lo <= A x <= hi; lo may be the scalar -inf.
+FrozenBlock = tuple[np.ndarray, "np.ndarray | float", np.ndarray]
+
+
+def freeze(
+    level: Level, x: np.ndarray, inequality_band: float, equality_band: float
+) -> tuple[np.ndarray, list[FrozenBlock]]:
+    """The slack of ``level`` at its optimum ``x*`` and the rows that hold it there (paper eq. 7).
+
+    Returns ``w* = [max(0, A_ineq x* - b_ineq), A_eq x* - b_eq]`` and, with
+    ``s = max(1, |b|, |A x*|)`` per row, the blocks::
+
+        A_ineq x <= b_ineq + w*_ineq + inequality_band * s    (= max(A_ineq x*, b_ineq) + ...)
+        |A_eq x - A_eq x*| <= equality_band * s                (a thin band, not an equality)
+
+    The bands keep an interior for the next interior-point solve; scaling them by ``s``
+    makes them relative for rows larger than 1. A zero row constrains nothing; it gets the
+    vacuous bound ``|0| <= 1`` instead of a near-zero one that stalls the solver.
+    """
+    blocks: list[FrozenBlock] = []
+    slacks = []
+    if level.m_ineq:
+        A, b = level.A_ineq, level.b_ineq
+        Ax = A @ x
+        h = np.maximum(Ax, b)
+        slacks.append(h - b)
+        hi = h + inequality_band * _scale(Ax, b)
+        _vacuous(A, hi, 1.0)
+        blocks.append((A, -np.inf, hi))
+    if level.m_eq:
+        A, b = level.A_eq, level.b_eq
+        Ax = A @ x
+        slacks.append(Ax - b)
+        band = equality_band * _scale(Ax, b)
+        _vacuous(A, band, 1.0)
+        blocks.append((A, Ax - band, Ax + band))
+    return (slacks[0] if len(slacks) == 1 else np.concatenate(slacks)), blocks
+
+
+def _scale(Ax: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``max(1, |b|, |A x|)`` per row."""
+    s = np.abs(Ax)
+    np.maximum(s, np.abs(b), out=s)
+    return np.maximum(s, 1.0, out=s)
+
+
+def _vacuous(A: np.ndarray, bound: np.ndarray, value: float) -> None:
+    """Set ``bound`` to ``value`` on the zero rows of ``A``."""
+    zero = ~A.any(axis=1)
+    if zero.any():
+        bound[zero] = value

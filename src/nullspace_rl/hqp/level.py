@@ -1,0 +1,100 @@
+"""One priority level of a hierarchical QP: rows ``A_ineq x <= b_ineq`` and ``A_eq x = b_eq``."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .errors import HQPConfigError
+
+_EMPTY_A = np.zeros((0, 0))
+_EMPTY_A.flags.writeable = False
+_EMPTY_B = np.zeros(0)
+_EMPTY_B.flags.writeable = False
+
+
+def _as_rows(A, b, a_name: str, b_name: str, where: str) -> tuple[np.ndarray, np.ndarray]:
+    """Validate one (A, b) pair and return read-only float64 copies.
+
+    ``A`` must be 2-D real floating, ``b`` 1-D real floating with ``len(b) == A.shape[0]``,
+    both finite. ``A = b = None`` stands for zero rows.
+    """
+    if A is None and b is None:
+        return _EMPTY_A, _EMPTY_B
+    if A is None or b is None:
+        given, missing = (a_name, b_name) if b is None else (b_name, a_name)
+        raise HQPConfigError(f"{where}: {given} given without {missing}")
+    A = _as_float_array(A, a_name, where)
+    b = _as_float_array(b, b_name, where)
+    if A.ndim != 2:
+        raise HQPConfigError(f"{where}: {a_name} must be 2-D, got shape {A.shape}")
+    if b.ndim != 1:
+        raise HQPConfigError(f"{where}: {b_name} must be 1-D, got shape {b.shape}")
+    if b.shape[0] != A.shape[0]:
+        raise HQPConfigError(
+            f"{where}: {b_name} has length {b.shape[0]} but {a_name} has {A.shape[0]} rows"
+        )
+    if not (np.isfinite(A).all() and np.isfinite(b).all()):
+        bad = a_name if not np.isfinite(A).all() else b_name
+        raise HQPConfigError(f"{where}: {bad} contains NaN or inf")
+    A.flags.writeable = False
+    b.flags.writeable = False
+    return A, b
+
+
+def _as_float_array(value, name: str, where: str) -> np.ndarray:
+    """Copy ``value`` to float64, refusing integer, bool, complex and object dtypes."""
+    arr = np.asarray(value)
+    if arr.dtype.kind != "f":
+        raise HQPConfigError(f"{where}: {name} must have a real floating dtype, got {arr.dtype}")
+    return np.array(arr, dtype=np.float64, order="C", copy=True)
+
+
+class Level:
+    """Rows of one priority level: ``A_ineq x <= b_ineq`` and ``A_eq x = b_eq``.
+
+    Either pair may be ``None`` (zero rows, stored as arrays of shape ``(0, 0)`` and
+    ``(0,)``); a level with no rows at all is allowed and leaves the solution unchanged. Arrays are copied to read-only float64 and
+    validated here, so a level that exists is well formed; only the number of
+    columns is checked later, against ``n``, by :meth:`HierarchicalQP.solve`.
+
+    Raises:
+        HQPConfigError: ``A`` without ``b`` (or the reverse), ``A`` not 2-D, ``b`` not
+            1-D, ``len(b)`` different from the rows of ``A``, a non-floating or complex
+            dtype, or a NaN/inf entry.
+    """
+
+    __slots__ = ("A_ineq", "b_ineq", "A_eq", "b_eq")
+
+    A_ineq: np.ndarray
+    b_ineq: np.ndarray
+    A_eq: np.ndarray
+    b_eq: np.ndarray
+
+    def __init__(self, A_ineq=None, b_ineq=None, A_eq=None, b_eq=None):
+        self.A_ineq, self.b_ineq = _as_rows(A_ineq, b_ineq, "A_ineq", "b_ineq", "Level")
+        self.A_eq, self.b_eq = _as_rows(A_eq, b_eq, "A_eq", "b_eq", "Level")
+
+    @property
+    def m_ineq(self) -> int:
+        """Number of inequality rows."""
+        return self.b_ineq.shape[0]
+
+    @property
+    def m_eq(self) -> int:
+        """Number of equality rows."""
+        return self.b_eq.shape[0]
+
+    @property
+    def is_empty(self) -> bool:
+        """True when the level has no rows."""
+        return self.b_ineq.shape[0] == 0 and self.b_eq.shape[0] == 0
+
+    def residual(self, x: np.ndarray) -> np.ndarray:
+        """Slack of the rows at ``x``: ``[max(0, A_ineq x - b_ineq), A_eq x - b_eq]``."""
+        w_ineq = np.maximum(self.A_ineq @ x - self.b_ineq, 0.0) if self.m_ineq else _EMPTY_B
+        w_eq = self.A_eq @ x - self.b_eq if self.m_eq else _EMPTY_B
+        return np.concatenate((w_ineq, w_eq))
+
+    def __repr__(self) -> str:
+        n = next((A.shape[1] for A in (self.A_ineq, self.A_eq) if A.shape[0]), None)
+        return f"Level(m_ineq={self.m_ineq}, m_eq={self.m_eq}, n={n})"

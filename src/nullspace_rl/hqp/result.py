@@ -1,0 +1,44 @@
+"""Result of one hierarchical solve."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+SOLVED = "solved"
+EMPTY = "empty"  # level without rows: nothing to solve, x unchanged
+SKIPPED = "skipped"  # not attempted because a higher level failed
+NON_FINITE = "non_finite"  # the solver reported success but returned NaN/inf
+
+
+@dataclass(frozen=True, slots=True)
+class HQPResult:
+    """Outcome of :meth:`HierarchicalQP.solve` on levels ``0..P-1`` (0 = highest priority).
+
+    Attributes:
+        x: Solution after the last level that solved, shape ``(n,)``. It satisfies every
+            level up to that one at its optimal slack. ``None`` only when level 0 failed.
+            With no levels (or only empty levels) it is ``0``, the minimiser of ``λ‖x‖²``.
+        slacks: One entry per level, inequality rows first then equality rows, evaluated
+            at that level's optimum ``x_p``: ``max(0, A_ineq x_p - b_ineq)`` and
+            ``A_eq x_p - b_eq``. An empty level gives an empty array; the failed level
+            and every level below it give ``None``.
+        ok: Every level solved (empty levels count as solved).
+        failed_level: Index of the first level the solver failed on, or ``None``.
+        status: Per level: ``"solved"``, ``"empty"``, ``"skipped"``, ``"non_finite"`` or the
+            PIQP status name of a failure (e.g. ``"PIQP_MAX_ITER_REACHED"``).
+        iterations: Per level, the solver's iteration count (0 when not run).
+    """
+
+    x: np.ndarray | None
+    slacks: list[np.ndarray | None]
+    ok: bool
+    failed_level: int | None
+    status: tuple[str, ...]
+    iterations: tuple[int, ...]
+
+    @property
+    def num_solved(self) -> int:
+        """Number of leading levels solved (or empty); ``x`` is the optimum of the last of them."""
+        return len(self.status) if self.failed_level is None else self.failed_level

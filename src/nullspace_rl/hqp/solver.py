@@ -1,0 +1,223 @@
+"""Strict-priority hierarchical QP (paper eq. 5-7), one PIQP solve per level."""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Mapping, Sequence
+from types import MappingProxyType
+from typing import Any
+
+import numpy as np
+import piqp
+
+from .errors import HQPConfigError
+from .frozen import FrozenBlock, freeze
+from .level import Level
+from .result import EMPTY, NON_FINITE, SKIPPED, SOLVED, HQPResult
+from .unconstrained import is_feasible, unconstrained_optimum
+from .workspace import LevelWorkspace
+
+logger = logging.getLogger(__name__)
+
+# A more cautious step and no Ruiz scaling: rescued every stalled level seen in testing.
+DEFAULT_RETRY_SETTINGS: Mapping[str, Any] = MappingProxyType({"tau": 0.95, "preconditioner_iter": 0})
+
+
+class HierarchicalQP:
+    r"""Solve a stack of levels in strict priority order (level 0 first).
+
+    Level ``p`` solves, over ``x`` (``n`` variables) and inequality slacks ``w``::
+
+        min  ½(‖w‖² + ‖A_eq_p x - b_eq_p‖² + λ‖x‖²)
+        s.t. A_ineq_p x - w <= b_ineq_p
+             A_ineq_i x <= b_ineq_i + w_i* + inequality_band·s          (i < p)
+             |A_eq_i x - (b_eq_i + w_i*)| <= equality_band·s            (i < p)
+
+    This is paper eq. 7 with the equality slack ``w_eq = A_eq x - b_eq`` eliminated into
+    the objective. Higher levels are frozen at their optimal slacks ``w_i*``; the bands
+    (``s = max(1, |b|, |A x*|)`` per row, see :func:`~nullspace_rl.hqp.frozen.freeze`)
+    turn a frozen equality into two inequalities and give active frozen inequalities a
+    little room, so every QP keeps an interior: an exact freeze on top of active limit
+    rows makes the interior-point solver fail. A higher level's residual may thus grow
+    by at most its band in the solutions of the levels below.
+
+    Because ``λ‖x‖²`` is part of every level, a level trades a tiny slack for a smaller
+    ``x``: a pure inequality level that is feasible but does not contain ``x = 0`` is
+    met only up to ``w ≈ λ‖x‖`` (paper eq. 7 as written).
+
+    Tolerances: the component of ``x`` fixed only by ``λ‖x‖²`` is accurate to about
+    (solver tolerance) / λ, so PIQP runs with ``eps_abs = eps_rel = 1e-11`` and equal
+    duality-gap tolerances (≈ 2e-7 on that component for λ = 5e-5). Every level's
+    objective is a sum of squares, so the QP is never unbounded, and the frozen rows
+    always contain the previous optimum, so it is never infeasible: PIQP's infeasibility
+    tests are switched off in effect (``eps_*_inf = 1e-14``); with λ = 5e-5 the default
+    unboundedness test wrongly fires. PIQP starts with larger proximal weights
+    (``delta_init = 1e-2``, ``rho_init = 1e-4``), which removed stalls on stacks with
+    pinned or duplicated rows; a failed level is retried once from a fresh setup with
+    ``retry_settings``.
+
+    One PIQP solver is kept per level and only updated while that level's row counts and
+    those of the levels above are unchanged. A failed level (status not solved, or
+    non-finite x) stops the solve: ``x`` is the last solved level's optimum, or ``None``
+    if level 0 failed; :attr:`failure_count` is incremented and one warning logged.
+
+    Args:
+        n: Number of decision variables.
+        regularization: λ >= 0, weight of ``½λ‖x‖²`` at every level.
+        equality_band: Half-width (>= 0) of a frozen equality row, for rows of size <= 1.
+        inequality_band: Allowance (>= 0) on a frozen inequality row, for rows of size <= 1.
+        eps_abs, eps_rel: PIQP residual and duality-gap tolerances.
+        max_iter: PIQP iteration limit per attempt.
+        shortcut: Try a level's closed-form unconstrained minimiser first; when it
+            satisfies the level's and the frozen rows it is the exact optimum (``w = 0``)
+            and PIQP is not called (``iterations`` 0). Typical for a limit level far from
+            its limits, or a task the limits do not block. Not tried once a level with
+            equality rows is frozen: its thin band is then almost never met by chance.
+        solver_settings: Further PIQP settings by name (override the above).
+        retry_settings: PIQP settings of the one retry after a failure; ``None`` or ``{}``
+            for no retry.
+    """
+
+    def __init__(
+        self,
+        n: int,
+        regularization: float = 5e-5,
+        equality_band: float = 1e-5,
+        inequality_band: float = 1e-6,
+        *,
+        eps_abs: float = 1e-11,
+        eps_rel: float = 1e-11,
+        max_iter: int = 100,
+        shortcut: bool = True,
+        solver_settings: Mapping[str, Any] | None = None,
+        retry_settings: Mapping[str, Any] | None = DEFAULT_RETRY_SETTINGS,
+    ):
+        if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
+            raise HQPConfigError(f"HierarchicalQP: n must be a positive integer, got {n!r}")
+        for name, value in (
+            ("regularization", regularization),
+            ("equality_band", equality_band),
+            ("inequality_band", inequality_band),
+        ):
+            if not isinstance(value, (int, float, np.floating, np.integer)) or not np.isfinite(value) or value < 0:
+                raise HQPConfigError(f"HierarchicalQP: {name} must be finite and >= 0, got {value!r}")
+        if not (eps_abs > 0 and eps_rel > 0):
+            raise HQPConfigError(f"HierarchicalQP: eps_abs and eps_rel must be > 0, got {eps_abs!r}, {eps_rel!r}")
+        if isinstance(max_iter, bool) or not isinstance(max_iter, (int, np.integer)) or max_iter < 1:
+            raise HQPConfigError(f"HierarchicalQP: max_iter must be a positive integer, got {max_iter!r}")
+        self.n = int(n)
+        self.regularization = float(regularization)
+        self.equality_band = float(equality_band)
+        self.inequality_band = float(inequality_band)
+        self.shortcut = bool(shortcut)
+        self.settings: dict[str, Any] = {
+            "eps_abs": eps_abs,
+            "eps_rel": eps_rel,
+            "eps_duality_gap_abs": eps_abs,
+            "eps_duality_gap_rel": eps_rel,
+            "eps_dual_inf": 1e-14,
+            "eps_primal_inf": 1e-14,
+            "delta_init": 1e-2,
+            "rho_init": 1e-4,
+            "max_iter": max_iter,
+            **(solver_settings or {}),
+        }
+        self.retry_settings: dict[str, Any] = dict(retry_settings or {})
+        _check_settings(self.settings, "solver_settings")
+        _check_settings(self.retry_settings, "retry_settings")
+        self.failure_count = 0  # solves with a failed level
+        self.retry_count = 0  # levels that needed the retry
+        self._workspaces: list[LevelWorkspace | None] = []
+
+    def solve(self, levels: Sequence[Level]) -> HQPResult:
+        """Solve ``levels`` (index 0 = highest priority) one after another.
+
+        Returns:
+            :class:`HQPResult`; ``x`` is the optimum of the last level solved.
+
+        Raises:
+            HQPConfigError: an item is not a :class:`Level`, or a level's ``A`` does not
+                have ``n`` columns.
+        """
+        self._check(levels)
+        n, lam = self.n, self.regularization
+        num = len(levels)
+        if len(self._workspaces) < num:
+            self._workspaces.extend([None] * (num - len(self._workspaces)))
+        x: np.ndarray | None = np.zeros(n)  # minimiser of λ‖x‖² when no level has rows
+        slacks: list[np.ndarray | None] = [None] * num
+        status = [SKIPPED] * num
+        iterations = [0] * num
+        frozen: list[FrozenBlock] = []
+        k = 0  # frozen rows so far
+        key: tuple = ()  # row counts of the levels so far: a level's QP shape
+        failed = None
+        band_frozen = False
+        for p, level in enumerate(levels):
+            m_ineq, m_eq = level.m_ineq, level.m_eq
+            key += ((m_ineq, m_eq),)
+            if m_ineq == 0 and m_eq == 0:
+                slacks[p], status[p] = np.zeros(0), EMPTY
+                continue
+            # Once a band is frozen, an unconstrained optimum inside it would be a coincidence.
+            x_p = unconstrained_optimum(level, n, lam) if self.shortcut and not band_frozen else None
+            if x_p is None or not is_feasible(x_p, level, frozen):
+                ws = self._workspace(p, m_ineq, k, key)
+                ws.load(level, frozen, lam)
+                st = ws.solve()
+                iterations[p] = ws.iterations
+                self.retry_count += ws.retried
+                x_p = ws.x
+                if st != piqp.PIQP_SOLVED or not np.isfinite(x_p).all():
+                    status[p] = st.name if st != piqp.PIQP_SOLVED else NON_FINITE
+                    failed = p
+                    break
+                x_p = x_p.copy()
+            x = x_p
+            status[p] = SOLVED
+            slacks[p], blocks = freeze(level, x, self.inequality_band, self.equality_band)
+            frozen += blocks
+            k += m_ineq + m_eq
+            band_frozen = band_frozen or m_eq > 0
+        if failed is not None:
+            self.failure_count += 1
+            if failed == 0:
+                x = None
+            logger.warning(
+                "hierarchical QP: level %d of %d failed (%s after %d iterations); failure %d",
+                failed, num, status[failed], iterations[failed], self.failure_count,
+            )
+        return HQPResult(
+            x=x,
+            slacks=slacks,
+            ok=failed is None,
+            failed_level=failed,
+            status=tuple(status),
+            iterations=tuple(iterations),
+        )
+
+    def _check(self, levels: Sequence[Level]) -> None:
+        n = self.n
+        for p, level in enumerate(levels):
+            if not isinstance(level, Level):
+                raise HQPConfigError(f"level {p}: expected a Level, got {type(level).__name__}")
+            for name, A in (("A_ineq", level.A_ineq), ("A_eq", level.A_eq)):
+                if A.shape[0] and A.shape[1] != n:
+                    raise HQPConfigError(f"level {p}: {name} has {A.shape[1]} columns, expected n={n}")
+
+    def _workspace(self, p: int, m: int, k: int, key: tuple) -> LevelWorkspace:
+        ws = self._workspaces[p]
+        if ws is None or ws.key != key:
+            ws = LevelWorkspace(self.n, m, k, key, self.settings, self.retry_settings)
+            self._workspaces[p] = ws
+        return ws
+
+
+def _check_settings(settings: Mapping[str, Any], what: str) -> None:
+    """Raise HQPConfigError unless every name is a PIQP setting accepting its value."""
+    probe = piqp.DenseSolver().settings
+    for name, value in settings.items():
+        try:
+            setattr(probe, name, value)
+        except (AttributeError, TypeError) as exc:
+            raise HQPConfigError(f"HierarchicalQP: bad PIQP setting in {what}: {name}={value!r} ({exc})") from exc

@@ -1,0 +1,109 @@
+"""Solver failures: never NaN, the last good level's solution, counted and logged."""
+
+import logging
+
+import numpy as np
+import piqp
+import pytest
+
+from nullspace_rl.hqp import HierarchicalQP, Level
+from nullspace_rl.hqp.workspace import LevelWorkspace
+
+
+def stack(n=3):
+    """Limits that bind (PIQP needed at every level), a task, a posture level."""
+    # 0.1 <= x_j <= 0.5: x = 0 is outside
+    limits = Level(A_ineq=np.vstack([np.eye(n), -np.eye(n)]), b_ineq=np.repeat([0.5, -0.1], n))
+    task = Level(A_eq=np.ones((1, n)), b_eq=np.array([3.0]))
+    posture = Level(A_eq=np.eye(n), b_eq=np.arange(n, dtype=float))
+    return [limits, task, posture]
+
+
+def fail_at(monkeypatch, level_index, status=piqp.PIQP_UNSOLVED):
+    """Make the workspace of one level report ``status`` after solving."""
+    original = LevelWorkspace.solve
+
+    def solve(self):
+        real = original(self)
+        return status if len(self.key) == level_index + 1 else real
+
+    monkeypatch.setattr(LevelWorkspace, "solve", solve)
+
+
+def test_lower_level_failure_keeps_previous_solution(monkeypatch, caplog):
+    levels = stack()
+    expected = HierarchicalQP(3).solve(levels[:1]).x
+    qp = HierarchicalQP(3)
+    fail_at(monkeypatch, 1)
+    with caplog.at_level(logging.WARNING, logger="nullspace_rl.hqp.solver"):
+        res = qp.solve(levels)
+    assert not res.ok and res.failed_level == 1 and res.num_solved == 1
+    assert res.status == ("solved", "PIQP_UNSOLVED", "skipped")
+    np.testing.assert_array_equal(res.x, expected)
+    assert np.isfinite(res.x).all()
+    assert res.slacks[0] is not None and res.slacks[1] is None and res.slacks[2] is None
+    assert qp.failure_count == 1
+    assert len(caplog.records) == 1 and "level 1 of 3 failed" in caplog.records[0].getMessage()
+    qp.solve(levels)
+    assert qp.failure_count == 2
+
+
+def test_level_zero_failure_gives_no_solution(monkeypatch):
+    qp = HierarchicalQP(3)
+    fail_at(monkeypatch, 0, piqp.PIQP_NUMERICS)
+    res = qp.solve(stack())
+    assert res.x is None and not res.ok and res.failed_level == 0
+    assert res.slacks == [None, None, None]
+    assert qp.failure_count == 1
+
+
+def test_non_finite_solution_is_a_failure(monkeypatch):
+    qp = HierarchicalQP(3)
+    original = LevelWorkspace.x
+
+    def x(self):
+        return np.full(self.n, np.nan) if len(self.key) == 3 else original.fget(self)
+
+    monkeypatch.setattr(LevelWorkspace, "x", property(x))
+    res = qp.solve(stack())
+    assert res.failed_level == 2 and res.status[2] == "non_finite"
+    assert np.isfinite(res.x).all()
+
+
+def test_real_iteration_limit(caplog):
+    qp = HierarchicalQP(3, max_iter=1, shortcut=False)
+    with caplog.at_level(logging.WARNING):
+        res = qp.solve(stack())
+    assert res.failed_level == 0 and res.x is None
+    assert res.status[0] == "PIQP_MAX_ITER_REACHED"
+    assert res.iterations[0] == 2  # the attempt and its retry
+    assert qp.failure_count == 1 and qp.retry_count == 1
+    assert "level 0 of 3 failed" in caplog.text
+
+
+def test_retry_rescues_a_failed_attempt():
+    levels = stack()
+    expected = HierarchicalQP(3).solve(levels)
+    qp = HierarchicalQP(3, max_iter=1, retry_settings={"max_iter": 100})
+    res = qp.solve(levels)
+    assert res.ok and qp.failure_count == 0 and qp.retry_count == 3
+    np.testing.assert_allclose(res.x, expected.x, atol=1e-9)
+
+
+def test_solver_recovers_after_failure(monkeypatch):
+    levels = stack()
+    qp = HierarchicalQP(3)
+    with monkeypatch.context() as m:
+        fail_at(m, 1)
+        assert not qp.solve(levels).ok
+    res = qp.solve(levels)
+    assert res.ok
+    np.testing.assert_allclose(res.x, HierarchicalQP(3).solve(levels).x, atol=1e-9)
+
+
+@pytest.mark.parametrize("bad", [[1.0, 2.0], "level"])
+def test_not_a_level(bad):
+    from nullspace_rl.hqp import HQPConfigError
+
+    with pytest.raises(HQPConfigError, match="level 0"):
+        HierarchicalQP(2).solve([bad])

@@ -1,0 +1,82 @@
+"""Validation of Level and HierarchicalQP inputs: every mistake raises HQPConfigError naming it."""
+
+import numpy as np
+import pytest
+
+from nullspace_rl.hqp import HierarchicalQP, HQPConfigError, Level
+
+
+def test_error_is_value_error():
+    assert issubclass(HQPConfigError, ValueError)
+
+
+def test_valid_level_is_copied_read_only():
+    A = np.ones((2, 3))
+    level = Level(A_ineq=A, b_ineq=np.zeros(2), A_eq=np.eye(3), b_eq=np.zeros(3))
+    A[0, 0] = 5.0
+    assert level.A_ineq[0, 0] == 1.0
+    assert (level.m_ineq, level.m_eq, level.is_empty) == (2, 3, False)
+    with pytest.raises(ValueError):
+        level.A_ineq[0, 0] = 2.0
+
+
+def test_empty_levels():
+    assert Level().is_empty
+    assert Level(A_eq=np.zeros((0, 3)), b_eq=np.zeros(0)).is_empty
+
+
+def test_float32_is_accepted_as_float64():
+    level = Level(A_eq=np.eye(2, dtype=np.float32), b_eq=np.ones(2, dtype=np.float32))
+    assert level.A_eq.dtype == np.float64 and level.b_eq.dtype == np.float64
+
+
+@pytest.mark.parametrize(
+    "kwargs, words",
+    [
+        (dict(A_ineq=np.eye(2)), ["A_ineq", "without", "b_ineq"]),
+        (dict(b_eq=np.ones(2)), ["b_eq", "without", "A_eq"]),
+        (dict(A_eq=np.ones(3), b_eq=np.ones(3)), ["A_eq", "2-D"]),
+        (dict(A_ineq=np.eye(2), b_ineq=np.ones((2, 1))), ["b_ineq", "1-D"]),
+        (dict(A_eq=np.eye(2), b_eq=np.ones(3)), ["b_eq", "length 3", "2 rows"]),
+        (dict(A_eq=np.eye(2, dtype=int), b_eq=np.ones(2)), ["A_eq", "dtype"]),
+        (dict(A_eq=np.eye(2), b_eq=np.ones(2, dtype=complex)), ["b_eq", "dtype"]),
+        (dict(A_ineq=np.eye(2), b_ineq=np.array([True, False])), ["b_ineq", "dtype"]),
+        (dict(A_ineq=np.array([[1.0, np.nan]]), b_ineq=np.ones(1)), ["A_ineq", "NaN"]),
+        (dict(A_eq=np.eye(2), b_eq=np.array([1.0, np.inf])), ["b_eq", "inf"]),
+    ],
+)
+def test_bad_level_raises(kwargs, words):
+    with pytest.raises(HQPConfigError) as info:
+        Level(**kwargs)
+    for word in words:
+        assert word in str(info.value)
+
+
+def test_column_mismatch_names_level_and_argument():
+    qp = HierarchicalQP(3)
+    good = Level(A_ineq=np.ones((1, 3)), b_ineq=np.ones(1))
+    bad = Level(A_eq=np.ones((2, 4)), b_eq=np.ones(2))
+    with pytest.raises(HQPConfigError, match=r"level 1: A_eq has 4 columns, expected n=3"):
+        qp.solve([good, bad])
+    with pytest.raises(HQPConfigError, match=r"level 0: expected a Level"):
+        qp.solve([(np.ones((1, 3)), np.ones(1))])
+
+
+@pytest.mark.parametrize(
+    "kwargs, word",
+    [
+        (dict(n=0), "n"),
+        (dict(n=2.0), "n"),
+        (dict(n=3, regularization=-1e-3), "regularization"),
+        (dict(n=3, regularization=np.nan), "regularization"),
+        (dict(n=3, equality_band=-1.0), "equality_band"),
+        (dict(n=3, inequality_band=-1.0), "inequality_band"),
+        (dict(n=3, eps_abs=0.0), "eps_abs"),
+        (dict(n=3, max_iter=0), "max_iter"),
+        (dict(n=3, solver_settings={"no_such_setting": 1}), "no_such_setting"),
+        (dict(n=3, retry_settings={"tau": "fast"}), "tau"),
+    ],
+)
+def test_bad_solver_parameters_raise(kwargs, word):
+    with pytest.raises(HQPConfigError, match=word):
+        HierarchicalQP(**kwargs)
