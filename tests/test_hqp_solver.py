@@ -48,8 +48,8 @@ def test_single_equality_level_is_damped_pseudo_inverse():
                 np.testing.assert_allclose(res.slacks[0], A @ res.x - b, atol=1e-12)
 
 
-def test_single_equality_level_behind_inactive_limits_needs_piqp_and_matches():
-    # limits active enough to force PIQP at level 0, then a pure equality level
+def test_equality_level_below_inactive_limits_is_damped_pseudo_inverse():
+    # far-away limits frozen above the task, both levels solved by PIQP (no shortcut)
     rng = np.random.default_rng(1)
     n = 7
     limits = Level(A_ineq=np.vstack([np.eye(n), -np.eye(n)]), b_ineq=np.full(2 * n, 100.0))
