@@ -326,9 +326,11 @@ def test_unknown_names(panda):
 
 def test_bad_offsets(panda):
     state = panda.state(_f64(4, 7))
-    with pytest.raises(ValueError, match=r"offsets must have shape \(K, 3\) = \(2, 3\) or \(B, K, 3\) = \(4, 2, 3\), got \(3, 3\)"):
+    with pytest.raises(ValueError, match=r"offsets must have shape \(K, 3\) = \(2, 3\) or \(B, K, 3\) = \(B, 2, 3\), got \(3, 3\)"):
         state.points(["link1", "hand"], np.zeros((3, 3)))
-    with pytest.raises(ValueError, match=r"got \(2, 2, 3\)"):
+    with pytest.raises(ValueError, match=r"got \(4, 3, 3\)"):
+        state.points(["link1", "hand"], np.zeros((4, 3, 3)))
+    with pytest.raises(ValueError, match=r"per-batch offsets are for batch 2, the state has batch 4"):
         state.points(["link1", "hand"], np.zeros((2, 2, 3)))
     with pytest.raises(TypeError, match=r"^offsets must be float64"):
         state.points(["link1", "hand"], np.zeros((2, 3), np.float32))

@@ -4,6 +4,7 @@
 >>> robot = load_robot("panda", limits="controller")
 >>> state = robot.state(q, qd)                      # (B, n) float64
 >>> ee = state.points([robot.end_effector])         # PointKinematics, (B, 1, ...)
+>>> pts = robot.point_set(["hand", "link7"], offsets)  # validated once; state.points(pts) every step
 
 - :class:`Robot`: serial chain from the world body to an end effector of an MJCF model or scene.
 - :class:`KinematicState`: positions, velocities, Jacobians and ``J̇ q̇`` of points/frames at ``(q, q̇)``.
@@ -12,7 +13,7 @@
 """
 
 from nullspace_rl.robot.errors import RobotModelError
-from nullspace_rl.robot.kinematics import KinematicState
+from nullspace_rl.robot.kinematics import KinematicState, PointSet
 from nullspace_rl.robot.model import ASSETS, Robot, asset_path, load_robot
 from nullspace_rl.robot.types import FrameKinematics, JointLimits, PointKinematics, PointRef
 
@@ -23,6 +24,7 @@ __all__ = [
     "KinematicState",
     "PointKinematics",
     "PointRef",
+    "PointSet",
     "Robot",
     "RobotModelError",
     "asset_path",

@@ -21,14 +21,22 @@ For a point ``p`` on a link with mask row ``a = A[k]``:
   with ``α = Σ a_i r_i ż_i q̇_i``;
 - angular: ``J_ω[:, i] = a_i r_i z_i``, ``J̇_ω q̇ = α``.
 
-Every per-joint term is computed once per state for the whole batch; a set of ``K`` points then costs a
-single ``(K × n) @ (B, n, ·)`` contraction plus a few cross products. Nothing loops over points.
+The chain is serial and its joints are numbered from the world outwards, so ``P`` is the strictly lower
+triangular matrix of ones and each row of ``A`` is a prefix: link ``l`` is moved by joints
+``0 … m_l − 1``. Sums over predecessors are therefore cumulative sums over the joint axis, and
+``Σ_i a_i x_i`` for a point is the cumulative sum up to ``m_l``, looked up by index. Every per-joint term
+is computed once per state for the whole batch; ``K`` points then cost a gather, one batched product for
+the Jacobian and a few cross products. Nothing here loops over points or joints (forward kinematics
+itself is a product along the chain).
+
+Tests check ``p``, ``J``, ``J_ω``, ``ω`` and both ``J̇ q̇`` against MuJoCo (``mj_jac``, ``mj_jacSite``,
+``mj_jacDot``, ``mj_objectVelocity``) and ``J̇ q̇`` against finite differences of ``J`` along ``q̇``.
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
 import torch
@@ -43,6 +51,22 @@ def _cross(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
     return torch.linalg.cross(a, b, dim=-1)
 
 
+class PointSet(NamedTuple):
+    """``K`` points fixed to links, validated and laid out once by :meth:`Robot.point_set`.
+
+    Pass it as ``state.points(point_set)`` on every control step to skip name lookup and input checks.
+    Only valid for the robot that built it.
+    """
+
+    links: tuple[str, ...]
+    offsets: torch.Tensor  # (K, 3) or (B, K, 3), in each link's frame
+    index: torch.Tensor  # (K,) long: link indices
+    dofs: torch.Tensor  # (K,) long: how many joints (a prefix of the chain) move each point
+    mask: torch.Tensor  # (K, 1, n): 1.0 where joint i moves point k
+    homogeneous: torch.Tensor  # (K, 4, 1) or (B, K, 4, 1): [offset; 1]
+    robot: object  # the Robot that built it
+
+
 class KinematicState:
     """Kinematics of a :class:`~nullspace_rl.robot.Robot` at a batch of joint states ``(q, q̇)``.
 
@@ -52,51 +76,68 @@ class KinematicState:
     Attributes:
         q, qd: the joint positions and velocities, shape ``(B, n)`` (the tensors given, not copies).
         link_transforms: world pose of every link, shape ``(B, L, 4, 4)`` in ``robot.link_names`` order.
+        joint_axes, joint_origins: ``z_i`` and ``o_i`` in world, shape ``(B, n, 3)``.
     """
 
-    def __init__(self, robot: Robot, q: torch.Tensor, qd: torch.Tensor, frame_transforms: torch.Tensor):
+    def __init__(self, robot: Robot, q: torch.Tensor, qd: torch.Tensor, link_transforms: torch.Tensor,
+                 joint_transforms: torch.Tensor):
         self.robot = robot
         self.q = q
         self.qd = qd
-        self._frames = frame_transforms  # (F, B, 4, 4), pytorch-kinematics' frame order
+        self.link_transforms = link_transforms  # (B, L, 4, 4)
         t = robot._tables
-        tj = frame_transforms[t.joint_frames]  # (n, B, 4, 4)
-        z = torch.einsum("nbij,nj->bni", tj[..., :3, :3], t.axes)  # (B, n, 3)
-        o = tj[..., :3, 3].transpose(0, 1)  # (B, n, 3)
+        b, n = q.shape
+        # Joint frames have the joint axis as their z axis (see mjcf_chain).
+        z = joint_transforms[..., :3, 2]  # (B, n, 3)
+        o = joint_transforms[..., :3, 3]  # (B, n, 3)
+        self.joint_axes, self.joint_origins = z, o
         qd_ = qd.unsqueeze(-1)  # (B, n, 1)
-        z_rev = z * t.revolute  # (B, n, 3)
-        w = z_rev * qd_
-        v = z * t.prismatic * qd_
-        omega_parent = t.predecessors @ w  # (n, n) @ (B, n, 3)
-        wxo = _cross(w, o)
-        o_dot = _cross(omega_parent, o) - t.predecessors @ wxo + t.predecessors @ v
-        z_dot_qd = _cross(omega_parent, z) * qd_
-        alpha = z_dot_qd * t.revolute
-        rest = z_dot_qd * t.prismatic - _cross(alpha, o) - _cross(w, o_dot)
+        if t.all_revolute:
+            z_rev = z
+            w = z * qd_
+            omega_parent = torch.cumsum(w, dim=1) - w  # Σ_{j<i} w_j
+            wxo = _cross(w, o)
+            o_dot = _cross(omega_parent, o) - (torch.cumsum(wxo, dim=1) - wxo)
+            alpha = _cross(omega_parent, z) * qd_
+            rest = -_cross(alpha, o) - _cross(w, o_dot)
+            lin = wxo
+            col_offset = _cross(z, o)
+        else:
+            z_rev = z * t.revolute
+            z_pris = z * t.prismatic
+            w = z_rev * qd_
+            v = z_pris * qd_
+            omega_parent = torch.cumsum(w, dim=1) - w
+            wxo = _cross(w, o)
+            lin = wxo - v  # ṗ = ω × p − Σ a_i (w_i × o_i − v_i)
+            o_dot = _cross(omega_parent, o) - (torch.cumsum(lin, dim=1) - lin)
+            z_dot_qd = _cross(omega_parent, z) * qd_
+            alpha = z_dot_qd * t.revolute
+            rest = z_dot_qd * t.prismatic - _cross(alpha, o) - _cross(w, o_dot)
+            col_offset = _cross(z_rev, o) - z_pris
+        # Prefix sums with a leading zero row: row m = Σ_{i<m} of [ω | w×o − v | α | rest].
+        per_joint = torch.cat([w, lin, alpha, rest], dim=-1)  # (B, n, 12)
+        self._prefix = torch.nn.functional.pad(torch.cumsum(per_joint, dim=1), (0, 0, 1, 0))  # (B, n + 1, 12)
+        # [z_rev_i]× stacked over joints: rows (i, component), so J's cross products are one bmm with p.
+        self._skews = (z_rev @ _SKEW_BASIS).reshape(b, 3 * n, 3)  # (B, 3n, 3)
+        self._col_offset = col_offset.transpose(1, 2).unsqueeze(1)  # (B, 1, 3, n): z_rev × o − z_pris
         self._z_rev = z_rev
-        self._z_pris = z * t.prismatic
-        self._zxo_rev = _cross(z_rev, o)
-        # Per-joint terms contracted with the ancestor mask of each point: [ω | Σw×o | Σv | α | rest].
-        self._per_joint = torch.cat([w, wxo, v, alpha, rest], dim=-1)  # (B, n, 15)
 
     @property
     def batch_size(self) -> int:
         return self.q.shape[0]
 
-    @property
-    def link_transforms(self) -> torch.Tensor:
-        return self._frames[self.robot._tables.link_frames].transpose(0, 1)
-
     def points(
         self,
-        links: Sequence[str] | Sequence[PointRef] | torch.Tensor,
+        links: Sequence[str] | Sequence[PointRef] | torch.Tensor | PointSet,
         offsets: torch.Tensor | np.ndarray | None = None,
     ) -> PointKinematics:
         """Position, velocity, Jacobian and ``J̇ q̇`` of ``K`` points fixed to links.
 
         Args:
             links: ``K`` link names, or a ``(K,)`` long tensor from :meth:`Robot.link_indices`, or ``K``
-                :class:`PointRef` (then ``offsets`` must be None and the refs' offsets are used).
+                :class:`PointRef` (then ``offsets`` must be None and the refs' offsets are used), or a
+                :class:`PointSet` from :meth:`Robot.point_set` (fastest; ``offsets`` must be None).
             offsets: each point in its link's frame, ``(K, 3)`` or ``(B, K, 3)`` float64; None means the
                 link origins.
 
@@ -104,25 +145,27 @@ class KinematicState:
             :class:`PointKinematics` with ``position``/``velocity``/``bias_acceleration`` ``(B, K, 3)`` and
             ``jacobian`` ``(B, K, 3, n)``; ``p̈ = J q̈ + J̇ q̇``.
         """
-        idx, offsets = self.robot._resolve_points(links, offsets, self.batch_size)
-        t = self.robot._tables
-        tk = self._frames[t.link_frames[idx]]  # (K, B, 4, 4)
-        rot = tk[..., :3, :3]
-        if offsets.dim() == 2:
-            p = torch.einsum("kbij,kj->bki", rot, offsets)
+        if isinstance(links, PointSet) and offsets is None and links.robot is self.robot:
+            ps = links
         else:
-            p = torch.einsum("kbij,bkj->bki", rot, offsets)
-        p = p + tk[..., :3, 3].transpose(0, 1)  # (B, K, 3)
+            ps = self.robot.point_set(links, offsets)
+        if ps.homogeneous.dim() == 4 and ps.homogeneous.shape[0] != self.batch_size:
+            raise ValueError(
+                f"the point set's per-batch offsets are for batch {ps.homogeneous.shape[0]}, "
+                f"the state has batch {self.batch_size}"
+            )
+        tk = self.link_transforms.index_select(1, ps.index)  # (B, K, 4, 4)
+        p = (tk @ ps.homogeneous)[..., :3, 0]  # (B, K, 3)
 
-        mask = t.ancestors[idx]  # (K, n)
-        agg = mask @ self._per_joint  # (B, K, 15)
-        omega, sum_wxo, sum_v, alpha, rest = agg.split(3, dim=-1)
-        velocity = _cross(omega, p) - sum_wxo + sum_v
+        agg = self._prefix.index_select(1, ps.dofs)  # (B, K, 12)
+        omega, lin, alpha, rest = agg.view(agg.shape[0], agg.shape[1], 4, 3).unbind(2)
+        velocity = _cross(omega, p) - lin
         bias = _cross(alpha, p) + _cross(omega, velocity) + rest
 
-        # J[b, k, :, i] = mask[k, i] (z_rev_i × p_k − z_rev_i × o_i + z_pris_i)
-        cols = _cross(self._z_rev.unsqueeze(1), p.unsqueeze(2)) - (self._zxo_rev - self._z_pris).unsqueeze(1)
-        jac = (cols * mask.unsqueeze(-1)).transpose(-1, -2)  # (B, K, 3, n)
+        # J[b, k, :, i] = mask[k, i] (z_rev_i × p_k − (z_rev_i × o_i − z_pris_i))
+        b, k = p.shape[:2]
+        zxp = torch.bmm(self._skews, p.transpose(1, 2)).reshape(b, -1, 3, k).permute(0, 3, 2, 1)  # (B, K, 3, n)
+        jac = (zxp - self._col_offset) * ps.mask
         return PointKinematics(position=p, velocity=velocity, jacobian=jac, bias_acceleration=bias)
 
     def frame(self, link: str | int) -> FrameKinematics:
@@ -132,13 +175,19 @@ class KinematicState:
         """
         i = self.robot._link_index(link)
         t = self.robot._tables
-        rot = self._frames[t.link_frames[i], :, :3, :3]
-        mask = t.ancestors[i]  # (n,)
-        agg = mask @ self._per_joint  # (B, 15)
-        jac = (self._z_rev * mask.unsqueeze(-1)).transpose(-1, -2)  # (B, 3, n)
+        rot = self.link_transforms[:, i, :3, :3]
+        agg = self._prefix[:, int(t.link_dofs[i])]  # (B, 12)
+        jac = (self._z_rev * t.ancestors[i].unsqueeze(-1)).transpose(-1, -2)  # (B, 3, n)
         return FrameKinematics(
             rotation=rot,
             angular_velocity=agg[..., 0:3],
             angular_jacobian=jac,
-            angular_bias_acceleration=agg[..., 9:12],
+            angular_bias_acceleration=agg[..., 6:9],
         )
+
+
+# [z]× = z @ _SKEW_BASIS reshaped to 3 × 3, row-major: [[0, -z2, z1], [z2, 0, -z0], [-z1, z0, 0]].
+_SKEW_BASIS = torch.zeros(3, 9, dtype=torch.float64)
+_SKEW_BASIS[2, 1], _SKEW_BASIS[1, 2] = -1.0, 1.0
+_SKEW_BASIS[2, 3], _SKEW_BASIS[0, 5] = 1.0, -1.0
+_SKEW_BASIS[1, 6], _SKEW_BASIS[0, 7] = -1.0, 1.0

@@ -11,16 +11,20 @@ Why this module exists instead of ``pytorch_kinematics.build_chain_from_mjcf``:
    normalisation), not the XML text. MuJoCo turns a body about a hinge through the joint's anchor
    ``jnt_pos``; pytorch-kinematics' loader places the frame *at* the anchor and so moves every point of
    the body by ``jnt_pos`` when it is not zero (one of the wrong-Jacobian reports upstream). Here a joint
-   becomes a pk frame whose origin is the anchor, and the body frame is a fixed child of it at
-   ``-jnt_pos``; bodies with several hinges/slides chain one frame per joint, in MuJoCo's order.
+   becomes a pk frame whose origin is the anchor and whose z axis is the joint axis (so the pk joint
+   axis is always ``(0, 0, 1)`` and a joint's world axis is a column of its frame), and the body frame is
+   a fixed child of it (at ``-jnt_pos``, turned back); bodies with several hinges/slides chain one frame
+   per joint, in MuJoCo's order. When the anchor is the body origin and the axis is z (the usual case),
+   the joint frame *is* the body frame.
 3. **Scenes.** A scene holds bodies the robot does not drive (tables, cabinets, free-floating objects).
    :func:`chain_from_model` builds frames only for the bodies asked for, so a free joint elsewhere in
    the scene does not stop a robot chain from being built; inside the chain only hinge (→ ``revolute``)
    and slide (→ ``prismatic``) joints are accepted, ball and free joints raise :class:`RobotModelError`.
 
 Frame naming in the returned chain: a body's frame is named after the body (``body<id>`` if it has no
-name); the frame of a joint whose anchor is not the body origin is named ``"<body>@<joint>"``; the
-world body is the root frame. Joint names are MuJoCo's (``joint<id>`` if unnamed).
+name); the frame of a joint whose anchor is not the body origin or whose axis is not the body's z axis
+is named ``"<body>@<joint>"``; the world body is the root frame. Joint names are MuJoCo's
+(``joint<id>`` if unnamed). Every joint's pk axis is ``(0, 0, 1)`` in its own frame.
 """
 
 from __future__ import annotations
@@ -87,6 +91,15 @@ def _translation(pos: np.ndarray) -> np.ndarray:
     out = np.eye(4)
     out[:3, 3] = pos
     return out
+
+
+def _z_to(axis: np.ndarray) -> np.ndarray:
+    """A 4x4 rotation taking the z axis to the unit vector ``axis`` (identity when it is z already)."""
+    if np.array_equal(axis, [0.0, 0.0, 1.0]):
+        return np.eye(4)
+    quat = np.zeros(4)
+    mujoco.mju_quatZ2Vec(quat, np.asarray(axis, dtype=np.float64))
+    return _pose(np.zeros(3), quat)
 
 
 def _joint_motion(joint_type: int, axis: np.ndarray, value: float) -> np.ndarray:
@@ -183,20 +196,21 @@ def chain_from_model(
                 pending = pending @ _translation(jpos) @ _joint_motion(jtype, axis, value) @ _translation(-jpos)
                 continue
             frame_name = f"{name}@{joint_name(model, j)}"
+            turn = _z_to(axis)  # the joint frame's z axis is the joint axis
             frame = Frame(
                 frame_name,
-                link=Link(frame_name, offset=_transform(pending @ _translation(jpos))),
+                link=Link(frame_name, offset=_transform(pending @ _translation(jpos) @ turn)),
                 joint=Joint(
                     joint_name(model, j),
                     joint_type=_SUPPORTED_JOINT_TYPES[jtype],
-                    axis=torch.as_tensor(axis, dtype=_DTYPE),
+                    axis=torch.tensor([0.0, 0.0, 1.0], dtype=_DTYPE),
                     dtype=_DTYPE,
                     limits=_joint_range(model, j),
                 ),
             )
             parent_frame.children = parent_frame.children + [frame]
             parent_frame = frame
-            pending = _translation(-jpos)
+            pending = turn.T @ _translation(-jpos)
         if parent_frame is not last_frame[int(model.body_parentid[b])] and np.array_equal(pending, np.eye(4)):
             # The body's last joint sits at the body origin: that joint's frame is the body frame.
             parent_frame.name = name

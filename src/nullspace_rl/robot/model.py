@@ -1,5 +1,12 @@
 """A serial robot arm read from MJCF, with batched kinematics through pytorch-kinematics.
 
+The chain is built from the compiled ``MjModel`` by :mod:`nullspace_rl.robot.mjcf_chain`. Forward
+kinematics runs either through pytorch-kinematics' own ``forward_kinematics_tensor``
+(``fk="pytorch_kinematics"``) or through :class:`~nullspace_rl.robot.serial_fk.SerialFK`
+(``fk="fast"``, the default), which evaluates the same chain data with far fewer tensor operations and
+is tested equal to it; Jacobians and ``J̇ q̇`` are computed from the frames by
+:mod:`nullspace_rl.robot.kinematics` in both cases.
+
 Limits are read from the compiled model, per joint ``<j>`` (names as compiled, so a prefix added when a
 robot is attached into a scene applies to both the joint and its numerics):
 
@@ -16,6 +23,7 @@ needs a new ``Robot.from_model``.
 
 from __future__ import annotations
 
+import math
 import os
 from collections.abc import Sequence
 from importlib import resources
@@ -27,7 +35,7 @@ import pytorch_kinematics as pk
 import torch
 
 from nullspace_rl.robot.errors import RobotModelError
-from nullspace_rl.robot.kinematics import KinematicState
+from nullspace_rl.robot.kinematics import KinematicState, PointSet
 from nullspace_rl.robot.mjcf_chain import (
     _body_joints,
     _pose,
@@ -36,9 +44,11 @@ from nullspace_rl.robot.mjcf_chain import (
     joint_name,
     serial_chain_from_model,
 )
+from nullspace_rl.robot.serial_fk import SerialFK
 from nullspace_rl.robot.types import JointLimits, PointRef
 
 ASSETS = ("planar3", "panda")
+FK_BACKENDS = ("fast", "pytorch_kinematics")
 _DTYPE = torch.float64
 
 
@@ -49,21 +59,23 @@ def asset_path(name: str) -> str:
     return str(resources.files("nullspace_rl.robot") / "assets" / f"{name}.xml")
 
 
-def load_robot(name: str, *, end_effector: str = "ee", limits: str | JointLimits = "hardware") -> Robot:
+def load_robot(
+    name: str, *, end_effector: str = "ee", limits: str | JointLimits = "hardware", fk: str = "fast"
+) -> Robot:
     """A shipped robot: ``load_robot("planar3")``, ``load_robot("panda", limits="controller")``."""
-    return Robot.from_mjcf(asset_path(name), end_effector=end_effector, limits=limits)
+    return Robot.from_mjcf(asset_path(name), end_effector=end_effector, limits=limits, fk=fk)
 
 
 class _Tables(NamedTuple):
     """Index and mask tensors precomputed once per robot (see :mod:`nullspace_rl.robot.kinematics`)."""
 
     joint_frames: torch.Tensor  # (n,) long: pk frame of each joint (origin = joint anchor)
-    axes: torch.Tensor  # (n, 3): joint axes in their frames
     revolute: torch.Tensor  # (n, 1) 1.0 for revolute joints
     prismatic: torch.Tensor  # (n, 1) 1.0 for prismatic joints
-    predecessors: torch.Tensor  # (n, n): P[i, j] = 1 if joint j comes before joint i
+    all_revolute: bool
     link_frames: torch.Tensor  # (L,) long: pk frame of each link
-    ancestors: torch.Tensor  # (L, n): A[l, i] = 1 if joint i moves link l
+    ancestors: torch.Tensor  # (L, n): A[l, i] = 1 if joint i moves link l, i.e. i < link_dofs[l]
+    link_dofs: torch.Tensor  # (L,) long: number of joints moving link l (a prefix of the chain)
 
 
 class Robot:
@@ -71,7 +83,16 @@ class Robot:
 
     Build with :meth:`from_mjcf`, :meth:`from_model` or :func:`load_robot`. Links are the MuJoCo bodies
     on the path from the world to the end effector's body (world excluded), in chain order; other bodies
-    of the scene are ignored. Joints are the hinge/slide joints on that path (or ``joint_names``).
+    of the scene are ignored. Joints are the hinge/slide joints on that path, or ``joint_names`` (a
+    subset in chain order; the other joints on the path are then locked at ``model.qpos0``).
+
+    Attributes:
+        dof: number of joints ``n``; ``joint_names`` (n,), ``link_names`` (L,) in chain order.
+        limits: :class:`JointLimits` of the chosen limit set.
+        end_effector: :class:`PointRef` of the end effector (a site, or a body's origin).
+        qpos_indices, qvel_indices: read-only int arrays, where the joints sit in ``data.qpos``/``qvel``.
+        chain: the pytorch-kinematics ``SerialChain`` (float64); model: the ``MjModel`` it was built from.
+        fk: ``"fast"`` or ``"pytorch_kinematics"``.
     """
 
     def __init__(
@@ -80,7 +101,10 @@ class Robot:
         end_effector: str = "ee",
         joint_names: Sequence[str] | None = None,
         limits: str | JointLimits = "hardware",
+        fk: str = "fast",
     ):
+        if fk not in FK_BACKENDS:
+            raise ValueError(f"fk must be one of {FK_BACKENDS}, got {fk!r}")
         self.model = model
         ee_body, ee_offset = self._resolve_end_effector(model, end_effector)
         path = body_path(model, ee_body)
@@ -115,6 +139,8 @@ class Robot:
         self.qpos_indices.setflags(write=False)
         self.qvel_indices.setflags(write=False)
         self._tables = self._build_tables()
+        self.fk = fk
+        self._serial_fk = SerialFK(self.chain, list(self.link_names)) if fk == "fast" else None
         self.end_effector = PointRef(body_name(model, ee_body), torch.as_tensor(ee_offset, dtype=_DTYPE))
         self.limits = self._read_limits(limits)
 
@@ -127,6 +153,7 @@ class Robot:
         joint_names: Sequence[str] | None = None,
         limits: str | JointLimits = "hardware",
         assets: dict[str, bytes] | None = None,
+        fk: str = "fast",
     ) -> Robot:
         """From an MJCF file path or an XML string (anything containing ``<mujoco``), robot or whole scene."""
         text = os.fspath(source)
@@ -134,7 +161,7 @@ class Robot:
             model = mujoco.MjModel.from_xml_string(text, assets=assets)
         else:
             model = mujoco.MjModel.from_xml_path(text, assets=assets)
-        return cls(model, end_effector=end_effector, joint_names=joint_names, limits=limits)
+        return cls(model, end_effector=end_effector, joint_names=joint_names, limits=limits, fk=fk)
 
     @classmethod
     def from_model(
@@ -143,9 +170,10 @@ class Robot:
         end_effector: str = "ee",
         joint_names: Sequence[str] | None = None,
         limits: str | JointLimits = "hardware",
+        fk: str = "fast",
     ) -> Robot:
         """From an already compiled :class:`mujoco.MjModel` (e.g. the env's physics model)."""
-        return cls(model, end_effector=end_effector, joint_names=joint_names, limits=limits)
+        return cls(model, end_effector=end_effector, joint_names=joint_names, limits=limits, fk=fk)
 
     @staticmethod
     def _resolve_end_effector(model: mujoco.MjModel, name: str) -> tuple[int, np.ndarray]:
@@ -177,23 +205,24 @@ class Robot:
             [[1.0 if joint_frames[i] in ancestors_of[f] else 0.0 for i in range(n)] for f in link_frames],
             dtype=_DTYPE,
         ).reshape(len(link_frames), n)
-        predecessors = torch.tensor(
-            [[1.0 if (joint_frames[j] in ancestors_of[joint_frames[i]] and j != i) else 0.0 for j in range(n)]
-             for i in range(n)],
-            dtype=_DTYPE,
-        ).reshape(n, n)
+        if not torch.equal(chain.axes, torch.tensor([[0.0, 0.0, 1.0]], dtype=_DTYPE).expand(n, 3)):
+            raise RobotModelError("every joint frame of the chain must have its joint axis as z (see mjcf_chain)")
+        link_dofs = ancestors.sum(dim=1).to(torch.long)
+        # Serial chain, joints in chain order: each link is moved by a prefix of the joints.
+        prefix = (torch.arange(n).unsqueeze(0) < link_dofs.unsqueeze(1)).to(_DTYPE)
+        assert torch.equal(prefix, ancestors), "joints are not in chain order"
         revolute = torch.tensor(
             [1.0 if int(self.model.jnt_type[j]) == int(mujoco.mjtJoint.mjJNT_HINGE) else 0.0 for j in self._joint_ids],
             dtype=_DTYPE,
         ).reshape(n, 1)
         return _Tables(
             joint_frames=torch.tensor(joint_frames, dtype=torch.long),
-            axes=chain.axes.to(_DTYPE).clone(),
             revolute=revolute,
             prismatic=1.0 - revolute,
-            predecessors=predecessors,
+            all_revolute=bool(torch.all(revolute == 1.0)),
             link_frames=torch.tensor(link_frames, dtype=torch.long),
             ancestors=ancestors,
+            link_dofs=link_dofs,
         )
 
     def _read_limits(self, limits: str | JointLimits) -> JointLimits:
@@ -306,13 +335,32 @@ class Robot:
             raise RobotModelError(f"link index {i} out of range; links: {list(self.link_names)}")
         return i
 
-    def _resolve_points(self, links, offsets, batch: int) -> tuple[torch.Tensor, torch.Tensor]:
+    def point_set(
+        self,
+        links: Sequence[str] | Sequence[PointRef] | torch.Tensor | PointSet,
+        offsets: torch.Tensor | np.ndarray | None = None,
+    ) -> PointSet:
+        """Validate and lay out ``K`` points once, for :meth:`KinematicState.points` on every step.
+
+        Args as :meth:`KinematicState.points`: link names, a ``(K,)`` index tensor, or PointRefs (then
+        ``offsets`` is None); ``offsets`` ``(K, 3)`` (or ``(B, K, 3)``) float64 in each link's frame.
+        """
+        if isinstance(links, PointSet):
+            if offsets is not None:
+                raise ValueError("offsets must be None when links is a PointSet (it carries its offsets)")
+            if links.robot is not self:
+                raise RobotModelError("this PointSet was built by another robot")
+            return links
         if isinstance(links, torch.Tensor):
             if links.dtype != torch.long or links.dim() != 1:
                 raise TypeError("links as a tensor must be a 1-D long tensor of link indices")
             idx = links
-            if idx.numel() and (int(idx.min()) < 0 or int(idx.max()) >= len(self.link_names)):
-                raise RobotModelError(f"link indices {idx.tolist()} out of range; links: {list(self.link_names)}")
+            if idx.numel():
+                lo, hi = torch.aminmax(idx)
+                if int(lo) < 0 or int(hi) >= len(self.link_names):
+                    raise RobotModelError(
+                        f"link indices {idx.tolist()} out of range; links: {list(self.link_names)}"
+                    )
         else:
             if isinstance(links, str):
                 links = [links]
@@ -325,16 +373,27 @@ class Robot:
             idx = torch.tensor([self._link_index(x) for x in links], dtype=torch.long)
         k = idx.shape[0]
         if offsets is None:
-            return idx, torch.zeros(k, 3, dtype=_DTYPE)
-        offsets = _as_float64(offsets, "offsets")
-        if not (offsets.shape == (k, 3) or offsets.shape == (batch, k, 3)):
-            raise ValueError(
-                f"offsets must have shape (K, 3) = ({k}, 3) or (B, K, 3) = ({batch}, {k}, 3), "
-                f"got {tuple(offsets.shape)}"
-            )
-        if not bool(torch.isfinite(offsets).all()):
-            raise ValueError("offsets contain NaN or inf")
-        return idx, offsets
+            offsets = torch.zeros(k, 3, dtype=_DTYPE)
+        else:
+            offsets = _as_float64(offsets, "offsets")
+            if not (offsets.dim() == 2 and offsets.shape == (k, 3)) and not (
+                offsets.dim() == 3 and offsets.shape[1:] == (k, 3)
+            ):
+                raise ValueError(
+                    f"offsets must have shape (K, 3) = ({k}, 3) or (B, K, 3) = (B, {k}, 3), got {tuple(offsets.shape)}"
+                )
+            if not math.isfinite(float(offsets.sum())):
+                raise ValueError("offsets contain NaN or inf (or overflow)")
+        t = self._tables
+        return PointSet(
+            links=tuple(self.link_names[i] for i in idx.tolist()),
+            offsets=offsets,
+            index=idx,
+            dofs=t.link_dofs.index_select(0, idx),
+            mask=t.ancestors.index_select(0, idx).unsqueeze(1),
+            homogeneous=torch.nn.functional.pad(offsets, (0, 1), value=1.0).unsqueeze(-1),
+            robot=self,
+        )
 
     # ------------------------------------------------------------------------------------------ kinematics
     def state(self, q, qd=None) -> KinematicState:
@@ -354,11 +413,26 @@ class Robot:
             qd = self._joint_input(qd, "qd")
             if qd.shape != q.shape:
                 raise ValueError(f"q and qd must have the same shape, got q {tuple(q.shape)} and qd {tuple(qd.shape)}")
-        if not bool(torch.isfinite(q).all() & torch.isfinite(qd).all()):
-            bad = "q" if not bool(torch.isfinite(q).all()) else "qd"
-            raise ValueError(f"{bad} contains NaN or inf")
-        frames = self.chain.forward_kinematics_tensor(q)
-        return KinematicState(self, q, qd, frames)
+        # One reduction instead of two isfinite passes: any NaN/inf makes the sum non-finite.
+        if not math.isfinite(float(q.sum() + qd.sum())):
+            for name, x in (("q", q), ("qd", qd)):
+                if not bool(torch.isfinite(x).all()):
+                    raise ValueError(f"{name} contains NaN or inf")
+            raise ValueError("q or qd is too large (its sum overflows)")
+        return KinematicState(self, q, qd, *self.transforms(q))
+
+    def transforms(self, q: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """World transforms ``(links (B, L, 4, 4), joint frames (B, n, 4, 4))`` at validated ``q`` (B, n).
+
+        ``fk="pytorch_kinematics"``: ``chain.forward_kinematics_tensor`` (all frames in one call);
+        ``fk="fast"`` (default): :class:`~nullspace_rl.robot.serial_fk.SerialFK`, the same transforms
+        from the same chain data with fewer tensor operations (tested equal to 1e-12).
+        """
+        if self._serial_fk is not None:
+            return self._serial_fk(q)
+        frames = self.chain.forward_kinematics_tensor(q)  # (F, B, 4, 4)
+        t = self._tables
+        return frames[t.link_frames].transpose(0, 1), frames[t.joint_frames].transpose(0, 1)
 
     def _joint_input(self, x, name: str) -> torch.Tensor:
         x = _as_float64(x, name)
@@ -384,6 +458,6 @@ def _as_float64(x, name: str) -> torch.Tensor:
         raise TypeError(f"{name} must be a float64 torch tensor or numpy array, got {type(x).__name__}")
     if tensor.dtype != _DTYPE:
         raise TypeError(f"{name} must be float64, got {tensor.dtype}; cast it explicitly (e.g. .double())")
-    if tensor.device.type != "cpu":
+    if not tensor.is_cpu:
         raise ValueError(f"{name} must be on the CPU, got device {tensor.device}")
     return tensor
