@@ -46,7 +46,7 @@ stamp="$venv/.nullspace_rl-installed"
 want="$(sha256sum "$root/pyproject.toml" | cut -d' ' -f1)"
 if [ ! -f "$stamp" ] || [ "$(cat "$stamp")" != "$want" ]; then
   log "installing nullspace_rl and its dependencies"
-  "${pip[@]}" -e "$root[test,bench]" >&2
+  "${pip[@]}" -e "$root[test,bench,video]" >&2
   echo "$want" > "$stamp"
 fi
 

@@ -8,7 +8,7 @@ of each joint is found from ``actuator_trnid``, so actuator order need not be jo
 **Observations** (float64, one key each): ``joint_position`` ``q``, ``joint_velocity`` ``q̇``, and
 ``goal_error`` (reaching: end effector − goal, 2-D in the plane for the planar arm, 3-D for the
 Panda) or ``corner_error`` (book: each corner's ``(y, z)`` minus its target line's ``(y, z)``, 4 × 2
-numbers, corner by corner).
+numbers, corner by corner); and ``success`` (bool, ``(1,)``): the goal is reached at this state.
 
 **Reward** (paper eq. 10 / 11 without the constraint term, which the monitor transform adds):
 ``r = −α0 · dist`` with ``dist = ‖p − p_goal‖`` (reaching) or ``Σᵢ δᵢ`` (book, ``δᵢ`` the distance of
@@ -63,6 +63,7 @@ class VelocityArmTask(base.Task):
             joint_position=specs.Array((n,), np.float64, name="joint_position"),
             joint_velocity=specs.Array((n,), np.float64, name="joint_velocity"),
             **{self.error_key: specs.Array((self._error_dim,), np.float64, name=self.error_key)},
+            success=specs.Array((1,), bool, name="success"),
         )
 
     def initialize_episode(self, physics):
@@ -80,6 +81,7 @@ class VelocityArmTask(base.Task):
             joint_position=physics.data.qpos[self._qpos].astype(np.float64),
             joint_velocity=physics.data.qvel[self._qvel].astype(np.float64),
             **{self.error_key: self.task_error(physics)},
+            success=np.array([self.success(physics)]),
         )
 
     def get_reward(self, physics) -> float:

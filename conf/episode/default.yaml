@@ -1,0 +1,3 @@
+# How an episode runs, for training and evaluation alike (reference: "Timing and control").
+policy_rate_hz: 10       # the policy decides at 10 Hz; the QP runs at the env's controller rate
+max_policy_steps: 300    # at most 300 policy steps per episode (then truncation)

@@ -1,0 +1,17 @@
+# scripts/evaluate.py: run a policy for N episodes on a task, with the null space or the baseline.
+defaults:
+  - env: planar_reach
+  - safety: nullspace
+  - episode: default
+  - _self_
+
+policy: random     # "random" (uniform commands in the action bounds) or a checkpoint path (.pt)
+episodes: 20
+seed: 0
+
+hydra:
+  run:
+    dir: outputs/evaluate/${hydra:runtime.choices.env}/${hydra:runtime.choices.safety}/${now:%Y-%m-%d_%H-%M-%S}
+  sweep:
+    dir: multirun/evaluate/${now:%Y-%m-%d_%H-%M-%S}
+    subdir: ${hydra:job.num}

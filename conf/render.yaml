@@ -1,0 +1,20 @@
+# scripts/render.py: pictures (and optionally an MP4) of one episode of a task, constraint geometry drawn.
+defaults:
+  - env: planar_reach
+  - safety: nullspace
+  - episode: default
+  - _self_
+
+policy: random          # "random" or a checkpoint path (.pt)
+seed: 0
+frames: [0, 25, 100]    # policy steps whose state is written as PNG (step 0 = after reset); past the end: the last
+width: 640
+height: 480
+camera: overview        # the env scene's camera looking at the workspace
+mp4: false              # also write episode.mp4 with one frame per policy step
+fps: 10                 # MP4 frame rate (= the policy rate: real time)
+out_dir: null           # default: the Hydra run directory
+
+hydra:
+  run:
+    dir: outputs/render/${hydra:runtime.choices.env}/${now:%Y-%m-%d_%H-%M-%S}

@@ -1,0 +1,74 @@
+"""Render one episode of a task with its constraint geometry drawn (planes, cylinders, cuboids, goal).
+
+MuJoCo's offscreen renderer works without a display or GPU through OSMesa (``MUJOCO_GL=osmesa``,
+Debian's ``libosmesa6``; ``scripts/setup_env.sh`` sets both up).
+
+    python scripts/render.py env=panda_book frames=[0,50,299] mp4=true
+
+Writes ``<env>_step<k>.png`` for each requested policy step (and ``<env>.mp4``) and prints their
+paths, the last line as JSON.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+os.environ.setdefault("MUJOCO_GL", "osmesa")
+
+import hydra  # noqa: E402
+import matplotlib  # noqa: E402
+import torch  # noqa: E402
+from hydra.core.hydra_config import HydraConfig  # noqa: E402
+from omegaconf import DictConfig  # noqa: E402
+
+matplotlib.use("Agg")
+from matplotlib import image as mpimg  # noqa: E402
+
+from nullspace_rl.experiment import make_experiment_env  # noqa: E402
+from nullspace_rl.policies import load_policy  # noqa: E402
+
+
+def render_episode(env, policy, max_steps: int, width: int, height: int, camera: str):
+    """Frames of one episode: after the reset, then after every policy step."""
+    physics = env.base_env.physics
+    frames = []
+
+    def grab(*_):
+        frames.append(physics.render(height=height, width=width, camera_id=camera).copy())
+
+    start = env.reset()
+    grab()
+    env.rollout(max_steps, policy=policy, break_when_any_done=True, auto_reset=False, tensordict=start, callback=grab)
+    return frames
+
+
+@hydra.main(config_path="../conf", config_name="render", version_base="1.3")
+def main(cfg: DictConfig) -> None:
+    torch.manual_seed(cfg.seed)
+    env = make_experiment_env(cfg.env, cfg.safety, policy_rate_hz=cfg.episode.policy_rate_hz,
+                              max_policy_steps=cfg.episode.max_policy_steps)
+    env.set_seed(int(cfg.seed))
+    policy = load_policy(cfg.policy, env)
+    frames = render_episode(env, policy, int(cfg.episode.max_policy_steps), cfg.width, cfg.height, cfg.camera)
+    out = Path(cfg.out_dir) if cfg.out_dir else Path(HydraConfig.get().runtime.output_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    written = []
+    for k in cfg.frames:
+        k = min(int(k), len(frames) - 1)
+        path = out / f"{cfg.env.name}_step{k:03d}.png"
+        mpimg.imsave(path, frames[k])
+        written.append(str(path))
+    if cfg.mp4:
+        import imageio.v2 as imageio
+
+        path = out / f"{cfg.env.name}.mp4"
+        imageio.mimsave(path, frames, fps=cfg.fps)
+        written.append(str(path))
+    env.base_env.physics.free()  # release the GL context now rather than at interpreter exit
+    print(json.dumps({"env": cfg.env.name, "safety": cfg.safety.mode, "policy_steps": len(frames) - 1, "files": written}))
+
+
+if __name__ == "__main__":
+    main()

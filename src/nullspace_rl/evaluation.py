@@ -1,0 +1,86 @@
+"""Run episodes and summarise them: return, success, violations, largest constraint errors.
+
+Works on the env of :func:`nullspace_rl.experiment.make_experiment_env` (it reads the entries the
+constraint monitor, the constraint phases and the task env write). A violation is a step whose
+``violation`` flag is set (some constraint's error above the monitor's threshold); ``max_error`` is
+the largest constraint error seen in the episode, measured at every controller step.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import asdict, dataclass, field
+
+import torch
+from tensordict import TensorDictBase
+
+
+@dataclass
+class EpisodeStats:
+    """What one episode did. ``constraint_max_error`` maps each constraint to its largest error."""
+
+    episode_return: float
+    steps: int
+    success: bool
+    violated: bool
+    max_error: float
+    physics_error: bool
+    phase_switches: int
+    wall_s: float
+    constraint_max_error: dict[str, float] = field(default_factory=dict)
+
+    def as_dict(self) -> dict:
+        return asdict(self)
+
+
+def episode_stats(rollout: TensorDictBase, constraint_names, wall_s: float) -> EpisodeStats:
+    """Summarise one episode's rollout (a ``[T]`` tensordict as returned by ``env.rollout``)."""
+    nxt = rollout["next"]
+    errors = nxt["constraint_errors"].reshape(rollout.shape[0], -1)
+    active = nxt["constraint_active"].reshape(rollout.shape[0], -1)
+    masked = torch.where(active, errors, torch.full_like(errors, -torch.inf))
+    per_constraint = masked.max(dim=0).values
+    switches = nxt["phase_switched"].sum().item() if "phase_switched" in nxt.keys() else 0
+    return EpisodeStats(
+        episode_return=float(nxt["reward"].sum()),
+        steps=int(rollout.shape[0]),
+        success=bool(nxt["success"][-1].any()),
+        violated=bool(nxt["violation"].any()),
+        max_error=float(nxt["max_constraint_error"].max()),
+        physics_error=bool(nxt["physics_error"].any()),
+        phase_switches=int(switches),
+        wall_s=float(wall_s),
+        constraint_max_error={n: float(v) for n, v in zip(constraint_names, per_constraint.tolist())},
+    )
+
+
+def run_episode(env, policy, max_steps: int) -> tuple[TensorDictBase, EpisodeStats]:
+    """One episode of ``policy`` (a TensorDict module, or None for uniformly random commands)."""
+    start = time.perf_counter()
+    rollout = env.rollout(max_steps, policy=policy, break_when_any_done=True, auto_reset=True)
+    return rollout, episode_stats(rollout, constraint_names(env), time.perf_counter() - start)
+
+
+def constraint_names(env) -> list[str]:
+    """The monitor's constraint order (the columns of ``constraint_errors``)."""
+    from nullspace_rl.transforms import ConstraintMonitor
+
+    for t in env.transform:
+        if isinstance(t, ConstraintMonitor):
+            return list(t.constraint_names)
+    raise ValueError("the env has no ConstraintMonitor transform")
+
+
+def summarize(stats: list[EpisodeStats]) -> dict:
+    """Rates over episodes: ``violation_rate`` is the fraction of episodes with any violation."""
+    n = len(stats)
+    if n == 0:
+        raise ValueError("no episodes to summarise")
+    return {
+        "episodes": n,
+        "violation_rate": sum(s.violated for s in stats) / n,
+        "max_error": max(s.max_error for s in stats),
+        "success_rate": sum(s.success for s in stats) / n,
+        "physics_errors": sum(s.physics_error for s in stats),
+        "mean_return": sum(s.episode_return for s in stats) / n,
+    }

@@ -1,0 +1,79 @@
+"""An experiment's environment from configuration: a task env, the safety layer, the policy's view.
+
+:func:`make_experiment_env` composes, from the Hydra groups ``env`` (a ``conf/env/*.yaml``) and
+``safety`` (``conf/safety/*.yaml``):
+
+1. the dm_control task (:func:`nullspace_rl.envs.make_env`), stepping at the controller rate;
+2. the safety layer (:func:`nullspace_rl.transforms.make_safe_env`): null-space projection or the
+   baseline, the constraint monitor, the constraint phases, and the command hold that makes one
+   policy step out of ``control_rate / policy_rate`` controller steps;
+3. ``StepCounter`` (at most ``max_policy_steps`` policy steps: truncation), the policy's
+   observation ``observation`` (the env's float observations concatenated, float32) and
+   ``DoubleToFloat`` for the action.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+
+import torch
+from torchrl.envs import CatTensors, DoubleToFloat, StepCounter, TransformedEnv
+
+from nullspace_rl.envs import make_env
+from nullspace_rl.transforms import make_safe_env
+
+#: The observation the policies read.
+OBSERVATION_KEY = "observation"
+
+
+class ExperimentConfigError(ValueError):
+    """An experiment-level setting (rates, episode length, safety mode) is invalid."""
+
+
+def policy_steps_per_decision(control_timestep: float, policy_rate_hz: float) -> int:
+    """Controller steps per policy decision; the controller period must divide the policy period."""
+    if not policy_rate_hz > 0:
+        raise ExperimentConfigError(f"policy_rate_hz must be positive, got {policy_rate_hz!r}")
+    ratio = 1.0 / (policy_rate_hz * control_timestep)
+    steps = round(ratio)
+    if steps < 1 or abs(ratio - steps) > 1e-6:
+        raise ExperimentConfigError(
+            f"policy_rate_hz={policy_rate_hz} needs a whole number of controller steps of "
+            f"env.control_timestep={control_timestep} s per decision (got {ratio:.4g})"
+        )
+    return steps
+
+
+def policy_observation_keys(base_env) -> list[str]:
+    """The base env's floating-point observation keys, in spec order (flags such as
+    ``physics_error`` are left out)."""
+    spec = base_env.observation_spec
+    return [k for k in spec.keys(True, True) if spec[k].dtype.is_floating_point]
+
+
+def make_experiment_env(env_cfg: Mapping, safety_cfg: Mapping, *, policy_rate_hz: float, max_policy_steps: int) -> TransformedEnv:
+    """The env an agent trains and is evaluated on (see the module docstring)."""
+    if int(max_policy_steps) < 1:
+        raise ExperimentConfigError(f"max_policy_steps must be >= 1, got {max_policy_steps!r}")
+    base = make_env(cfg=env_cfg)
+    dt = float(base.config["control_timestep"])
+    safety = base.safety_config
+    env = make_safe_env(
+        base,
+        base.robot,
+        safety["phases"],
+        switches=safety.get("switches", ()) or (),
+        safety=safety_cfg["mode"],
+        dt=dt,
+        policy_steps=policy_steps_per_decision(dt, policy_rate_hz),
+        threshold=safety_cfg["threshold"],
+        penalty_weight=safety_cfg["penalty_weight"],
+        terminate=safety_cfg["terminate"],
+        regularization=safety_cfg["regularization"],
+        command_bound=safety_cfg["command_bound"],
+    )
+    env.append_transform(StepCounter(max_steps=int(max_policy_steps)))
+    obs_keys = policy_observation_keys(base)
+    env.append_transform(CatTensors(in_keys=obs_keys, out_key=OBSERVATION_KEY, del_keys=False))
+    env.append_transform(DoubleToFloat(in_keys=[OBSERVATION_KEY], in_keys_inv=["action"]))
+    return env
