@@ -1,0 +1,113 @@
+"""Helpers shared by the objectives: argument checks, action bounds, the tanh-to-bounds map."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import torch
+from torch import nn
+from torchrl.data import Bounded
+
+from .errors import ObjectiveConfigError
+
+Bound = float | Sequence[float] | torch.Tensor
+
+
+def check_positive_int(value, name: str) -> int:
+    """``value`` as an ``int`` if it is a positive integer, else :class:`ObjectiveConfigError`."""
+    if isinstance(value, bool) or not isinstance(value, int) or value <= 0:
+        raise ObjectiveConfigError(f"{name} must be a positive integer, got {value!r}")
+    return value
+
+
+def check_real(value, name: str, *, low: float | None = None, high: float | None = None,
+               low_inclusive: bool = True, high_inclusive: bool = True) -> float:
+    """``value`` as a finite ``float`` inside the given interval, else :class:`ObjectiveConfigError`."""
+    if isinstance(value, torch.Tensor) and value.numel() == 1:
+        value = value.item()
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        raise ObjectiveConfigError(f"{name} must be a finite number, got {value!r}")
+    value = float(value)
+    too_low = low is not None and (value < low if low_inclusive else value <= low)
+    too_high = high is not None and (value > high if high_inclusive else value >= high)
+    if too_low or too_high:
+        left = "[" if low_inclusive else "("
+        right = "]" if high_inclusive else ")"
+        interval = f"{left}{'-inf' if low is None else low}, {'inf' if high is None else high}{right}"
+        raise ObjectiveConfigError(f"{name} must lie in {interval}, got {value}")
+    return value
+
+
+def check_gamma(gamma) -> float:
+    """The discount factor, which must lie in ``(0, 1]``."""
+    return check_real(gamma, "gamma", low=0.0, high=1.0, low_inclusive=False)
+
+
+def check_tau(tau) -> float:
+    """The soft-update rate, which must lie in ``(0, 1]``."""
+    return check_real(tau, "tau", low=0.0, high=1.0, low_inclusive=False)
+
+
+def as_bounds(action_low: Bound, action_high: Bound, action_dim: int) -> tuple[torch.Tensor, torch.Tensor]:
+    """``(low, high)`` as float32 tensors of shape ``(action_dim,)``.
+
+    Each bound is a number (broadcast) or a sequence of ``action_dim`` numbers; both must be finite
+    and ``low < high`` in every dimension.
+    """
+    out = []
+    for name, bound in (("action_low", action_low), ("action_high", action_high)):
+        try:
+            t = torch.as_tensor(bound, dtype=torch.float32)
+        except (TypeError, ValueError) as err:
+            raise ObjectiveConfigError(f"{name} must be a number or a sequence of numbers, got {bound!r}") from err
+        if t.ndim == 0:
+            t = t.expand(action_dim)
+        if t.shape != (action_dim,):
+            raise ObjectiveConfigError(
+                f"{name} must be a number or have {action_dim} entries (action_dim), got shape {tuple(t.shape)}"
+            )
+        if not torch.isfinite(t).all():
+            raise ObjectiveConfigError(f"{name} must be finite, got {t.tolist()}")
+        out.append(t.clone())
+    low, high = out
+    if not (low < high).all():
+        raise ObjectiveConfigError(
+            f"action_low must be below action_high in every dimension, got {low.tolist()} and {high.tolist()}"
+        )
+    return low, high
+
+
+def bounded_spec(low: torch.Tensor, high: torch.Tensor) -> Bounded:
+    """The TorchRL action spec of the box ``[low, high]``."""
+    return Bounded(low=low.clone(), high=high.clone(), shape=low.shape, dtype=torch.float32)
+
+
+def check_trailing_size(x: torch.Tensor, size: int, what: str) -> None:
+    """:class:`ObjectiveConfigError` unless ``x.shape[-1] == size``."""
+    if x.ndim == 0 or x.shape[-1] != size:
+        raise ObjectiveConfigError(f"{what} must have trailing size {size}, got shape {tuple(x.shape)}")
+
+
+class ScaleToBounds(nn.Module):
+    r"""Maps ``u ∈ [-1, 1]`` (a tanh output) affinely onto the box ``[low, high]``:
+    :math:`a = c + h \odot u`, with centre :math:`c = (high + low)/2` and half-range :math:`h = (high - low)/2`.
+
+    The bounds are buffers, so they follow the module across devices and are part of its state dict.
+    """
+
+    def __init__(self, low: torch.Tensor, high: torch.Tensor):
+        super().__init__()
+        self.register_buffer("center", (high + low) / 2)
+        self.register_buffer("half_range", (high - low) / 2)
+
+    def forward(self, u: torch.Tensor) -> torch.Tensor:
+        return self.center + self.half_range * u
+
+
+def scale_output_layer_(layer: nn.Linear, scale: float) -> nn.Linear:
+    """Multiplies a linear layer's default-initialised weight and bias by ``scale`` in place."""
+    with torch.no_grad():
+        layer.weight.mul_(scale)
+        layer.bias.mul_(scale)
+    return layer
