@@ -141,12 +141,27 @@ class PointSet:
             offsets.append(as_vector(f"{param}[{i}].offset", ref.offset, 3))
         self.links: list[str] = [r.link for r in refs]
         self.offsets: torch.Tensor = torch.stack(offsets)  # (K, 3)
+        self._robot_set = None  # the robot's PointSet of these points, built on first use
 
     def __len__(self) -> int:
         return len(self.links)
 
+    def for_robot(self, robot):
+        """The points as ``robot.point_set(...)``: validated and laid out once, then reused."""
+        cached = self._robot_set
+        if cached is None or cached.robot is not robot:
+            cached = self._robot_set = robot.point_set(self.links, self.offsets)
+        return cached
+
     def quantity(self, state) -> Quantity:
-        """World positions of the points and their derivatives, one ``state.points`` call."""
+        """World positions of the points and their derivatives, one ``state.points`` call.
+
+        With a :class:`~nullspace_rl.robot.KinematicState` the points are resolved once per robot
+        (:meth:`for_robot`); any other state only needs ``points(links, offsets)``.
+        """
+        robot = getattr(state, "robot", None)
+        if robot is not None and hasattr(robot, "point_set"):
+            return point_quantity(state.points(self.for_robot(robot)))
         return point_quantity(state.points(self.links, self.offsets.to(state.q.device)))
 
 

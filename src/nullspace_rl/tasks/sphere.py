@@ -8,7 +8,9 @@ from typing import NamedTuple, Sequence
 import torch
 
 from .base import PDTask, TaskConfigError, TaskKinematics
-from .geometry import PointSet, Quantity, as_positive, as_tensor, as_vector, constant, point_quantity
+from nullspace_rl.robot.types import PointRef
+
+from .geometry import PointSet, Quantity, as_positive, as_tensor, as_vector, constant
 
 
 class LinkSphere(NamedTuple):
@@ -134,8 +136,9 @@ class SelfCollisionConstraint(PDTask):
             centers.append(as_vector(f"spheres[{i}].center", center, 3))
             radii.append(as_positive(f"spheres[{i}].radius", radius))
         self.spheres = [LinkSphere(l, c, r) for l, c, r in zip(links, centers, radii)]
-        self._links = self.points.links + links
-        self._offsets = torch.cat([self.points.offsets, torch.stack(centers)])
+        # The point(s) and every centre, evaluated in one kinematics call.
+        refs = [PointRef(l, o) for l, o in zip(self.points.links, self.points.offsets)]
+        self._all_points = PointSet(refs + [PointRef(l, c) for l, c in zip(links, centers)], "point")
         self.radii = torch.tensor(radii, dtype=torch.float64)
         k = len(self.points)
         pi, si = _pairs(k, len(links))
@@ -146,5 +149,5 @@ class SelfCollisionConstraint(PDTask):
         return len(self.points) * len(self.spheres)
 
     def kinematics(self, state) -> TaskKinematics:
-        allq = point_quantity(state.points(self._links, self._offsets.to(state.q.device)))
+        allq = self._all_points.quantity(state)
         return _outside(allq.take(self._pi), allq.take(self._ci), self.radii[self._si])
