@@ -1,0 +1,142 @@
+"""Helpers shared by the transforms: key handling, reading joint states and phases, spec shortcuts."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+import torch
+from tensordict import TensorDictBase
+from tensordict.utils import NestedKey, unravel_key
+from torchrl.data import Binary, Categorical, Composite, TensorSpec, Unbounded
+
+
+class TransformConfigError(ValueError):
+    """A transform was constructed with invalid arguments (the message names the argument)."""
+
+
+class MissingEntryError(KeyError):
+    """An entry a transform reads is missing from the tensordict (the message names the key)."""
+
+    def __str__(self) -> str:
+        return str(self.args[0]) if self.args else ""
+
+
+def key_name(key: NestedKey) -> str:
+    """A readable name for a (possibly nested) key, as used in error messages."""
+    key = unravel_key(key)
+    return repr(key)
+
+
+def format_key(key: NestedKey, **fields) -> NestedKey:
+    """``key`` with ``str.format(**fields)`` applied to its last element."""
+    key = unravel_key(key)
+    if isinstance(key, str):
+        return key.format(**fields)
+    return (*key[:-1], key[-1].format(**fields))
+
+
+def get_entry(td: TensorDictBase, key: NestedKey, what: str) -> torch.Tensor:
+    """``td[key]``, or a ``KeyError`` that names the key and what it should hold."""
+    value = td.get(key, None)
+    if value is None:
+        entries = ", ".join(sorted(key_name(k) for k in td.keys(True, True)))
+        raise MissingEntryError(f"{what}: the tensordict has no entry {key_name(key)}; entries: {entries}")
+    return value
+
+
+def read_joint_state(
+    td: TensorDictBase,
+    position_key: NestedKey,
+    velocity_key: NestedKey,
+    dof: int,
+    indices: torch.Tensor | None,
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """``q, q̇`` from ``td`` as float64 ``(N, dof)`` tensors, ``N`` the flattened batch of ``td``.
+
+    ``indices`` (optional) selects the robot's joints from the last dimension of both entries.
+    """
+    out = []
+    for key, name in ((position_key, "joint positions"), (velocity_key, "joint velocities")):
+        x = get_entry(td, key, name)
+        if indices is not None:
+            x = x.index_select(-1, indices.to(x.device))
+        expected = (*td.batch_size, dof)
+        if tuple(x.shape) != expected:
+            raise ValueError(
+                f"{key_name(key)} ({name}) must have shape {expected} (batch + the robot's {dof} joints), "
+                f"got {tuple(x.shape)}"
+            )
+        x = x.detach().to(torch.float64).reshape(-1, dof)
+        if not bool(torch.isfinite(x).all()):
+            raise ValueError(f"{key_name(key)} ({name}) contains NaN or inf")
+        out.append(x)
+    return out[0], out[1]
+
+
+def read_phase(td: TensorDictBase, key: NestedKey, num_phases: int, default: int | None = None) -> torch.Tensor:
+    """The active phase index of every batch element, ``(N,)`` int64.
+
+    The entry holds an integer index per batch element, shape ``batch`` or ``batch + (1,)``. When it
+    is missing, ``default`` is used if given, else ``KeyError``.
+    """
+    n = td.batch_size.numel()
+    value = td.get(key, None)
+    if value is None:
+        if default is None:
+            raise MissingEntryError(
+                f"the phase entry {key_name(key)} is missing from the tensordict; put ConstraintPhases "
+                f"in the transforms (it writes the phase on reset and at every step) or set phase_key=None"
+            )
+        return torch.full((n,), int(default), dtype=torch.int64)
+    if value.dtype.is_floating_point or value.dtype == torch.bool or value.numel() != n:
+        raise ValueError(
+            f"{key_name(key)} (phase) must hold one integer phase index per batch element, "
+            f"got dtype {value.dtype} and shape {tuple(value.shape)}"
+        )
+    phase = value.reshape(n).to(torch.int64)
+    bad = (phase < 0) | (phase >= num_phases)
+    if bool(bad.any()):
+        raise ValueError(
+            f"{key_name(key)} (phase) holds unknown phase index {int(phase[bad][0])}; "
+            f"known phases are 0..{num_phases - 1}"
+        )
+    return phase
+
+
+def by_phase(items: Any, kind: str) -> tuple[list[str], list[Any]]:
+    """``(names, values)`` from a mapping ``phase name -> value`` or a single value (one phase)."""
+    if isinstance(items, Mapping):
+        if not items:
+            raise TransformConfigError(f"{kind}: the mapping of phases is empty")
+        names = [str(k) for k in items]
+        return names, list(items.values())
+    return ["default"], [items]
+
+
+def flag_spec(shape: Sequence[int], device) -> TensorSpec:
+    """A boolean entry like ``done``: Categorical with two values, dtype bool."""
+    return Categorical(2, shape=torch.Size(shape), dtype=torch.bool, device=device)
+
+
+def mask_spec(shape: Sequence[int], device) -> TensorSpec:
+    """A vector of booleans."""
+    return Binary(n=shape[-1], shape=torch.Size(shape), dtype=torch.bool, device=device)
+
+
+def float_spec(shape: Sequence[int], dtype: torch.dtype, device) -> TensorSpec:
+    return Unbounded(shape=torch.Size(shape), dtype=dtype, device=device)
+
+
+def set_spec(composite: Composite, key: NestedKey, spec: TensorSpec) -> None:
+    """``composite[key] = spec``, creating nested Composites (with the composite's batch shape) on the way."""
+    key = unravel_key(key)
+    if isinstance(key, tuple):
+        node = composite
+        for part in key[:-1]:
+            if part not in node.keys():
+                node[part] = Composite(shape=composite.shape, device=composite.device)
+            node = node[part]
+        node[key[-1]] = spec
+    else:
+        composite[key] = spec

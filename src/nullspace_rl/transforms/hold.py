@@ -1,0 +1,156 @@
+"""Hold the policy's command for several control steps, re-projecting on the fresh state each time.
+
+The policy decides at its own rate (e.g. 10 Hz) while the environment and the hierarchical QP run
+at the controller rate (e.g. 100 Hz). :class:`HoldCommand` (placed after the projection, monitor and
+phases) makes one environment step of the transformed env ``num_steps`` control steps.
+
+Unlike TorchRL's ``FrameSkipTransform`` — which re-runs the inner inverse transforms on the first
+step's tensordict, so a projection would be solved again and again at the stale ``q, q̇`` (and be
+fed the already-projected joint command as its input) — every repeat here is a step of the inner
+environment whose observations are those of the previous sub-step and whose action is the policy's
+original command: the projection always solves at the current joint state.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import torch
+from tensordict import TensorDictBase
+from tensordict.utils import NestedKey, unravel_key
+from torchrl.envs.transforms import Transform
+
+from nullspace_rl.transforms._common import TransformConfigError
+
+_STASH = "_hold_command_action"
+
+REWARD_MODES = ("last", "sum")
+
+
+class HoldCommand(Transform):
+    """Repeat each policy action for ``num_steps`` inner steps on fresh observations.
+
+    Args:
+        num_steps: inner (controller-rate) steps per policy step, ≥ 1.
+
+    Keyword Args:
+        reward: ``"last"`` — the reward of the last executed sub-step (default); ``"sum"`` — the
+            sum over the executed sub-steps.
+        action_keys: the policy's action entries to hold; default the environment's action keys.
+        any_keys: boolean entries OR-ed over the sub-steps when present (a violation, a phase
+            switch or a QP failure in any sub-step shows at the policy step).
+        max_keys: entries maxed over the sub-steps when present (the largest constraint error).
+
+    The repeats stop early when the episode ends (any done entry), so a violation that terminates
+    at a sub-step ends the policy step with ``terminated``. In a batch, elements that are done stop
+    (through the ``"_step"`` mask, which the base environment must honour) while the others go on;
+    every output entry of an element is that of its last executed sub-step.
+    """
+
+    def __init__(
+        self,
+        num_steps: int,
+        *,
+        reward: str = "last",
+        action_keys: Sequence[NestedKey] | None = None,
+        any_keys: Sequence[NestedKey] = ("violation", "phase_switched", ("nullspace", "qp_failed")),
+        max_keys: Sequence[NestedKey] = ("max_constraint_error",),
+    ):
+        if isinstance(num_steps, bool) or not isinstance(num_steps, int) or num_steps < 1:
+            raise TransformConfigError(f"num_steps must be an integer ≥ 1, got {num_steps!r}")
+        if reward not in REWARD_MODES:
+            raise TransformConfigError(f"reward must be one of {REWARD_MODES}, got {reward!r}")
+        super().__init__()
+        self.num_steps = num_steps
+        self.reward = reward
+        self.action_keys = None if action_keys is None else [unravel_key(k) for k in action_keys]
+        self.any_keys = [unravel_key(k) for k in any_keys]
+        self.max_keys = [unravel_key(k) for k in max_keys]
+
+    def _actions(self) -> list[NestedKey]:
+        if self.action_keys is not None:
+            return self.action_keys
+        parent = self.parent
+        if parent is None:
+            raise RuntimeError("HoldCommand must be attached to an environment (TransformedEnv)")
+        return list(parent.action_keys)
+
+    def _inv_call(self, tensordict: TensorDictBase) -> TensorDictBase:
+        # Runs before the inner transforms' inverse passes (Compose inverts last to first): keep the
+        # policy's own action for the repeats.
+        if self.num_steps > 1:
+            tensordict.set(_STASH, tensordict.select(*self._actions()).clone())
+        return tensordict
+
+    def _step(self, tensordict: TensorDictBase, next_tensordict: TensorDictBase) -> TensorDictBase:
+        if self.num_steps == 1:
+            return next_tensordict
+        actions = tensordict.get(_STASH, None)
+        if actions is None:
+            raise RuntimeError("HoldCommand._step ran without its inverse pass (no held action)")
+        del tensordict[_STASH]
+        parent = self.parent
+        reward_keys = list(parent.reward_keys)
+        done_keys = list(parent.done_keys)
+        state_keys = [k for k in parent.full_state_spec.keys(True, True)]
+        batch = next_tensordict.batch_size
+        n = batch.numel()
+
+        cur = next_tensordict
+        reward_sum = {k: cur.get(k).clone() for k in reward_keys} if self.reward == "sum" else None
+        anys = {k: cur.get(k).clone() for k in self.any_keys if cur.get(k, None) is not None}
+        maxes = {k: cur.get(k).clone() for k in self.max_keys if cur.get(k, None) is not None}
+        for _ in range(self.num_steps - 1):
+            done = torch.zeros(n, dtype=torch.bool, device=cur.device)
+            for k in done_keys:
+                flag = cur.get(k, None)
+                if flag is not None:
+                    done |= flag.reshape(n, -1).any(-1)
+            active = ~done
+            if not bool(active.any()):
+                break
+            partial = not bool(active.all())
+            td = cur.clone(recurse=False)  # fresh structure: writes below do not reach `cur`
+            for k in reward_keys:
+                td.pop(k, None)
+            for k in state_keys:
+                if td.get(k, None) is None and tensordict.get(k, None) is not None:
+                    td.set(k, tensordict.get(k))
+            for k, v in actions.items(True, True):
+                td.set(k, v)
+            if partial:
+                td.set("_step", active.reshape(batch))
+            nxt = parent._step(td)
+            if partial:
+                merged = cur.clone(recurse=False)
+                mask = active.reshape(batch)
+                merged[mask] = nxt[mask]
+                nxt_active = nxt
+                nxt = merged
+            else:
+                nxt_active = nxt
+            if reward_sum is not None:
+                for k in reward_keys:
+                    r = nxt_active.get(k)
+                    live = active.reshape(*batch, *([1] * (r.ndim - len(batch))))
+                    reward_sum[k] = reward_sum[k] + torch.where(live, r, torch.zeros_like(r))
+            for k in anys:
+                anys[k] = anys[k] | nxt.get(k)
+            for k in maxes:
+                maxes[k] = torch.maximum(maxes[k], nxt.get(k))
+            cur = nxt
+        if reward_sum is not None:
+            for k, v in reward_sum.items():
+                cur.set(k, v)
+        for k, v in {**anys, **maxes}.items():
+            cur.set(k, v)
+        return cur
+
+    def _call(self, next_tensordict: TensorDictBase) -> TensorDictBase:
+        return next_tensordict
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        return tensordict
+
+    def __repr__(self) -> str:
+        return f"{type(self).__name__}(num_steps={self.num_steps}, reward={self.reward!r})"

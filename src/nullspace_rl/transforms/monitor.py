@@ -1,0 +1,335 @@
+"""Measure the safety constraints on every new state: errors, violation flag, penalty, termination.
+
+:class:`ConstraintMonitor` evaluates the error ``e`` of every constraint (inequality task, safe set
+``e ≤ 0``) at the joint state of each step's new observation, i.e. at the simulator's state. A
+constraint is violated when ``e > threshold`` (paper: 0.02 m); a violation adds
+``−α1 · Σ max(e, 0)`` over the violated constraints to the reward (eq. 10–11) and, with
+``terminate=True``, ends the episode as a termination (``done = terminated = True``; truncation is
+never touched, so bootstrapping stops).
+
+The null-space agent and the baseline are measured identically: build both monitors from the full
+stacks (:meth:`ConstraintMonitor.from_controllers` / :meth:`ConstraintMonitor.from_stacks`), whatever
+stack the projection solves.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from typing import Union
+
+import torch
+from tensordict import TensorDict, TensorDictBase
+from tensordict.utils import NestedKey, unravel_key
+from torchrl.envs.transforms import Transform
+
+from nullspace_rl.control import HierarchicalController, build_levels
+from nullspace_rl.robot import Robot
+from nullspace_rl.tasks import Task
+from nullspace_rl.transforms._common import (
+    TransformConfigError,
+    by_phase,
+    flag_spec,
+    float_spec,
+    get_entry,
+    key_name,
+    mask_spec,
+    read_joint_state,
+    read_phase,
+    set_spec,
+)
+
+
+def monitored_error(task: Task, state) -> torch.Tensor:
+    """The task's error rows that describe the state, ``(B, rows)``.
+
+    Joint-limit tasks report their acceleration rows as a constant 0 (``q̈`` is the QP's decision
+    variable, not a state): those rows are left out, so that a joint far from its limits does not
+    show an error of 0.
+    """
+    e = task.error(state)
+    kinds = getattr(task, "row_kinds", None)
+    if kinds is not None and e.shape[-1] % len(kinds) == 0:
+        per_kind = e.shape[-1] // len(kinds)
+        keep = [i for i, kind in enumerate(kinds) if not str(kind).startswith("acceleration")]
+        if len(keep) < len(kinds):
+            e = torch.cat([e[:, i * per_kind : (i + 1) * per_kind] for i in keep], dim=-1)
+    return e
+
+
+class ConstraintMonitor(Transform):
+    r"""Constraint errors, violation, penalty and termination at every step's new state.
+
+    Args:
+        constraints: the constraint tasks, a sequence of :class:`~nullspace_rl.tasks.Task` (one
+            phase) or a mapping ``phase name -> tasks`` (phase ``i`` is the ``i``-th entry).
+            Equality tasks are ignored (they have no safe set). Constraints are identified by their
+            task name: the output order is the union of names over the phases, in order of first
+            appearance, and each phase evaluates its own task object.
+
+    Keyword Args:
+        robot: the :class:`~nullspace_rl.robot.Robot` the tasks are defined on (required).
+        threshold: violation threshold on ``e``, a number or a mapping ``constraint name -> number``
+            (names not listed use ``default_threshold``). Units are the tasks' own (m; rad and rad/s
+            for joint limits).
+        default_threshold: threshold for constraints missing from a ``threshold`` mapping.
+        penalty_weight: α1 ≥ 0 of the penalty ``−α1 · Σ max(e, 0)`` over violated constraints.
+        terminate: on violation set ``done_key`` and ``terminated_key`` to True.
+        joint_position_key, joint_velocity_key, joint_indices: where ``q, q̇`` are read (the new
+            observation of each step, and the reset observation), as in
+            :class:`~nullspace_rl.transforms.NullSpaceProjection`.
+        phase_key: entry with the active phase index. At a step the phase is read from the step's
+            input (the phase under which the action was taken and the controller enforced), at reset
+            from the reset output if present, else phase 0.
+        reward_key, done_key, terminated_key: the environment's entries (``terminated_key`` is set
+            when the step's output has it; truncation is never touched).
+        errors_key: ``(C,)`` error per constraint (max over its rows; 0 where inactive).
+        active_key: ``(C,)`` bool, True for the constraints of the active phase.
+        max_error_key: ``(1,)`` largest error over the active constraints (−inf if there are none).
+        violation_key: ``(1,)`` bool, any active constraint's error above its threshold.
+        penalty_key: ``(1,)`` the penalty added to the reward (≥ 0, subtracted); ``None`` to omit.
+
+    Float outputs take the dtype of the joint position observation.
+    """
+
+    def __init__(
+        self,
+        constraints: Union[Sequence[Task], Mapping[str, Sequence[Task]]],
+        *,
+        robot: Robot,
+        threshold: float | Mapping[str, float] = 0.02,
+        default_threshold: float = 0.02,
+        penalty_weight: float = 1.0,
+        terminate: bool = True,
+        joint_position_key: NestedKey = "joint_position",
+        joint_velocity_key: NestedKey = "joint_velocity",
+        joint_indices: Sequence[int] | None = None,
+        phase_key: NestedKey | None = None,
+        reward_key: NestedKey = "reward",
+        done_key: NestedKey = "done",
+        terminated_key: NestedKey | None = "terminated",
+        errors_key: NestedKey = "constraint_errors",
+        active_key: NestedKey = "constraint_active",
+        max_error_key: NestedKey = "max_constraint_error",
+        violation_key: NestedKey = "violation",
+        penalty_key: NestedKey | None = "constraint_penalty",
+    ):
+        if not isinstance(robot, Robot):
+            raise TransformConfigError(f"robot must be a nullspace_rl.robot.Robot, got {robot!r}")
+        names, per_phase = by_phase(constraints, "constraints")
+        if len(names) > 1 and phase_key is None:
+            raise TransformConfigError(f"phase_key is required with several phases ({names})")
+        phase_tasks: list[list[Task]] = []
+        order: list[str] = []
+        for name, tasks in zip(names, per_phase):
+            if isinstance(tasks, Task) or not isinstance(tasks, Sequence):
+                raise TransformConfigError(f"constraints[{name!r}]: expected a sequence of tasks, got {tasks!r}")
+            kept = []
+            for t in tasks:
+                if not isinstance(t, Task):
+                    raise TransformConfigError(f"constraints[{name!r}]: {t!r} is not a Task")
+                if t.equality:
+                    continue
+                if any(k.name == t.name for k in kept):
+                    raise TransformConfigError(f"constraints[{name!r}]: two constraints named {t.name!r}")
+                kept.append(t)
+                if t.name not in order:
+                    order.append(t.name)
+            phase_tasks.append(kept)
+        if isinstance(threshold, Mapping):
+            unknown = sorted(set(threshold) - set(order))
+            if unknown:
+                raise TransformConfigError(f"threshold: no constraint named {unknown}; constraints: {order}")
+            values = [float(threshold.get(n, default_threshold)) for n in order]
+        else:
+            values = [float(threshold)] * len(order)
+        if any(not v >= 0 for v in values):
+            raise TransformConfigError(f"thresholds must be ≥ 0, got {values}")
+        if not float(penalty_weight) >= 0:
+            raise TransformConfigError(f"penalty_weight (α1) must be ≥ 0, got {penalty_weight!r}")
+
+        self.robot = robot
+        self.phase_names = names
+        self.phase_tasks = phase_tasks
+        self.constraint_names = order
+        self.thresholds = torch.tensor(values, dtype=torch.float64)
+        self.penalty_weight = float(penalty_weight)
+        self.terminate = bool(terminate)
+        self.joint_position_key = unravel_key(joint_position_key)
+        self.joint_velocity_key = unravel_key(joint_velocity_key)
+        self.joint_indices = None if joint_indices is None else torch.as_tensor(list(joint_indices), dtype=torch.long)
+        self.phase_key = None if phase_key is None else unravel_key(phase_key)
+        self.reward_key = unravel_key(reward_key)
+        self.done_key = unravel_key(done_key)
+        self.terminated_key = None if terminated_key is None else unravel_key(terminated_key)
+        self.errors_key = unravel_key(errors_key)
+        self.active_key = unravel_key(active_key)
+        self.max_error_key = unravel_key(max_error_key)
+        self.violation_key = unravel_key(violation_key)
+        self.penalty_key = None if penalty_key is None else unravel_key(penalty_key)
+        # (phase, column) activity mask and, per phase, the column of each of its tasks.
+        self._columns = [[order.index(t.name) for t in tasks] for tasks in phase_tasks]
+        active = torch.zeros(len(names), len(order), dtype=torch.bool)
+        for p, cols in enumerate(self._columns):
+            active[p, cols] = True
+        self._active = active
+        outputs = [self.errors_key, self.active_key, self.max_error_key, self.violation_key]
+        if self.penalty_key is not None:
+            outputs.append(self.penalty_key)
+        super().__init__(in_keys=[self.joint_position_key, self.joint_velocity_key], out_keys=outputs)
+
+    # ------------------------------------------------------------------------------ constructors
+    @classmethod
+    def from_controllers(
+        cls,
+        controllers: Union[HierarchicalController, Mapping[str, HierarchicalController]],
+        **kwargs,
+    ) -> ConstraintMonitor:
+        """Monitor the inequality tasks of each controller's stack (one controller per phase).
+
+        Pass the full stacks even when the projection uses the baseline (RL task alone), so both
+        are measured against the same constraints.
+        """
+        names, ctrls = by_phase(controllers, "controllers")
+        for name, c in zip(names, ctrls):
+            if not isinstance(c, HierarchicalController):
+                raise TransformConfigError(f"controllers[{name!r}]: expected a HierarchicalController, got {c!r}")
+        constraints = {n: c.tasks for n, c in zip(names, ctrls)} if isinstance(controllers, Mapping) else ctrls[0].tasks
+        kwargs.setdefault("robot", ctrls[0].robot)
+        return cls(constraints, **kwargs)
+
+    @classmethod
+    def from_stacks(
+        cls,
+        robot: Robot,
+        stacks: Union[Sequence[Sequence[Mapping]], Mapping[str, Sequence[Sequence[Mapping]]]],
+        dt: float,
+        **kwargs,
+    ) -> ConstraintMonitor:
+        """Monitor the inequality tasks of stack specs (the ``levels`` of ``conf/stack/*.yaml``),
+        one stack or a mapping ``phase name -> stack``."""
+        if isinstance(stacks, Mapping) and "levels" not in stacks:
+            constraints = {
+                name: [t for level in build_levels(robot, _levels(s), dt, f"stacks[{name!r}]") for t in level]
+                for name, s in stacks.items()
+            }
+        else:
+            constraints = [t for level in build_levels(robot, _levels(stacks), dt) for t in level]
+        return cls(constraints, robot=robot, **kwargs)
+
+    # ------------------------------------------------------------------------------------- specs
+    def _float_dtype(self) -> torch.dtype:
+        parent = self.parent
+        if parent is None:
+            return torch.float64
+        spec = parent.full_observation_spec
+        if self.joint_position_key in spec.keys(True, True):
+            dtype = spec[self.joint_position_key].dtype
+            if dtype.is_floating_point:
+                return dtype
+        return torch.float64
+
+    def transform_observation_spec(self, observation_spec):
+        observation_spec = observation_spec.clone()
+        batch = tuple(observation_spec.shape)
+        device = observation_spec.device
+        dtype = self._float_dtype()
+        c = len(self.constraint_names)
+        set_spec(observation_spec, self.errors_key, float_spec((*batch, c), dtype, device))
+        set_spec(observation_spec, self.active_key, mask_spec((*batch, c), device))
+        set_spec(observation_spec, self.max_error_key, float_spec((*batch, 1), dtype, device))
+        set_spec(observation_spec, self.violation_key, flag_spec((*batch, 1), device))
+        if self.penalty_key is not None:
+            set_spec(observation_spec, self.penalty_key, float_spec((*batch, 1), dtype, device))
+        return observation_spec
+
+    # ------------------------------------------------------------------------------ measurement
+    def measure(self, tensordict: TensorDictBase, phase: torch.Tensor | None = None) -> TensorDict:
+        """Errors, activity, max error, violation and penalty at the joint state held by
+        ``tensordict``, for the phase index of each batch element ``phase`` ``(N,)`` (default 0)."""
+        if phase is None:
+            phase = torch.zeros(tensordict.batch_size.numel(), dtype=torch.int64)
+        return self._measure(tensordict, phase)[0]
+
+    def _measure(self, tensordict: TensorDictBase, phase: torch.Tensor) -> tuple[TensorDict, torch.Tensor]:
+        batch = tensordict.batch_size
+        q, qd = read_joint_state(
+            tensordict, self.joint_position_key, self.joint_velocity_key, self.robot.dof, self.joint_indices
+        )
+        n_rows, c = q.shape[0], len(self.constraint_names)
+        errors = torch.zeros(n_rows, c, dtype=torch.float64)
+        active = self._active.index_select(0, phase)
+        with torch.no_grad():
+            state = self.robot.state(q, qd) if c else None
+            for p in torch.unique(phase).tolist():
+                rows = phase == p
+                for task, col in zip(self.phase_tasks[p], self._columns[p]):
+                    e = monitored_error(task, state)
+                    if e.shape[-1]:
+                        errors[rows, col] = e.amax(dim=-1).to(torch.float64)[rows]
+        errors = torch.where(active, errors, torch.zeros_like(errors))
+        violated = active & (errors > self.thresholds)
+        if c:
+            max_error = torch.where(active, errors, torch.full_like(errors, -torch.inf)).amax(dim=-1)
+        else:
+            max_error = torch.full((n_rows,), -torch.inf, dtype=torch.float64)
+        penalty = self.penalty_weight * torch.where(violated, errors.clamp_min(0.0), torch.zeros_like(errors)).sum(-1)
+        dtype = self._float_dtype()
+        out = TensorDict(batch_size=batch, device=tensordict.device)
+        out.set(self.errors_key, errors.reshape(*batch, c).to(dtype))
+        out.set(self.active_key, active.reshape(*batch, c))
+        out.set(self.max_error_key, max_error.reshape(*batch, 1).to(dtype))
+        out.set(self.violation_key, violated.any(-1).reshape(*batch, 1))
+        if self.penalty_key is not None:
+            out.set(self.penalty_key, penalty.reshape(*batch, 1).to(dtype))
+        return out, penalty
+
+    def _step(self, tensordict: TensorDictBase, next_tensordict: TensorDictBase) -> TensorDictBase:
+        # The phase under which the action was taken (the step's input), else the new one.
+        if self.phase_key is None:
+            phase = torch.zeros(next_tensordict.batch_size.numel(), dtype=torch.int64)
+        else:
+            source = tensordict if tensordict.get(self.phase_key, None) is not None else next_tensordict
+            phase = read_phase(source, self.phase_key, len(self.phase_names))
+        out, penalty = self._measure(next_tensordict, phase)
+        violation = out.get(self.violation_key)
+        reward = get_entry(next_tensordict, self.reward_key, "reward")
+        next_tensordict.set(self.reward_key, reward - penalty.reshape(reward.shape).to(reward.dtype))
+        if self.terminate:
+            done = get_entry(next_tensordict, self.done_key, f"done flag ({key_name(self.done_key)})")
+            next_tensordict.set(self.done_key, done | violation.reshape(done.shape))
+            terminated = None if self.terminated_key is None else next_tensordict.get(self.terminated_key, None)
+            if terminated is not None:  # envs with a "done" entry only have nothing more to set
+                next_tensordict.set(self.terminated_key, terminated | violation.reshape(terminated.shape))
+        next_tensordict.update(out)
+        return next_tensordict
+
+    def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase) -> TensorDictBase:
+        # Episodes start in phase 0 (ConstraintPhases writes it after this transform, or before).
+        if self.phase_key is None:
+            phase = torch.zeros(tensordict_reset.batch_size.numel(), dtype=torch.int64)
+        else:
+            phase = read_phase(tensordict_reset, self.phase_key, len(self.phase_names), default=0)
+        tensordict_reset.update(self._measure(tensordict_reset, phase)[0])
+        return tensordict_reset
+
+    def _call(self, next_tensordict: TensorDictBase) -> TensorDictBase:
+        return next_tensordict
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        """Identity: recorded data already hold the measurements."""
+        return tensordict
+
+    def __repr__(self) -> str:
+        return (
+            f"{type(self).__name__}(constraints={self.constraint_names}, phases={self.phase_names}, "
+            f"threshold={self.thresholds.tolist()}, penalty_weight={self.penalty_weight}, terminate={self.terminate})"
+        )
+
+
+def _levels(stack):
+    """The levels of a stack spec: ``{levels: [...]}`` (a ``conf/stack`` file) or the list itself."""
+    if isinstance(stack, Mapping):
+        if "levels" not in stack:
+            raise TransformConfigError(f"a stack spec is a list of levels or {{levels: [...]}}, got keys {sorted(stack)}")
+        return stack["levels"]
+    return stack

@@ -1,0 +1,346 @@
+"""Constraint phases: switch the active stack of constraints when a condition on the state holds.
+
+Paper §IV-B and the book task (§V-C): every episode starts in phase 0 (``C0``); a switch
+``{from: C0, to: C1, condition: ...}`` fires when, in phase ``C0``, its condition holds on a step's
+new state; each switch fires at most once per episode. :class:`ConstraintPhases` writes the active
+phase index as an observation, which :class:`~nullspace_rl.transforms.NullSpaceProjection` and
+:class:`~nullspace_rl.transforms.ConstraintMonitor` read (``phase_key``).
+
+Conditions are built from config by type (:data:`CONDITION_TYPES`, extendable with
+:func:`register_condition`)::
+
+    {type: points_above, points: [...], height: 0.555}            # every point's z > height
+    {type: points_above, points: ee, height: 0.3, axis: [1, 0, 0]}  # along another axis
+    {type: points_inside_box, points: [...], lower: [x, y, z], upper: [x, y, z]}
+    {type: callable, fn: "package.module:function"}               # or fn: a callable
+
+A condition is called as ``condition(state, tensordict) -> (N,) bool`` with the robot's
+:class:`~nullspace_rl.robot.KinematicState` at the new joint state (``N`` the flattened batch) and the
+step's output tensordict; a plain callable can be given instead of a spec.
+"""
+
+from __future__ import annotations
+
+import importlib
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import torch
+from tensordict import TensorDict, TensorDictBase
+from tensordict.utils import NestedKey, unravel_key
+from torchrl.data import Categorical
+from torchrl.envs.transforms import Transform
+
+from nullspace_rl.control import StackSpecError, resolve_points
+from nullspace_rl.robot import Robot
+from nullspace_rl.transforms._common import (
+    TransformConfigError,
+    flag_spec,
+    mask_spec,
+    read_joint_state,
+    read_phase,
+    set_spec,
+)
+
+Condition = Callable[[Any, TensorDictBase], torch.Tensor]
+
+
+class PhaseSpecError(TransformConfigError):
+    """A phase or switch specification is invalid; the message names the entry's path."""
+
+
+def _point_list(robot: Robot | None, spec: Mapping, path: str) -> list:
+    if robot is None:
+        raise PhaseSpecError(f"{path}.points: resolving points needs the robot; pass robot= to ConstraintPhases")
+    if "points" not in spec:
+        raise PhaseSpecError(f"{path}.points: missing (a site name, {{link, offset}} or a list of those)")
+    try:
+        points = resolve_points(robot, spec["points"], f"{path}.points")
+    except StackSpecError as exc:
+        raise PhaseSpecError(str(exc)) from None
+    return points if isinstance(points, list) else [points]
+
+
+def _vector(spec: Mapping, name: str, path: str, default=None) -> torch.Tensor:
+    value = spec.get(name, default)
+    if value is None:
+        raise PhaseSpecError(f"{path}.{name}: missing (3 numbers)")
+    try:
+        v = torch.as_tensor(value, dtype=torch.float64)
+    except (TypeError, ValueError):
+        raise PhaseSpecError(f"{path}.{name}: expected 3 numbers, got {value!r}") from None
+    if v.shape != (3,) or not bool(torch.isfinite(v).all()):
+        raise PhaseSpecError(f"{path}.{name}: expected 3 finite numbers, got {value!r}")
+    return v
+
+
+def _check_keys(spec: Mapping, allowed: set[str], path: str) -> None:
+    unknown = sorted(set(spec) - allowed - {"type"})
+    if unknown:
+        raise PhaseSpecError(f"{path}: unknown keys {unknown} for type {spec.get('type')!r}; accepted: {sorted(allowed)}")
+
+
+def points_above(robot: Robot | None, spec: Mapping, path: str) -> Condition:
+    """All ``points`` strictly above ``height`` along ``axis`` (default ``[0, 0, 1]``): ``axis·p > height``."""
+    _check_keys(spec, {"points", "height", "axis"}, path)
+    points = _point_list(robot, spec, path)
+    if "height" not in spec:
+        raise PhaseSpecError(f"{path}.height: missing")
+    try:
+        height = float(spec["height"])
+    except (TypeError, ValueError):
+        raise PhaseSpecError(f"{path}.height: expected a number, got {spec['height']!r}") from None
+    axis = _vector(spec, "axis", path, default=[0.0, 0.0, 1.0])
+    if not float(axis.norm()) > 0:
+        raise PhaseSpecError(f"{path}.axis: must be non-zero")
+    axis = axis / axis.norm()
+
+    def condition(state, tensordict) -> torch.Tensor:
+        p = state.points(points).position  # (N, K, 3)
+        return ((p @ axis) > height).all(dim=-1)
+
+    return condition
+
+
+def points_inside_box(robot: Robot | None, spec: Mapping, path: str) -> Condition:
+    """All ``points`` inside the axis-aligned box ``lower ≤ p ≤ upper`` (world frame)."""
+    _check_keys(spec, {"points", "lower", "upper"}, path)
+    points = _point_list(robot, spec, path)
+    lower, upper = _vector(spec, "lower", path), _vector(spec, "upper", path)
+    if not bool((lower < upper).all()):
+        raise PhaseSpecError(f"{path}: lower {lower.tolist()} must be below upper {upper.tolist()} on every axis")
+
+    def condition(state, tensordict) -> torch.Tensor:
+        p = state.points(points).position
+        return ((p >= lower) & (p <= upper)).all(dim=-1).all(dim=-1)
+
+    return condition
+
+
+def callable_condition(robot: Robot | None, spec: Mapping, path: str) -> Condition:
+    """``fn``: a callable ``(state, tensordict) -> (N,) bool`` or its import path ``"module:name"``."""
+    _check_keys(spec, {"fn"}, path)
+    fn = spec.get("fn")
+    if isinstance(fn, str):
+        module, _, name = fn.partition(":")
+        try:
+            fn = getattr(importlib.import_module(module), name)
+        except (ImportError, AttributeError, ValueError) as exc:
+            raise PhaseSpecError(f"{path}.fn: cannot import {spec['fn']!r} ({exc})") from None
+    if not callable(fn):
+        raise PhaseSpecError(f"{path}.fn: expected a callable or 'module:function', got {spec.get('fn')!r}")
+    return fn
+
+
+#: Condition types a switch spec may name, and the builder of each: ``(robot, spec, path) -> condition``.
+CONDITION_TYPES: dict[str, Callable[[Robot | None, Mapping, str], Condition]] = {
+    "points_above": points_above,
+    "points_inside_box": points_inside_box,
+    "callable": callable_condition,
+}
+
+
+def register_condition(name: str, builder: Callable[[Robot | None, Mapping, str], Condition]) -> None:
+    """Add a condition type: ``builder(robot, spec, path)`` returns ``condition(state, td) -> (N,) bool``."""
+    if not isinstance(name, str) or not name:
+        raise ValueError(f"a condition type needs a non-empty name, got {name!r}")
+    CONDITION_TYPES[name] = builder
+
+
+def build_condition(robot: Robot | None, spec: Any, path: str = "condition") -> Condition:
+    """A condition from its spec (a mapping with ``type``) or a callable given as is."""
+    if callable(spec) and not isinstance(spec, Mapping):
+        return spec
+    if not isinstance(spec, Mapping):
+        raise PhaseSpecError(f"{path}: a condition is a mapping with a 'type' or a callable, got {spec!r}")
+    spec = _plain(spec)
+    kind = spec.get("type")
+    if kind not in CONDITION_TYPES:
+        raise PhaseSpecError(f"{path}.type: unknown condition type {kind!r}; known: {sorted(CONDITION_TYPES)}")
+    return CONDITION_TYPES[kind](robot, spec, path)
+
+
+@dataclass(frozen=True)
+class Switch:
+    """Go from phase index ``source`` to ``target`` when ``condition`` holds (once per episode)."""
+
+    source: int
+    target: int
+    condition: Condition
+    name: str
+
+
+class ConstraintPhases(Transform):
+    """Track the active constraint phase and switch it when a switch's condition holds.
+
+    Args:
+        phases: phase names in index order (phase 0 is where every episode starts), or a mapping
+            whose keys are the names (e.g. the same ``phase -> controller`` mapping given to the
+            projection, so the indices agree).
+        switches: a sequence of ``{from: name, to: name, condition: spec-or-callable}`` mappings
+            (``from``/``to`` may also be indices). At each step, for each batch element, the first
+            listed switch that leaves the element's current phase, has not fired yet this episode and
+            whose condition holds on the new state fires; at most one switch per step.
+
+    Keyword Args:
+        robot: needed to resolve the points of ``points_*`` conditions and to compute the
+            kinematic state given to conditions.
+        phase_key: observation with the active phase, int64 ``(1,)`` (Categorical spec).
+        switched_key: ``(1,)`` bool, True at the step a switch fired.
+        fired_key: ``(S,)`` bool, which switches have fired this episode (carried in the data so
+            the transform keeps no state across steps).
+        joint_position_key, joint_velocity_key, joint_indices: where ``q, q̇`` of the new state are read.
+    """
+
+    def __init__(
+        self,
+        phases: Sequence[str] | Mapping[str, Any],
+        switches: Sequence[Mapping | Switch] = (),
+        *,
+        robot: Robot | None = None,
+        phase_key: NestedKey = "phase",
+        switched_key: NestedKey = "phase_switched",
+        fired_key: NestedKey = "phase_switches_fired",
+        joint_position_key: NestedKey = "joint_position",
+        joint_velocity_key: NestedKey = "joint_velocity",
+        joint_indices: Sequence[int] | None = None,
+    ):
+        names = [str(p) for p in (phases.keys() if isinstance(phases, Mapping) else phases)]
+        if not names:
+            raise PhaseSpecError("phases: give at least one phase name")
+        if len(set(names)) != len(names):
+            raise PhaseSpecError(f"phases: names must be unique, got {names}")
+        self.phase_names = names
+        self.robot = robot
+        built = []
+        for i, s in enumerate(_plain(list(switches))):
+            path = f"switches[{i}]"
+            if isinstance(s, Switch):
+                built.append(s)
+                continue
+            if not isinstance(s, Mapping):
+                raise PhaseSpecError(f"{path}: a switch is {{from, to, condition}}, got {s!r}")
+            unknown = sorted(set(s) - {"from", "to", "condition", "name"})
+            if unknown or "condition" not in s:
+                raise PhaseSpecError(f"{path}: a switch has keys from, to, condition (and name); got {sorted(s)}")
+            source = self._phase_index(s.get("from"), f"{path}.from")
+            target = self._phase_index(s.get("to"), f"{path}.to")
+            if source == target:
+                raise PhaseSpecError(f"{path}: from and to are the same phase {names[source]!r}")
+            condition = build_condition(robot, s["condition"], f"{path}.condition")
+            built.append(Switch(source, target, condition, str(s.get("name", f"{names[source]}->{names[target]}"))))
+        self.switches = built
+        self.phase_key = unravel_key(phase_key)
+        self.switched_key = unravel_key(switched_key)
+        self.fired_key = unravel_key(fired_key)
+        self.joint_position_key = unravel_key(joint_position_key)
+        self.joint_velocity_key = unravel_key(joint_velocity_key)
+        self.joint_indices = None if joint_indices is None else torch.as_tensor(list(joint_indices), dtype=torch.long)
+        super().__init__(
+            in_keys=[self.joint_position_key, self.joint_velocity_key],
+            out_keys=[self.phase_key, self.switched_key, self.fired_key],
+        )
+
+    def _phase_index(self, value: Any, path: str) -> int:
+        if isinstance(value, bool):
+            raise PhaseSpecError(f"{path}: unknown phase {value!r}; phases: {self.phase_names}")
+        if isinstance(value, int):
+            if 0 <= value < len(self.phase_names):
+                return value
+        elif value is not None and str(value) in self.phase_names:
+            return self.phase_names.index(str(value))
+        raise PhaseSpecError(f"{path}: unknown phase {value!r}; phases: {self.phase_names}")
+
+    def phase_index(self, name: str) -> int:
+        """The index of phase ``name`` (``PhaseSpecError`` naming it if unknown)."""
+        return self._phase_index(name, "phase")
+
+    # ------------------------------------------------------------------------------------- specs
+    def transform_observation_spec(self, observation_spec):
+        observation_spec = observation_spec.clone()
+        batch = tuple(observation_spec.shape)
+        device = observation_spec.device
+        set_spec(
+            observation_spec,
+            self.phase_key,
+            Categorical(len(self.phase_names), shape=(*batch, 1), dtype=torch.int64, device=device),
+        )
+        set_spec(observation_spec, self.switched_key, flag_spec((*batch, 1), device))
+        set_spec(observation_spec, self.fired_key, mask_spec((*batch, max(len(self.switches), 1)), device))
+        return observation_spec
+
+    # ------------------------------------------------------------------------------------- passes
+    def _step(self, tensordict: TensorDictBase, next_tensordict: TensorDictBase) -> TensorDictBase:
+        batch = next_tensordict.batch_size
+        n = batch.numel()
+        s = max(len(self.switches), 1)
+        phase = read_phase(tensordict, self.phase_key, len(self.phase_names))
+        fired = tensordict.get(self.fired_key, None)
+        fired = torch.zeros(n, s, dtype=torch.bool) if fired is None else fired.reshape(n, s).clone()
+        new_phase = phase.clone()
+        switched = torch.zeros(n, dtype=torch.bool)
+        state = None
+        for i, sw in enumerate(self.switches):
+            eligible = (phase == sw.source) & ~fired[:, i] & ~switched
+            if not bool(eligible.any()):
+                continue
+            if state is None:
+                if self.robot is None:
+                    raise RuntimeError("ConstraintPhases needs robot= to evaluate switch conditions on the state")
+                q, qd = read_joint_state(
+                    next_tensordict, self.joint_position_key, self.joint_velocity_key, self.robot.dof, self.joint_indices
+                )
+                state = self.robot.state(q, qd)
+            with torch.no_grad():
+                holds = torch.as_tensor(sw.condition(state, next_tensordict))
+            if holds.dtype != torch.bool or holds.numel() != n:
+                raise ValueError(
+                    f"condition of switch {sw.name!r} must return one bool per batch element ({n}), "
+                    f"got dtype {holds.dtype} and shape {tuple(holds.shape)}"
+                )
+            fire = eligible & holds.reshape(n).to(eligible.device)
+            new_phase[fire] = sw.target
+            fired[fire, i] = True
+            switched |= fire
+        next_tensordict.set(self.phase_key, new_phase.reshape(*batch, 1))
+        next_tensordict.set(self.switched_key, switched.reshape(*batch, 1))
+        next_tensordict.set(self.fired_key, fired.reshape(*batch, s))
+        return next_tensordict
+
+    def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase) -> TensorDictBase:
+        batch = tensordict_reset.batch_size
+        s = max(len(self.switches), 1)
+        out = TensorDict(
+            {
+                self.phase_key: torch.zeros(*batch, 1, dtype=torch.int64),
+                self.switched_key: torch.zeros(*batch, 1, dtype=torch.bool),
+                self.fired_key: torch.zeros(*batch, s, dtype=torch.bool),
+            },
+            batch_size=batch,
+        )
+        tensordict_reset.update(out.to(tensordict_reset.device) if tensordict_reset.device else out)
+        return tensordict_reset
+
+    def _call(self, next_tensordict: TensorDictBase) -> TensorDictBase:
+        return next_tensordict
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        return tensordict
+
+    def __repr__(self) -> str:
+        switches = [f"{self.phase_names[s.source]}->{self.phase_names[s.target]}" for s in self.switches]
+        return f"{type(self).__name__}(phases={self.phase_names}, switches={switches}, phase_key={self.phase_key})"
+
+
+def _plain(value: Any) -> Any:
+    """OmegaConf containers to plain Python (so a Hydra config can be passed as is)."""
+    try:
+        from omegaconf import DictConfig, ListConfig, OmegaConf
+    except ImportError:  # pragma: no cover - hydra-core is a dependency
+        return value
+    if isinstance(value, (DictConfig, ListConfig)):
+        return OmegaConf.to_container(value, resolve=True)
+    if isinstance(value, list):
+        return [_plain(v) for v in value]
+    return value

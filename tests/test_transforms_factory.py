@@ -1,0 +1,83 @@
+"""make_safe_env and baseline_controller: order of the transforms, baseline stack, phases, dtypes."""
+
+from pathlib import Path
+
+import pytest
+import torch
+import yaml
+from torchrl.envs import DoubleToFloat
+from torchrl.envs.utils import check_env_specs
+
+from test_transforms_env import Planar3Env
+from nullspace_rl.control import HierarchicalController, build_levels
+from nullspace_rl.robot import Robot
+from nullspace_rl.tasks import AccelerationCommand
+from nullspace_rl.transforms import (
+    ConstraintMonitor,
+    ConstraintPhases,
+    HoldCommand,
+    NullSpaceProjection,
+    TransformConfigError,
+    baseline_controller,
+    make_safe_env,
+)
+
+STACK = yaml.safe_load((Path(__file__).parents[1] / "conf" / "stack" / "planar3_table1.yaml").read_text())["levels"]
+DT = 0.01
+
+
+@pytest.fixture(scope="module")
+def robot():
+    return Robot.from_model(Planar3Env().model)
+
+
+def test_baseline_controller_keeps_the_rl_task_alone(robot):
+    full = HierarchicalController(robot, build_levels(robot, STACK, DT), DT, regularization=1e-4)
+    base = baseline_controller(full)
+    assert len(base.levels) == 1 and base.levels[0] == [full.command_task]
+    assert isinstance(base.command_task, AccelerationCommand) and base.dt == DT and base.qp.regularization == 1e-4
+    from_spec = baseline_controller(robot, STACK, DT)
+    assert [t.name for t in from_spec.tasks] == ["rl_command"]
+    with pytest.raises(TransformConfigError, match="acceleration_command"):
+        baseline_controller(robot, STACK[:2], DT)
+
+
+@pytest.mark.parametrize("safety", ["nullspace", "baseline"])
+def test_order_and_stacks(robot, safety):
+    env = make_safe_env(Planar3Env(), robot, {"levels": STACK}, safety=safety, dt=DT, policy_steps=10, double_to_float=True)
+    kinds = [type(t) for t in env.transform]
+    assert kinds == [NullSpaceProjection, ConstraintMonitor, HoldCommand, DoubleToFloat]
+    projection, monitor = env.transform[0], env.transform[1]
+    solved = [t.name for t in projection.controllers[0].tasks]
+    everything = [t.name for level in build_levels(robot, STACK, DT) for t in level]
+    assert solved == (["rl_command"] if safety == "baseline" else everything)
+    assert len(monitor.constraint_names) == 9  # the full constraint set in both modes
+    check_env_specs(env)
+    r = env.rollout(3)
+    assert r["action"].dtype == torch.float32 and r["next", "joint_position"].dtype == torch.float32
+    assert r["next", "constraint_errors"].dtype == torch.float32
+
+
+def test_phases_from_a_mapping(robot):
+    switch = {"from": "C0", "to": "C1", "condition": {"type": "points_above", "points": "ee", "axis": [1, 0, 0], "height": 0.55}}
+    env = make_safe_env(Planar3Env(), robot, {"C0": STACK, "C1": STACK[1:]}, dt=DT, switches=[switch])
+    assert [type(t) for t in env.transform] == [NullSpaceProjection, ConstraintMonitor, ConstraintPhases]
+    assert env.transform[0].phase_key == "phase" and env.transform[1].phase_names == ["C0", "C1"]
+    check_env_specs(env)
+    with pytest.raises(TransformConfigError, match="switches"):
+        make_safe_env(Planar3Env(), robot, STACK, dt=DT, switches=[switch])
+    with pytest.raises(TransformConfigError, match="safety"):
+        make_safe_env(Planar3Env(), robot, STACK, dt=DT, safety="none")
+
+
+def test_accepts_a_hydra_config(robot):
+    from omegaconf import OmegaConf
+
+    cfg = OmegaConf.create({
+        "stacks": {"C0": {"levels": STACK}, "C1": {"levels": STACK[1:]}},
+        "switches": [{"from": "C0", "to": "C1", "condition": {"type": "points_above", "points": "ee", "height": -1.0}}],
+    })
+    env = make_safe_env(Planar3Env(), robot, cfg.stacks, dt=DT, switches=cfg.switches, safety="baseline")
+    r = env.rollout(2)
+    assert r["next", "phase"].flatten().tolist() == [1, 1]  # z = 0 > -1 holds at once
+    assert r["next", "phase_switched"].flatten().tolist() == [True, False]

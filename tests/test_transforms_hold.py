@@ -1,0 +1,200 @@
+"""HoldCommand: each repeat is projected at the fresh joint state; aggregation; early stop on done."""
+
+from pathlib import Path
+
+import pytest
+import torch
+import yaml
+from tensordict import TensorDict
+from torchrl.data import Categorical, Composite, Unbounded
+from torchrl.envs import Compose, EnvBase, TransformedEnv
+from torchrl.envs.utils import check_env_specs
+
+from test_transforms_env import Planar3Env
+from nullspace_rl.control import HierarchicalController, build_levels
+from nullspace_rl.robot import Robot
+from nullspace_rl.transforms import ConstraintMonitor, HoldCommand, NullSpaceProjection, TransformConfigError, baseline_controller
+
+STACK = yaml.safe_load((Path(__file__).parents[1] / "conf" / "stack" / "planar3_table1.yaml").read_text())["levels"]
+DT = 0.01
+PUSH_RIGHT = torch.tensor([1.0, 0.0], dtype=torch.float64)
+
+
+@pytest.fixture(scope="module")
+def robot():
+    return Robot.from_model(Planar3Env().model)
+
+
+def table1(robot):
+    return HierarchicalController(robot, build_levels(robot, STACK, DT), DT)
+
+
+def spy(controller):
+    calls = []
+    original = controller.solve
+
+    def solve(q, qd, command=None):
+        calls.append((q.clone(), qd.clone(), command.clone()))
+        return original(q, qd, command)
+
+    controller.solve = solve
+    return calls
+
+
+def test_each_repeat_is_projected_at_the_fresh_joint_state(robot):
+    ctrl = table1(robot)
+    calls = spy(ctrl)
+    base = Planar3Env()
+    env = TransformedEnv(base, Compose(NullSpaceProjection(ctrl), ConstraintMonitor.from_controllers(ctrl), HoldCommand(5)))
+    check_env_specs(env)
+    td = env.reset()
+    calls.clear()
+    base.step_log.clear()
+    base.action_log.clear()
+    cmd = torch.tensor([0.4, -0.7], dtype=torch.float64)
+    out = env.step(td.set("action", cmd))
+    assert len(calls) == 5 and len(base.step_log) == 5
+    for k, (q, qd, c) in enumerate(calls):
+        assert torch.equal(q[0], torch.from_numpy(base.step_log[k][0])), f"sub-step {k} solved at a stale q"
+        assert torch.equal(c[0], cmd), "the policy's command is held"
+    assert all(not torch.equal(calls[k][0], calls[k + 1][0]) for k in range(4))
+    # Five different joint commands were executed; the policy's action in the data is its own.
+    executed = base.logged_actions(5)
+    assert all(not torch.equal(executed[k], executed[k + 1]) for k in range(4))
+    assert torch.equal(out["action"], cmd)
+    assert torch.equal(out["next", "nullspace", "joint_command"], executed[-1])
+
+
+@pytest.mark.parametrize("reward", ["last", "sum"])
+def test_equals_the_unheld_env_stepped_with_the_same_command(robot, reward):
+    cmds = [torch.tensor(c, dtype=torch.float64) for c in ([0.5, 0.5], [-0.8, 0.2], [0.1, -0.9])]
+    held = TransformedEnv(Planar3Env(), Compose(NullSpaceProjection(table1(robot)), HoldCommand(4, reward=reward)))
+    plain = TransformedEnv(Planar3Env(), NullSpaceProjection(table1(robot)))
+    td_h, td_p = held.reset(), plain.reset()
+    for cmd in cmds:
+        out_h = held.step(td_h.set("action", cmd))
+        rewards = []
+        for _ in range(4):
+            out_p = plain.step(td_p.set("action", cmd))
+            rewards.append(out_p["next", "reward"])
+            td_p = out_p["next"]
+        assert torch.allclose(out_h["next", "joint_position"], td_p["joint_position"], atol=1e-12)
+        assert torch.allclose(out_h["next", "nullspace", "qdd"], td_p["nullspace", "qdd"], atol=1e-12)
+        expected = rewards[-1] if reward == "last" else sum(rewards)
+        assert torch.allclose(out_h["next", "reward"], expected, atol=1e-12)
+        td_h = out_h["next"]
+
+
+def test_stops_at_the_sub_step_that_violates(robot):
+    full = table1(robot)
+
+    def env(hold):
+        base = Planar3Env()
+        ts = [NullSpaceProjection(baseline_controller(full)), ConstraintMonitor.from_controllers(full)]
+        return base, TransformedEnv(base, Compose(*ts, *([HoldCommand(hold)] if hold > 1 else [])))
+
+    base1, plain = env(1)
+    r1 = plain.rollout(500, lambda td: td.set("action", PUSH_RIGHT.clone()))
+    base10, held = env(10)
+    r10 = held.rollout(500, lambda td: td.set("action", PUSH_RIGHT.clone()))
+    n = r1.shape[0]
+    assert r1["next", "terminated"][-1].item() and n % 10 != 0, "the violation happens inside a held step"
+    assert r10.shape[0] == -(-n // 10)
+    assert int(base10.steps[0]) == n == int(base1.steps[0])
+    last = r10[-1]["next"]
+    assert last["violation"].item() and last["terminated"].item() and not last["truncated"].item()
+    assert torch.allclose(last["joint_position"], r1[-1]["next", "joint_position"], atol=1e-12)
+    assert last["max_constraint_error"].item() == pytest.approx(r1[-1]["next", "max_constraint_error"].item())
+
+
+def test_batched_elements_that_finish_stop_while_others_go_on(robot):
+    full = table1(robot)
+    base = Planar3Env(batch_size=(2,))
+    env = TransformedEnv(
+        base,
+        Compose(NullSpaceProjection(baseline_controller(full)), ConstraintMonitor.from_controllers(full), HoldCommand(10)),
+    )
+    check_env_specs(env)
+    cmd = torch.stack([PUSH_RIGHT, torch.tensor([0.0, 0.3], dtype=torch.float64)])
+    r = env.rollout(100, lambda td: td.set("action", cmd.clone()))
+    n_first = int(base.steps[0])
+    assert r["next", "terminated"][0].any() and not r["next", "terminated"][1].any()
+    assert n_first % 10 != 0 and int(base.steps[1]) == 10 * r.shape[-1]
+    # Each element's outputs are those of its own last sub-step.
+    single = Planar3Env()
+    s_env = TransformedEnv(single, Compose(NullSpaceProjection(baseline_controller(full)), ConstraintMonitor.from_controllers(full)))
+    rs = s_env.rollout(500, lambda td: td.set("action", PUSH_RIGHT.clone()))
+    assert rs.shape[0] == n_first
+    done_at = int(torch.nonzero(r["next", "done"][0].squeeze(-1))[0])
+    assert torch.allclose(r["next", "joint_position"][0, done_at], rs[-1]["next", "joint_position"], atol=1e-12)
+
+
+class ScriptEnv(EnvBase):
+    """Replays scripted observations: ``max_constraint_error``, ``violation``, reward, done."""
+
+    def __init__(self, errors, violations, rewards, dones):
+        super().__init__(batch_size=torch.Size([]))
+        self.script = list(zip(errors, violations, rewards, dones))
+        self.t = 0
+        self.actions = []
+        self.action_spec = Unbounded(shape=(1,), dtype=torch.float32)
+        self.observation_spec = Composite(
+            max_constraint_error=Unbounded(shape=(1,), dtype=torch.float32),
+            violation=Categorical(2, shape=(1,), dtype=torch.bool),
+        )
+        self.reward_spec = Unbounded(shape=(1,), dtype=torch.float32)
+
+    def _obs(self, e, v):
+        return {"max_constraint_error": torch.tensor([e], dtype=torch.float32), "violation": torch.tensor([v])}
+
+    def _reset(self, td=None, **kwargs):
+        self.t = 0
+        return TensorDict({**self._obs(-1.0, False), "done": torch.tensor([False]), "terminated": torch.tensor([False])}, [])
+
+    def _step(self, td):
+        self.actions.append(td["action"].clone())
+        e, v, r, d = self.script[self.t]
+        self.t += 1
+        return TensorDict(
+            {**self._obs(e, v), "reward": torch.tensor([r], dtype=torch.float32),
+             "done": torch.tensor([d]), "terminated": torch.tensor([d])},
+            [],
+        )
+
+    def _set_seed(self, seed):
+        return seed
+
+
+def test_aggregation_over_sub_steps():
+    script = dict(errors=[0.1, 0.5, 0.2, 0.0, 0.3, 0.1], violations=[False, True, False, False, False, False],
+                  rewards=[1.0, 2.0, 3.0, 4.0, 5.0, 6.0], dones=[False] * 6)
+    for mode, r0, r1 in (("last", 3.0, 6.0), ("sum", 6.0, 15.0)):
+        base = ScriptEnv(**script)
+        env = TransformedEnv(base, HoldCommand(3, reward=mode))
+        td = env.reset().set("action", torch.tensor([7.0]))
+        out = env.step(td)["next"]
+        assert out["max_constraint_error"].item() == pytest.approx(0.5)
+        assert out["violation"].item() is True  # from the middle sub-step
+        assert out["reward"].item() == r0
+        out = env.step(out.set("action", torch.tensor([8.0])))["next"]
+        assert out["max_constraint_error"].item() == pytest.approx(0.3) and out["violation"].item() is False
+        assert out["reward"].item() == r1
+        assert [a.item() for a in base.actions] == [7.0] * 3 + [8.0] * 3
+
+
+def test_stops_early_when_done():
+    base = ScriptEnv([0.0] * 4, [False] * 4, [1.0, 2.0, 3.0, 4.0], [False, True, False, False])
+    env = TransformedEnv(base, HoldCommand(4, reward="sum"))
+    out = env.step(env.reset().set("action", torch.tensor([1.0])))["next"]
+    assert base.t == 2 and out["done"].item() and out["reward"].item() == 3.0
+
+
+def test_configuration_errors():
+    with pytest.raises(TransformConfigError, match="num_steps"):
+        HoldCommand(0)
+    with pytest.raises(TransformConfigError, match="reward"):
+        HoldCommand(2, reward="mean")
+    base = ScriptEnv([0.0], [False], [1.0], [False])
+    env = TransformedEnv(base, HoldCommand(1))
+    env.step(env.reset().set("action", torch.tensor([1.0])))
+    assert base.t == 1

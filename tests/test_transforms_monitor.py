@@ -1,0 +1,147 @@
+"""ConstraintMonitor: errors from the simulator's state, violation, penalty α1·e, termination."""
+
+from pathlib import Path
+
+import pytest
+import torch
+import yaml
+from tensordict import TensorDict
+from torchrl.envs import Compose, TransformedEnv
+from torchrl.envs.utils import check_env_specs
+
+from test_transforms_env import GOAL, Planar3Env
+from nullspace_rl.control import HierarchicalController, build_levels
+from nullspace_rl.robot import Robot
+from nullspace_rl.tasks import JointLimits, PlaneConstraint
+from nullspace_rl.transforms import (
+    ConstraintMonitor,
+    NullSpaceProjection,
+    TransformConfigError,
+    baseline_controller,
+    monitored_error,
+)
+
+STACK = yaml.safe_load((Path(__file__).parents[1] / "conf" / "stack" / "planar3_table1.yaml").read_text())["levels"]
+DT = 0.01
+NAMES = ["joint_limits", "self_collision", "back_plane", "front_plane", "left_plane", "right_plane",
+         "obstacle_1", "obstacle_2", "obstacle_3"]
+RIGHT = NAMES.index("right_plane")
+PUSH_RIGHT = torch.tensor([1.0, 0.0], dtype=torch.float64)  # the end effector starts at x ≈ 0.49; right plane x ≤ 0.6
+
+
+@pytest.fixture(scope="module")
+def robot():
+    return Robot.from_model(Planar3Env().model)
+
+
+def table1(robot):
+    return HierarchicalController(robot, build_levels(robot, STACK, DT), DT)
+
+
+def constant(cmd):
+    return lambda td: td.set("action", cmd.clone())
+
+
+def safe_env(robot, safety, **monitor_kwargs):
+    full = table1(robot)
+    ctrl = full if safety == "nullspace" else baseline_controller(full)
+    return TransformedEnv(Planar3Env(), Compose(NullSpaceProjection(ctrl), ConstraintMonitor.from_controllers(full, **monitor_kwargs)))
+
+
+def test_specs_and_reset_entries(robot):
+    env = safe_env(robot, "nullspace")
+    check_env_specs(env)
+    assert env.transform[1].constraint_names == NAMES
+    td = env.reset()
+    assert td["constraint_errors"].shape == (9,) and td["constraint_active"].all()
+    assert not td["violation"].item() and td["constraint_penalty"].item() == 0.0
+    assert td["max_constraint_error"].item() == pytest.approx(float(td["constraint_errors"].max()))
+    # The right plane's error at reset is x_ee - 0.6, from MuJoCo's own site position.
+    assert td["constraint_errors"][RIGHT].item() == pytest.approx(td["ee_position"][0].item() - 0.6, abs=1e-9)
+
+
+def test_baseline_crossing_a_plane_is_penalised_and_terminated(robot):
+    alpha = 10.0
+    env = safe_env(robot, "baseline", penalty_weight=alpha)
+    r = env.rollout(300, constant(PUSH_RIGHT))
+    nxt = r["next"]
+    ee = nxt["ee_position"]
+    # Errors are measured at the simulator's state: right plane e = x − 0.6 from MuJoCo's site_xpos.
+    assert torch.allclose(nxt["constraint_errors"][:, RIGHT], ee[:, 0] - 0.6, atol=1e-9)
+    violated = nxt["violation"].squeeze(-1)
+    assert violated[-1] and not violated[:-1].any(), "the episode ends at the first violation"
+    assert nxt["constraint_errors"][-1, RIGHT] > 0.02 and (nxt["constraint_errors"][:-1, RIGHT] <= 0.02).all()
+    assert nxt["terminated"][-1].item() and nxt["done"][-1].item() and not nxt["truncated"][-1].item()
+    assert not nxt["done"][:-1].any()
+    base_reward = -torch.linalg.norm(ee[:, :2] - torch.tensor(GOAL, dtype=torch.float64), dim=-1, keepdim=True)
+    e = nxt["constraint_errors"][-1, RIGHT]
+    assert nxt["reward"][-1].item() == pytest.approx(base_reward[-1].item() - alpha * e.item(), abs=1e-12)
+    assert nxt["constraint_penalty"][-1].item() == pytest.approx(alpha * e.item())
+    # Below the threshold nothing is penalised (even where 0 < e ≤ 0.02).
+    assert torch.allclose(nxt["reward"][:-1], base_reward[:-1], atol=1e-12)
+
+
+def test_nullspace_with_the_same_command_never_violates(robot):
+    env = safe_env(robot, "nullspace")
+    r = env.rollout(150, constant(PUSH_RIGHT))
+    assert r.shape == (150,)
+    assert not r["next", "violation"].any() and not r["next", "done"].any()
+    assert (r["next", "max_constraint_error"] <= 0.02).all()
+    assert (r["next", "ee_position"][:, 0] <= 0.6 + 0.02).all()
+    assert (r["next", "ee_position"][:, 0] > 0.58).any(), "the command pushes the end effector against the plane"
+
+
+def test_without_termination_the_episode_goes_on(robot):
+    env = safe_env(robot, "baseline", terminate=False)
+    r = env.rollout(60, constant(PUSH_RIGHT))
+    assert r.shape == (60,)
+    assert r["next", "violation"].any() and not r["next", "done"].any() and not r["next", "terminated"].any()
+    pen = r["next", "constraint_penalty"].squeeze(-1)
+    assert ((pen > 0) == r["next", "violation"].squeeze(-1)).all()
+
+
+def test_phases_union_order_and_active_mask(robot):
+    ee = robot.site("ee")
+    a = PlaneConstraint(ee, [-1.0, 0.0, 0.0], -0.6, name="right")
+    b = PlaneConstraint(ee, [0.0, 1.0, 0.0], 0.0, name="above_x_axis")
+    b_wide = PlaneConstraint(ee, [0.0, 1.0, 0.0], -0.3, name="above_x_axis")
+    monitor = ConstraintMonitor({"C0": [a, b], "C1": [b_wide]}, robot=robot, phase_key="phase")
+    assert monitor.constraint_names == ["right", "above_x_axis"]
+    q = torch.tensor([[0.3, -0.8, -1.3], [0.3, -0.8, -1.3]], dtype=torch.float64)
+    td = TensorDict({"joint_position": q, "joint_velocity": torch.zeros_like(q)}, batch_size=[2])
+    y = robot.state(q).points([ee]).position[0, 0, 1].item()
+    out = monitor.measure(td, torch.tensor([0, 1]))
+    assert out["constraint_active"].tolist() == [[True, True], [False, True]]
+    assert out["constraint_errors"][0, 1].item() == pytest.approx(-y)
+    assert out["constraint_errors"][1, 1].item() == pytest.approx(-0.3 - y)  # each phase's own task
+    assert out["constraint_errors"][1, 0].item() == 0.0  # inactive: 0 and masked
+    assert out["max_constraint_error"][1].item() == pytest.approx(-0.3 - y)
+
+
+def test_thresholds_per_constraint_and_config_errors(robot):
+    full = table1(robot)
+    m = ConstraintMonitor.from_controllers(full, threshold={"right_plane": 0.05})
+    assert m.thresholds[RIGHT].item() == 0.05 and m.thresholds[0].item() == 0.02
+    with pytest.raises(TransformConfigError, match="no constraint named"):
+        ConstraintMonitor.from_controllers(full, threshold={"nope": 0.1})
+    with pytest.raises(TransformConfigError, match="phase_key"):
+        ConstraintMonitor({"C0": full.tasks, "C1": full.tasks}, robot=robot)
+    with pytest.raises(TransformConfigError, match="penalty_weight"):
+        ConstraintMonitor.from_controllers(full, penalty_weight=-1.0)
+    from_conf = ConstraintMonitor.from_stacks(robot, {"levels": STACK}, DT)
+    assert from_conf.constraint_names == NAMES
+
+
+def test_joint_limit_acceleration_rows_are_not_monitored(robot):
+    limits = JointLimits(robot.limits, DT)
+    state = robot.state(torch.tensor([0.3, -0.8, -1.3], dtype=torch.float64))
+    e = monitored_error(limits, state)
+    assert e.shape == (1, 4 * 3)
+    assert torch.allclose(e, limits.error(state)[:, : 4 * 3])
+    assert e.max().item() < 0  # far from every position and velocity limit
+
+
+def test_missing_joint_state_names_the_key(robot):
+    env = TransformedEnv(Planar3Env(), ConstraintMonitor.from_controllers(table1(robot), joint_velocity_key="qvel"))
+    with pytest.raises(KeyError, match="'qvel'"):
+        env.reset()

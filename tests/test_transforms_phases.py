@@ -1,0 +1,179 @@
+"""ConstraintPhases: the switch fires exactly when its condition first holds, once per episode."""
+
+from pathlib import Path
+
+import pytest
+import torch
+import yaml
+from torchrl.envs import Compose, TransformedEnv
+from torchrl.envs.utils import check_env_specs
+
+from test_transforms_env import Planar3Env
+from nullspace_rl.control import HierarchicalController, build_levels
+from nullspace_rl.robot import Robot
+from nullspace_rl.transforms import (
+    CONDITION_TYPES,
+    ConstraintMonitor,
+    ConstraintPhases,
+    NullSpaceProjection,
+    PhaseSpecError,
+    baseline_controller,
+    build_condition,
+    register_condition,
+)
+
+STACK = yaml.safe_load((Path(__file__).parents[1] / "conf" / "stack" / "planar3_table1.yaml").read_text())["levels"]
+DT = 0.01
+RIGHT_OF_055 = {"type": "points_above", "points": "ee", "axis": [1.0, 0.0, 0.0], "height": 0.55}
+
+
+@pytest.fixture(scope="module")
+def robot():
+    return Robot.from_model(Planar3Env().model)
+
+
+def always(state, td):
+    return torch.ones(state.q.shape[0], dtype=torch.bool)
+
+
+def phased_env(robot, switches, batch=()):
+    rl = baseline_controller(HierarchicalController(robot, build_levels(robot, STACK, DT), DT))
+    return TransformedEnv(
+        Planar3Env(batch_size=batch),
+        Compose(
+            NullSpaceProjection({"C0": rl, "C1": rl}, phase_key="phase"),
+            ConstraintPhases(["C0", "C1"], switches, robot=robot),
+        ),
+    )
+
+
+def push(cmd):
+    cmd = torch.as_tensor(cmd, dtype=torch.float64)
+    return lambda td: td.set("action", cmd.clone())
+
+
+def test_switch_fires_when_the_condition_first_holds_and_once(robot):
+    env = phased_env(robot, [{"from": "C0", "to": "C1", "condition": RIGHT_OF_055}])
+    check_env_specs(env)
+    td = env.reset()
+    assert td["phase"].tolist() == [0] and td["phase"].dtype == torch.int64 and not td["phase_switched"].item()
+    r = env.rollout(60, push([1.0, 0.0]))
+    x = r["next", "ee_position"][:, 0]
+    first = int(torch.nonzero(x > 0.55)[0])
+    switched = r["next", "phase_switched"].squeeze(-1)
+    assert switched.nonzero().flatten().tolist() == [first]
+    phase = r["next", "phase"].squeeze(-1)
+    assert (phase[:first] == 0).all() and (phase[first:] == 1).all()
+    # The step after the switch is taken in the new phase (the projection reads it from the root).
+    assert r["phase"][first + 1].item() == 1 and r["phase"][first].item() == 0
+
+
+def test_each_switch_fires_only_once_per_episode(robot):
+    switches = [
+        {"from": "C0", "to": "C1", "condition": RIGHT_OF_055},
+        {"from": "C1", "to": "C0", "condition": {"type": "callable", "fn": "test_transforms_phases:always"}},
+    ]
+    env = phased_env(robot, switches)
+    r = env.rollout(60, push([1.0, 0.0]))
+    first = int(torch.nonzero(r["next", "ee_position"][:, 0] > 0.55)[0])
+    phase = r["next", "phase"].squeeze(-1)
+    # C0 -> C1 when x > 0.55, C1 -> C0 at the next step, then C0 -> C1 never again although x > 0.55.
+    assert r["next", "phase_switched"].squeeze(-1).nonzero().flatten().tolist() == [first, first + 1]
+    assert phase[first].item() == 1 and (phase[first + 1 :] == 0).all()
+    assert r["next", "phase_switches_fired"][-1].tolist() == [True, True]
+    # A new episode can switch again.
+    td = env.reset()
+    assert td["phase_switches_fired"].tolist() == [False, False] and td["phase"].item() == 0
+
+
+def test_batched_elements_switch_independently(robot):
+    env = phased_env(robot, [{"from": "C0", "to": "C1", "condition": RIGHT_OF_055}], batch=(2,))
+    check_env_specs(env)
+    r = env.rollout(40, push([[1.0, 0.0], [-1.0, 0.0]]))
+    assert r.shape == (2, 40)  # batch first, then time
+    assert r["next", "phase"][:, -1].flatten().tolist() == [1, 0]
+    assert r["next", "phase_switched"][0].sum().item() == 1 and not r["next", "phase_switched"][1].any()
+
+
+def test_projection_and_monitor_follow_the_phase(robot):
+    ee = robot.site("ee")
+    from nullspace_rl.tasks import PlaneConstraint
+
+    levels0 = STACK
+    ctrl0 = HierarchicalController(robot, build_levels(robot, levels0, DT), DT)
+    rl = baseline_controller(ctrl0)
+    wide = PlaneConstraint(ee, [-1.0, 0.0, 0.0], -0.9, name="far_right")
+    ctrl1 = HierarchicalController(robot, [[wide], rl.levels[0]], DT)
+    calls = {"C0": 0, "C1": 0}
+    for name, c in (("C0", ctrl0), ("C1", ctrl1)):
+        original = c.solve
+
+        def solve(q, qd, command=None, _orig=original, _name=name):
+            calls[_name] += 1
+            return _orig(q, qd, command)
+
+        c.solve = solve
+    env = TransformedEnv(
+        Planar3Env(),
+        Compose(
+            NullSpaceProjection({"C0": ctrl0, "C1": ctrl1}, phase_key="phase"),
+            ConstraintMonitor.from_controllers({"C0": ctrl0, "C1": ctrl1}, phase_key="phase"),
+            ConstraintPhases(["C0", "C1"], [{"from": "C0", "to": "C1", "condition": always}], robot=robot),
+        ),
+    )
+    check_env_specs(env)
+    calls.update(C0=0, C1=0)
+    r = env.rollout(5, push([0.0, 0.0]))
+    assert calls == {"C0": 1, "C1": 4}
+    names = env.transform[1].constraint_names
+    assert names[-1] == "far_right"
+    # Step 0 is measured in C0 (the phase the action was taken in), the next ones in C1.
+    assert r["next", "constraint_active"][0, -1].item() is False
+    assert r["next", "constraint_active"][1:, -1].all() and not r["next", "constraint_active"][1:, 0].any()
+
+
+def test_conditions(robot):
+    state = robot.state(torch.tensor([[0.3, -0.8, -1.3], [2.0, 0.0, 0.0]], dtype=torch.float64))
+    p = state.points([robot.site("ee")]).position[:, 0]
+    box = build_condition(robot, {"type": "points_inside_box", "points": "ee", "lower": [0.4, 0.0, -0.1], "upper": [0.6, 0.4, 0.1]})
+    assert box(state, None).tolist() == [bool(0.4 <= p[0, 0] <= 0.6 and 0 <= p[0, 1] <= 0.4), False]
+    above = build_condition(robot, {"type": "points_above", "points": ["ee", {"link": "link3", "offset": [0, 0, 0]}], "height": -0.1})
+    assert above(state, None).tolist() == [True, True]
+    assert build_condition(robot, always) is always
+
+    register_condition("never", lambda robot, spec, path: (lambda state, td: torch.zeros(state.q.shape[0], dtype=torch.bool)))
+    try:
+        assert not build_condition(robot, {"type": "never"})(state, None).any()
+    finally:
+        CONDITION_TYPES.pop("never")
+
+
+def test_spec_errors_name_the_entry(robot):
+    ok = {"from": "C0", "to": "C1", "condition": RIGHT_OF_055}
+    with pytest.raises(PhaseSpecError, match=r"switches\[1\]\.to: unknown phase 'C3'"):
+        ConstraintPhases(["C0", "C1"], [ok, {**ok, "to": "C3"}], robot=robot)
+    with pytest.raises(PhaseSpecError, match=r"switches\[0\]\.condition\.type: unknown condition type 'above'"):
+        ConstraintPhases(["C0", "C1"], [{**ok, "condition": {"type": "above"}}], robot=robot)
+    with pytest.raises(PhaseSpecError, match=r"switches\[0\]\.condition\.height: missing"):
+        ConstraintPhases(["C0", "C1"], [{**ok, "condition": {"type": "points_above", "points": "ee"}}], robot=robot)
+    with pytest.raises(PhaseSpecError, match=r"switches\[0\]\.condition\.points"):
+        ConstraintPhases(["C0", "C1"], [{**ok, "condition": {**RIGHT_OF_055, "points": "nope"}}], robot=robot)
+    with pytest.raises(PhaseSpecError, match=r"switches\[0\]\.condition\.fn: cannot import"):
+        ConstraintPhases(["C0", "C1"], [{**ok, "condition": {"type": "callable", "fn": "no_such_module:f"}}], robot=robot)
+    with pytest.raises(PhaseSpecError, match=r"switches\[0\]: a switch has keys"):
+        ConstraintPhases(["C0", "C1"], [{"from": "C0", "to": "C1", "when": RIGHT_OF_055}], robot=robot)
+    with pytest.raises(PhaseSpecError, match="unique"):
+        ConstraintPhases(["C0", "C0"], [], robot=robot)
+    phases = ConstraintPhases(["C0", "C1"], [ok], robot=robot)
+    assert phases.phase_index("C1") == 1
+    with pytest.raises(PhaseSpecError, match="unknown phase 'C9'"):
+        phases.phase_index("C9")
+
+
+def test_bad_phase_in_the_data_names_the_key(robot):
+    env = phased_env(robot, [{"from": "C0", "to": "C1", "condition": RIGHT_OF_055}])
+    td = env.reset().set("action", torch.zeros(2, dtype=torch.float64))
+    with pytest.raises(ValueError, match="'phase'.*unknown phase index 7"):
+        env.step(td.clone().set("phase", torch.tensor([7])))
+    with pytest.raises(ValueError, match="'phase'.*integer"):
+        env.step(td.clone().set("phase", torch.tensor([0.5])))
