@@ -1,0 +1,12 @@
+# DDPG (reference "Learning (authors' scripts)").
+name: ddpg
+gamma: 0.99
+tau: 0.001
+actor_lr: 1.0e-4
+critic_lr: 1.0e-3
+hidden: 128
+batch_size: 512
+buffer_size: 1000000
+updates_per_episode: 300
+grad_clip: 0.0             # the reference does not clip DDPG's gradients
+noise: {theta: 0.15, sigma: 0.2}

@@ -1,0 +1,7 @@
+# REINFORCE (reference "Learning (authors' scripts)"): one update per episode on its returns.
+name: reinforce
+gamma: 0.99
+lr: 1.0e-3
+hidden: 128
+entropy_coeff: 1.0e-4
+grad_clip: 40.0

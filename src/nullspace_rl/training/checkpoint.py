@@ -1,0 +1,126 @@
+"""Saving and restoring a training run, and the final policy file.
+
+- ``checkpoint.pt`` (written after every episode, atomically): the episode count, every module's and
+  optimizer's ``state_dict``, the torch RNG state; the replay buffer beside it in ``replay/``.
+- ``policy.pt``: what evaluation needs to rebuild the greedy policy (algorithm, sizes, bounds,
+  network width) and its weights.
+
+Everything is loaded with ``torch.load(weights_only=True)``: tensors and plain containers only.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+from pathlib import Path
+
+import torch
+
+POLICY_FORMAT = "nullspace_rl.policy/1"
+CHECKPOINT_FORMAT = "nullspace_rl.checkpoint/1"
+
+
+class CheckpointError(RuntimeError):
+    """A checkpoint or policy file is missing, of another format, or does not fit the env."""
+
+
+def _atomic_save(obj, path: Path) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    torch.save(obj, tmp)
+    os.replace(tmp, path)
+
+
+def save_checkpoint(run_dir: Path, agent, episodes_done: int) -> None:
+    """State after ``episodes_done`` episodes; the replay buffer (if any) is written first."""
+    replay = getattr(agent, "replay", None)
+    if replay is not None:
+        tmp = run_dir / "replay.tmp"
+        shutil.rmtree(tmp, ignore_errors=True)
+        replay.dumps(tmp)
+        shutil.rmtree(run_dir / "replay", ignore_errors=True)
+        os.replace(tmp, run_dir / "replay")
+    state = {
+        "format": CHECKPOINT_FORMAT,
+        "episodes_done": int(episodes_done),
+        "modules": {name: m.state_dict() for name, m in agent.modules().items()},
+        "torch_rng": torch.get_rng_state(),
+        "replay_len": 0 if replay is None else len(replay),
+    }
+    _atomic_save(state, run_dir / "checkpoint.pt")
+
+
+def load_checkpoint(run_dir: Path, agent) -> int:
+    """Restore ``agent`` from ``run_dir``; returns the number of episodes already done."""
+    path = run_dir / "checkpoint.pt"
+    if not path.is_file():
+        raise CheckpointError(f"resume=true but there is no checkpoint at {path}")
+    state = torch.load(path, weights_only=True)
+    if state.get("format") != CHECKPOINT_FORMAT:
+        raise CheckpointError(f"{path}: not a {CHECKPOINT_FORMAT} checkpoint (format {state.get('format')!r})")
+    for name, module in agent.modules().items():
+        module.load_state_dict(state["modules"][name])
+    torch.set_rng_state(state["torch_rng"])
+    replay = getattr(agent, "replay", None)
+    if replay is not None and state["replay_len"]:
+        replay.loads(run_dir / "replay")
+        if len(replay) != state["replay_len"]:
+            raise CheckpointError(f"{run_dir / 'replay'}: holds {len(replay)} transitions, the checkpoint {state['replay_len']}")
+    return int(state["episodes_done"])
+
+
+def save_policy(path: Path, algo: str, agent, obs_dim: int, action_spec, hidden: int) -> None:
+    """The greedy policy: enough to rebuild it with the builders of :mod:`nullspace_rl.objectives`."""
+    _atomic_save({
+        "format": POLICY_FORMAT,
+        "algo": algo,
+        "obs_dim": int(obs_dim),
+        "action_dim": int(action_spec.shape[-1]),
+        "action_low": action_spec.space.low.detach().clone(),
+        "action_high": action_spec.space.high.detach().clone(),
+        "hidden": int(hidden),
+        "state_dict": agent.greedy.state_dict(),
+    }, path)
+
+
+def load_actor(path: Path, env):
+    """The greedy policy saved in ``path``, checked against ``env``'s observation and action sizes."""
+    from nullspace_rl.experiment import OBSERVATION_KEY
+    from nullspace_rl.objectives import make_ddpg_actor_critic, make_naf_network, make_reinforce_policy
+
+    state = torch.load(path, weights_only=True)
+    if not isinstance(state, dict) or state.get("format") != POLICY_FORMAT:
+        raise CheckpointError(f"{path}: not a {POLICY_FORMAT} policy file")
+    obs_dim = env.observation_spec[OBSERVATION_KEY].shape[-1]
+    action_dim = env.action_spec.shape[-1]
+    if (state["obs_dim"], state["action_dim"]) != (obs_dim, action_dim):
+        raise CheckpointError(
+            f"{path}: policy for observation/action sizes {state['obs_dim']}/{state['action_dim']}, "
+            f"the env has {obs_dim}/{action_dim}"
+        )
+    args = (obs_dim, action_dim, state["action_low"], state["action_high"], state["hidden"])
+    if state["algo"] == "naf":
+        actor = make_naf_network(*args).greedy_actor()
+    elif state["algo"] == "ddpg":
+        actor = make_ddpg_actor_critic(*args)[0]
+    elif state["algo"] == "reinforce":
+        from tensordict.nn import InteractionType, set_interaction_type
+
+        actor = make_reinforce_policy(*args)
+        actor.load_state_dict(state["state_dict"])
+        return _Deterministic(actor, set_interaction_type, InteractionType.DETERMINISTIC)
+    else:
+        raise CheckpointError(f"{path}: unknown algorithm {state['algo']!r}")
+    actor.load_state_dict(state["state_dict"])
+    return actor
+
+
+class _Deterministic(torch.nn.Module):
+    """Runs a probabilistic actor with its deterministic (mean) action."""
+
+    def __init__(self, actor, context, interaction):
+        super().__init__()
+        self.actor, self._context, self._interaction = actor, context, interaction
+
+    def forward(self, tensordict):
+        with self._context(self._interaction):
+            return self.actor(tensordict)

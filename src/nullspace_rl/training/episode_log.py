@@ -1,0 +1,67 @@
+"""Per-episode metrics: ``episodes.jsonl`` in the run directory and a TorchRL logger (CSV or TensorBoard).
+
+Each line of ``episodes.jsonl`` is one episode: return, success, violated, largest error per
+constraint, phase switches, steps, wall time and the update's losses. Resuming after ``k`` episodes
+first drops anything logged for episodes ``≥ k`` (from the JSONL file and the CSV scalars), so an
+interrupted run never logs an episode twice.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Mapping
+from pathlib import Path
+
+from torchrl.record.loggers import CSVLogger
+
+LOGGERS = ("csv", "tensorboard")
+
+
+def _truncate_jsonl(path: Path, keep: int) -> None:
+    if not path.is_file():
+        return
+    lines = [ln for ln in path.read_text().splitlines() if ln.strip()]
+    kept = [ln for ln in lines if json.loads(ln)["episode"] < keep]
+    path.write_text("".join(ln + "\n" for ln in kept))
+
+
+def _truncate_csv_scalars(folder: Path, keep: int) -> None:
+    for csv in folder.glob("**/scalars/*.csv"):
+        rows = [r for r in csv.read_text().splitlines() if r.strip()]
+        csv.write_text("".join(r + "\n" for r in rows if int(float(r.split(",")[0])) < keep))
+
+
+class EpisodeLog:
+    """Writes one record per episode; ``resume_from`` episodes are already logged and kept."""
+
+    def __init__(self, run_dir: Path, logger: str, *, exp_name: str = "train", resume_from: int = 0):
+        if logger not in LOGGERS:
+            raise ValueError(f"logger: unknown logger {logger!r}; known: {list(LOGGERS)}")
+        self.path = run_dir / "episodes.jsonl"
+        log_dir = run_dir / "logs"
+        _truncate_jsonl(self.path, resume_from)
+        if resume_from == 0 and self.path.exists():
+            self.path.unlink()
+        if logger == "csv":
+            _truncate_csv_scalars(log_dir, resume_from)
+            self.logger = CSVLogger(exp_name=exp_name, log_dir=str(log_dir))
+        else:
+            from torchrl.record.loggers import TensorboardLogger
+
+            self.logger = TensorboardLogger(exp_name=exp_name, log_dir=str(log_dir))
+
+    def write(self, episode: int, stats: Mapping, losses: Mapping[str, float]) -> None:
+        record = {"episode": int(episode), **stats, "losses": dict(losses)}
+        with open(self.path, "a") as f:
+            f.write(json.dumps(record) + "\n")
+        for key in ("episode_return", "steps", "success", "violated", "max_error", "phase_switches", "wall_s"):
+            self.logger.log_scalar(key, float(stats[key]), step=episode)
+        for name, value in stats["constraint_max_error"].items():
+            self.logger.log_scalar(f"max_error/{name}", value, step=episode)
+        for name, value in losses.items():
+            self.logger.log_scalar(name, value, step=episode)
+
+
+def read_episodes(path: Path) -> list[dict]:
+    """The records of an ``episodes.jsonl`` file, in episode order."""
+    return [json.loads(ln) for ln in Path(path).read_text().splitlines() if ln.strip()]

@@ -1,0 +1,104 @@
+"""Algorithm 1 of the paper: train a policy in the null space of higher-ranked constraints.
+
+Per episode: set the exploration noise; reset the env (constraint phase C0); act until the goal is
+reached, a constraint is violated or ``max_policy_steps`` pass (phases switch inside the env);
+store the transitions; update the policy once the episode is over. Null space and baseline run
+through this same loop and differ only in ``cfg.safety``.
+
+Every episode ends with a checkpoint, so ``resume=true`` continues after the last finished episode.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import time
+from pathlib import Path
+
+import torch
+from omegaconf import DictConfig
+from torchrl.envs import InitTracker
+from tqdm import tqdm
+
+from nullspace_rl.evaluation import constraint_names, episode_stats
+from nullspace_rl.experiment import OBSERVATION_KEY, make_experiment_env
+from nullspace_rl.objectives import NonFiniteLossError
+from nullspace_rl.training.agents import make_agent
+from nullspace_rl.training.checkpoint import load_checkpoint, save_checkpoint, save_policy
+from nullspace_rl.training.episode_log import EpisodeLog, read_episodes
+
+log = logging.getLogger(__name__)
+
+
+class TrainingError(RuntimeError):
+    """Training cannot go on (non-finite action or loss, or a run directory in the way)."""
+
+
+class _CheckedPolicy(torch.nn.Module):
+    """Calls ``policy`` and refuses a non-finite action, naming the episode and step."""
+
+    def __init__(self, policy):
+        super().__init__()
+        self.policy, self.episode, self.step = policy, 0, 0
+
+    def forward(self, tensordict):
+        out = self.policy(tensordict)
+        if not torch.isfinite(out["action"]).all():
+            raise TrainingError(f"episode {self.episode}, step {self.step}: the policy's action is not finite")
+        self.step += 1
+        return out
+
+
+def train(cfg: DictConfig, run_dir: Path) -> dict:
+    """Run (or resume) one training run in ``run_dir``; returns the summary printed as JSON."""
+    torch.set_num_threads(int(cfg.torch_threads))
+    torch.manual_seed(int(cfg.seed))
+    env = make_experiment_env(cfg.env, cfg.safety, policy_rate_hz=cfg.episode.policy_rate_hz,
+                              max_policy_steps=cfg.episode.max_policy_steps)
+    env.append_transform(InitTracker())
+    env.set_seed(int(cfg.seed))
+    obs_dim = env.observation_spec[OBSERVATION_KEY].shape[-1]
+    agent = make_agent(cfg.algo, obs_dim, env.action_spec, cfg.train)
+
+    start_episode = 0
+    if (run_dir / "checkpoint.pt").exists():
+        if not cfg.resume:
+            raise TrainingError(f"{run_dir} already holds a run; pass resume=true to continue it, "
+                                "or choose another hydra.run.dir")
+        start_episode = load_checkpoint(run_dir, agent)
+        log.info("resuming after %d episodes", start_episode)
+    episodes = int(cfg.train.episodes)
+    records = EpisodeLog(run_dir, cfg.logger, resume_from=start_episode)
+    names = constraint_names(env)
+    explore = _CheckedPolicy(agent.explore)
+    bar = tqdm(range(start_episode, episodes), initial=start_episode, total=episodes, desc="episodes",
+               disable=not cfg.progress_bar)
+    for episode in bar:
+        agent.begin_episode(episode)
+        explore.episode, explore.step = episode, 0
+        started = time.perf_counter()
+        rollout = env.rollout(int(cfg.episode.max_policy_steps), policy=explore, break_when_any_done=True)
+        try:
+            losses = agent.update(rollout)
+        except NonFiniteLossError as exc:
+            raise TrainingError(f"episode {episode}, update after step {rollout.shape[0]}: {exc}") from exc
+        stats = episode_stats(rollout, names, time.perf_counter() - started)
+        records.write(episode, stats.as_dict(), losses)
+        save_checkpoint(run_dir, agent, episode + 1)
+        bar.set_postfix(ret=f"{stats.episode_return:.0f}", success=stats.success, violated=stats.violated)
+
+    save_policy(run_dir / "policy.pt", cfg.algo.name, agent, obs_dim, env.action_spec, cfg.algo.hidden)
+    history = read_episodes(records.path)
+    last = history[-20:]
+    summary = {
+        "env": cfg.env.name,
+        "algo": cfg.algo.name,
+        "safety": cfg.safety.mode,
+        "seed": int(cfg.seed),
+        "episodes": len(history),
+        "success_rate_last20": sum(r["success"] for r in last) / max(len(last), 1),
+        "violation_rate": sum(r["violated"] for r in history) / max(len(history), 1),
+        "wall_s": round(sum(r["wall_s"] for r in history), 1),
+    }
+    (run_dir / "summary.json").write_text(json.dumps(summary) + "\n")
+    return summary

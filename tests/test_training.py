@@ -1,0 +1,137 @@
+"""Algorithm 1 end to end: smoke runs of scripts/train.py per algorithm, resume, bad input."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import torch
+from hydra import compose, initialize_config_dir
+
+from nullspace_rl.training import TrainingError, train
+from nullspace_rl.training.episode_log import read_episodes
+
+ROOT = Path(__file__).resolve().parents[1]
+SMALL = ["train.episodes=3", "episode.max_policy_steps=8", "++algo.batch_size=8", "++algo.updates_per_episode=3",
+         "progress_bar=false"]
+
+
+def config(*overrides):
+    with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
+        return compose(config_name="config", overrides=[*SMALL, *overrides])
+
+
+def run_script(*args, timeout=600):
+    env = {**os.environ, "MUJOCO_GL": "osmesa", "HYDRA_FULL_ERROR": "1"}
+    proc = subprocess.run([sys.executable, str(ROOT / "scripts" / "train.py"), *args], cwd=ROOT, env=env,
+                          capture_output=True, text=True, timeout=timeout)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    return proc
+
+
+@pytest.mark.parametrize("algo", ["naf", "ddpg", "reinforce"])
+def test_train_script_smoke(algo, tmp_path):
+    proc = run_script(f"algo={algo}", *SMALL, f"hydra.run.dir={tmp_path}")
+    summary = json.loads(proc.stdout.strip().splitlines()[-1])
+    assert summary["algo"] == algo and summary["episodes"] == 3 and summary["env"] == "planar_reach"
+    assert set(summary) == {"env", "algo", "safety", "seed", "episodes", "success_rate_last20", "violation_rate", "wall_s"}
+    records = read_episodes(tmp_path / "episodes.jsonl")
+    assert [r["episode"] for r in records] == [0, 1, 2]
+    assert all(not r["violated"] for r in records)  # null space: no violation even while exploring
+    assert (tmp_path / "policy.pt").is_file()
+    assert (tmp_path / "logs" / "train" / "scalars" / "episode_return.csv").read_text().count("\n") == 3
+    # The saved policy loads with weights_only and runs in evaluation.
+    ev = subprocess.run([sys.executable, str(ROOT / "scripts" / "evaluate.py"), f"policy={tmp_path / 'policy.pt'}",
+                         "episodes=1", "episode.max_policy_steps=5", f"hydra.run.dir={tmp_path / 'eval'}"],
+                        cwd=ROOT, capture_output=True, text=True, timeout=600, env={**os.environ, "MUJOCO_GL": "osmesa"})
+    assert ev.returncode == 0, ev.stderr[-3000:]
+    assert json.loads(ev.stdout.strip().splitlines()[-1])["episodes"] == 1
+
+
+def test_resume_continues_without_losing_or_duplicating_episodes(tmp_path):
+    full = tmp_path / "full"
+    full.mkdir()
+    train(config("seed=3", "train.episodes=4"), full)
+    part = tmp_path / "part"
+    part.mkdir()
+    train(config("seed=3", "train.episodes=2"), part)
+    # An interrupted episode 2 that logged but never checkpointed must not survive the resume.
+    with open(part / "episodes.jsonl", "a") as f:
+        f.write(json.dumps({"episode": 2, "stale": True}) + "\n")
+    with pytest.raises(TrainingError, match="resume=true"):
+        train(config("seed=3", "train.episodes=4"), part)
+    train(config("seed=3", "train.episodes=4", "resume=true"), part)
+    a, b = read_episodes(full / "episodes.jsonl"), read_episodes(part / "episodes.jsonl")
+    assert [r["episode"] for r in b] == [0, 1, 2, 3]
+    for ra, rb in zip(a, b):
+        assert ra["episode_return"] == pytest.approx(rb["episode_return"], rel=1e-9, abs=1e-9)
+        assert ra["losses"] == pytest.approx(rb["losses"], rel=1e-6, abs=1e-9)
+
+
+def test_same_seed_same_metrics(tmp_path):
+    runs = []
+    for name in ("a", "b"):
+        d = tmp_path / name
+        d.mkdir()
+        train(config("seed=5", "train.episodes=2", "algo=ddpg"), d)
+        runs.append([(r["episode_return"], r["losses"]) for r in read_episodes(d / "episodes.jsonl")])
+    assert runs[0] == runs[1]
+
+
+def test_non_finite_loss_stops_the_run_naming_the_episode(tmp_path, monkeypatch):
+    from nullspace_rl.objectives import NAFLoss
+
+    real = NAFLoss.forward
+
+    def poisoned(self, td):
+        out = real(self, td)
+        out["loss_value"] = out["loss_value"] * float("nan")
+        return out
+
+    monkeypatch.setattr(NAFLoss, "forward", poisoned)
+    with pytest.raises(TrainingError, match=r"episode 0, update"):
+        train(config(), tmp_path)
+
+
+def test_non_finite_action_stops_the_run_naming_episode_and_step(tmp_path, monkeypatch):
+    from nullspace_rl.training import loop
+
+    class NaNPolicy(torch.nn.Module):
+        def forward(self, td):
+            td["action"] = torch.full(td["action"].shape if "action" in td.keys() else (2,), float("nan"))
+            return td
+
+    real = loop.make_agent
+
+    def agent_with_nan_policy(*args, **kwargs):
+        agent = real(*args, **kwargs)
+        agent.explore = NaNPolicy()
+        return agent
+
+    monkeypatch.setattr(loop, "make_agent", agent_with_nan_policy)
+    with pytest.raises(TrainingError, match=r"episode 0, step 0"):
+        train(config(), tmp_path)
+
+
+def test_unknown_algorithm_is_refused(tmp_path):
+    from nullspace_rl.training import AgentConfigError
+
+    cfg = config()
+    cfg.algo.name = "ppo"
+    with pytest.raises(AgentConfigError, match="ppo"):
+        train(cfg, tmp_path)
+
+
+def test_multirun_with_submitit_local_keeps_each_run_in_its_own_directory(tmp_path):
+    run_script("-m", "algo=naf,reinforce", "hydra/launcher=submitit_local", "hydra.launcher.timeout_min=10",
+               "train.episodes=1", "episode.max_policy_steps=4", "progress_bar=false", f"hydra.sweep.dir={tmp_path}",
+               timeout=900)
+    summaries = sorted(tmp_path.glob("**/summary.json"))
+    assert len(summaries) == 2
+    algos = sorted(json.loads(p.read_text())["algo"] for p in summaries)
+    assert algos == ["naf", "reinforce"]
+    assert len({p.parent for p in summaries}) == 2
