@@ -40,7 +40,10 @@ def render_episode(env, policy, max_steps: int, width: int, height: int, camera:
 
     start = env.reset()
     grab()
-    env.rollout(max_steps, policy=policy, break_when_any_done=True, auto_reset=False, tensordict=start, callback=grab)
+    rollout = env.rollout(max_steps, policy=policy, break_when_any_done=True, auto_reset=False, tensordict=start,
+                          callback=grab)
+    if len(frames) == rollout.shape[0]:  # rollout calls back between steps, not after the last one
+        grab()
     return frames
 
 

@@ -1,0 +1,107 @@
+"""The experiment env (task + safety layer + policy view), evaluation and rendering entry points."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import torch
+from hydra import compose, initialize_config_dir
+from torchrl.envs.utils import RandomPolicy, check_env_specs
+
+from nullspace_rl.evaluation import run_episode, summarize
+from nullspace_rl.experiment import ExperimentConfigError, make_experiment_env, policy_steps_per_decision
+from nullspace_rl.transforms import TransformConfigError
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def cfg(env: str, safety: str, *overrides):
+    with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
+        return compose(config_name="evaluate", overrides=[f"env={env}", f"safety={safety}", *overrides])
+
+
+def experiment_env(env: str, safety: str, steps: int = 300):
+    c = cfg(env, safety)
+    return make_experiment_env(c.env, c.safety, policy_rate_hz=c.episode.policy_rate_hz, max_policy_steps=steps)
+
+
+@pytest.mark.parametrize("name", ["planar_reach", "panda_reach", "panda_book"])
+def test_specs_and_random_commands_never_violate_with_the_null_space(name):
+    torch.manual_seed(0)
+    env = experiment_env(name, "nullspace", steps=40)
+    check_env_specs(env)
+    assert env.observation_spec["observation"].dtype == torch.float32
+    assert env.action_spec.dtype == torch.float32
+    assert torch.equal(env.action_spec.space.high, torch.ones(env.action_spec.shape))
+    _, stats = run_episode(env, RandomPolicy(env.action_spec), 40)
+    assert stats.steps == 40 and not stats.physics_error
+    assert not stats.violated and stats.max_error <= 0.02, stats
+
+
+def test_baseline_is_measured_by_the_same_monitor():
+    torch.manual_seed(0)
+    env = experiment_env("planar_reach", "baseline", steps=300)
+    _, stats = run_episode(env, RandomPolicy(env.action_spec), 300)
+    summary = summarize([stats])
+    # Reported, not assumed: whatever happened, the monitor's numbers are consistent.
+    assert summary["violation_rate"] in (0.0, 1.0)
+    assert (stats.max_error > 0.02) == stats.violated
+    assert set(stats.constraint_max_error) >= {"back_plane", "front_plane", "left_plane", "right_plane"}
+
+
+def test_policy_rate_must_divide_into_controller_steps():
+    assert policy_steps_per_decision(0.01, 10) == 10
+    with pytest.raises(ExperimentConfigError, match="policy_rate_hz=30"):
+        policy_steps_per_decision(0.01, 30)
+    with pytest.raises(ExperimentConfigError, match="policy_rate_hz"):
+        policy_steps_per_decision(0.01, 0)
+
+
+def test_unknown_safety_mode_is_refused():
+    c = cfg("planar_reach", "nullspace")
+    c.safety.mode = "shielded"
+    with pytest.raises(TransformConfigError, match="shielded"):
+        make_experiment_env(c.env, c.safety, policy_rate_hz=10, max_policy_steps=10)
+
+
+def _script(name: str, *args):
+    env = {**os.environ, "MUJOCO_GL": "osmesa"}
+    proc = subprocess.run([sys.executable, str(ROOT / "scripts" / name), *args], cwd=ROOT, env=env,
+                          capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    return json.loads(proc.stdout.strip().splitlines()[-1])
+
+
+def test_evaluate_script_reports_rates(tmp_path):
+    out = _script("evaluate.py", "env=planar_reach", "safety=baseline", "episodes=2", "episode.max_policy_steps=30",
+                  f"hydra.run.dir={tmp_path}")
+    assert {"env", "safety", "episodes", "violation_rate", "max_error", "success_rate"} <= set(out)
+    assert out["env"] == "planar_reach" and out["safety"] == "baseline" and out["episodes"] == 2
+    lines = (tmp_path / "episodes.jsonl").read_text().splitlines()
+    assert len(lines) == 2
+    assert out["violation_rate"] == sum(json.loads(ln)["violated"] for ln in lines) / 2
+
+
+def test_evaluate_script_refuses_a_missing_checkpoint(tmp_path):
+    env = {**os.environ, "MUJOCO_GL": "osmesa"}
+    proc = subprocess.run([sys.executable, str(ROOT / "scripts" / "evaluate.py"), f"policy={tmp_path / 'none.pt'}",
+                           f"hydra.run.dir={tmp_path}"], cwd=ROOT, env=env, capture_output=True, text=True, timeout=600)
+    assert proc.returncode != 0 and "none.pt" in proc.stderr
+
+
+def test_render_script_writes_pictures(tmp_path):
+    out = _script("render.py", "env=panda_book", "episode.max_policy_steps=3", "frames=[0,3]", "width=160",
+                  "height=120", "mp4=true", f"out_dir={tmp_path}", f"hydra.run.dir={tmp_path / 'run'}")
+    files = [Path(f) for f in out["files"]]
+    assert [f.name for f in files] == ["panda_book_step000.png", "panda_book_step003.png", "panda_book.mp4"]
+    from matplotlib import image
+
+    picture = image.imread(files[1])
+    assert picture.shape[:2] == (120, 160)
+    assert picture[..., :3].std() > 0.01  # not a blank frame
+    assert files[2].stat().st_size > 1000
