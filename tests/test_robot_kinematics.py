@@ -251,3 +251,57 @@ def test_zero_velocity_default():
     pts = state.points([robot.end_effector])
     assert torch.count_nonzero(state.qd) == 0
     assert torch.count_nonzero(pts.velocity) == 0 and torch.count_nonzero(pts.bias_acceleration) == 0
+
+
+def _fields_equal(a, b) -> None:
+    for field in a._fields:
+        torch.testing.assert_close(getattr(a, field), getattr(b, field), atol=0, rtol=0)
+
+
+def test_point_data_is_the_points_side_by_side(robot):
+    q, qd = _random_states(robot, 5, seed=13)
+    links, offsets = _body_points(robot, np.random.default_rng(14), 4)
+    state = robot.state(q, qd)
+    ps = robot.point_set(links, offsets)
+    ref = state.points(ps)
+    data = state.point_data(ps)
+    n = robot.dof
+    assert data.shape == (5, 4, 3, n + 3)
+    torch.testing.assert_close(data[..., :n], ref.jacobian, atol=0, rtol=0)
+    for col, field in enumerate(("position", "velocity", "bias_acceleration")):
+        torch.testing.assert_close(data[..., n + col], getattr(ref, field), atol=0, rtol=0)
+    assert state.point_data(ps) is data  # once per state and point set
+    _fields_equal(state.points(ps), ref)  # now views of the same numbers
+    with pytest.raises(ValueError, match="PointSet"):
+        state.point_data(links)
+
+
+def test_prefetched_union_serves_each_set_as_a_slice(robot):
+    q, qd = _random_states(robot, 6, seed=15)
+    rng = np.random.default_rng(16)
+    ee = robot.site(END_EFFECTOR_SITE[robot.test_name])
+    links, offsets = _body_points(robot, rng, 3)
+    sets = [
+        robot.point_set([ee]),
+        robot.point_set(links, offsets),
+        robot.point_set([ee.link, links[1]], np.stack([ee.offset.numpy(), offsets[1]])),  # repeats: not a range
+        robot.point_set([ee]),  # the same point again, another set
+    ]
+    union = robot.point_union(sets)
+    assert len(union.points.links) == 4  # ee once, the three body points once
+    assert union.members[id(sets[3])][1] == slice(0, 1)
+    plain = robot.state(q, qd)
+    state = robot.state(q, qd)
+    state.prefetch(union)
+    for ps in sets:
+        torch.testing.assert_close(state.point_data(ps), plain.point_data(ps), atol=1e-15, rtol=0)
+        ref, served = plain.points(ps), state.points(ps)
+        for field in ref._fields:
+            torch.testing.assert_close(getattr(served, field), getattr(ref, field), atol=1e-15, rtol=0)
+    with pytest.raises(TypeError, match="PointSet"):
+        robot.point_union([links])
+    with pytest.raises(ValueError, match="per-batch"):
+        robot.point_union([robot.point_set(links, np.broadcast_to(offsets, (6, 3, 3)).copy())])
+    other = load_robot("planar3") if robot.test_name != "planar3" else load_robot("panda")
+    with pytest.raises(ValueError, match="another robot"):
+        other.state(np.zeros(other.dof)).prefetch(union)

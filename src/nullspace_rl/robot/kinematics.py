@@ -67,6 +67,19 @@ class PointSet(NamedTuple):
     robot: object  # the Robot that built it
 
 
+class PointUnion(NamedTuple):
+    """Several :class:`PointSet` merged into one, built by :meth:`Robot.point_union`.
+
+    ``points`` holds every distinct point once (same link and offset = same point), in order of
+    first appearance; ``members`` maps ``id(point_set)`` to ``(point_set, rows)``, the rows of that
+    set in ``points`` (a ``slice`` when they are consecutive, else a ``(K,)`` long tensor). Pass it to
+    :meth:`KinematicState.prefetch` to evaluate all of them with one kinematics call.
+    """
+
+    points: PointSet
+    members: dict
+
+
 class KinematicState:
     """Kinematics of a :class:`~nullspace_rl.robot.Robot` at a batch of joint states ``(q, q̇)``.
 
@@ -122,10 +135,48 @@ class KinematicState:
         self._skews = (z_rev @ _SKEW_BASIS).reshape(b, 3 * n, 3)  # (B, 3n, 3)
         self._col_offset = col_offset.transpose(1, 2).unsqueeze(1)  # (B, 1, 3, n): z_rev × o − z_pris
         self._z_rev = z_rev
+        self._data: dict[int, tuple[PointSet, torch.Tensor]] = {}  # id(point set) -> its point_data
+        self._prefetched: dict[int, tuple[PointSet, torch.Tensor, slice | torch.Tensor]] = {}
 
     @property
     def batch_size(self) -> int:
         return self.q.shape[0]
+
+    def prefetch(self, union: PointUnion) -> None:
+        """Evaluate every point of ``union`` now, in one call; :meth:`point_data` and :meth:`points`
+        of each member set are then served from it (a slice, no further kinematics)."""
+        if union.points.robot is not self.robot:
+            raise ValueError("this PointUnion was built by another robot")
+        data = self.point_data(union.points)
+        for key, (ps, rows) in union.members.items():
+            self._prefetched[key] = (ps, data, rows)
+
+    def point_data(self, points: PointSet) -> torch.Tensor:
+        """The kinematics of ``K`` points as one tensor ``(B, K, 3, n + 3)``: ``[J | p | ṗ | J̇ q̇]``.
+
+        The same numbers as :meth:`points` (``jacobian``, ``position``, ``velocity``,
+        ``bias_acceleration`` along the last axis), laid out so that one fixed linear map of the
+        point (``M @ data``) applies to all four at once. Computed once per state and
+        :class:`PointSet` (or taken from a :meth:`prefetch`); the tensor is shared, do not modify
+        it in place.
+        """
+        key = id(points)
+        hit = self._data.get(key)
+        if hit is not None and hit[0] is points:
+            return hit[1]
+        pre = self._prefetched.get(key)
+        if pre is not None and pre[0] is points:
+            _, union_data, rows = pre
+            whole = isinstance(rows, slice) and rows.start == 0 and rows.stop == union_data.shape[1]
+            data = union_data if whole else union_data[:, rows]
+        else:
+            if not isinstance(points, PointSet) or points.robot is not self.robot:
+                raise ValueError("point_data needs a PointSet built by this state's robot (Robot.point_set)")
+            pk = self._points(points)
+            motion = torch.stack([pk.position, pk.velocity, pk.bias_acceleration], dim=-1)  # (B, K, 3, 3)
+            data = torch.cat([pk.jacobian, motion], dim=-1)
+        self._data[key] = (points, data)
+        return data
 
     def points(
         self,
@@ -147,8 +198,16 @@ class KinematicState:
         """
         if isinstance(links, PointSet) and offsets is None and links.robot is self.robot:
             ps = links
+            key = id(ps)
+            if key in self._data or key in self._prefetched:  # already evaluated: views of its point_data
+                data = self.point_data(ps)
+                n = data.shape[-1] - 3
+                return PointKinematics(data[..., n], data[..., n + 1], data[..., :n], data[..., n + 2])
         else:
             ps = self.robot.point_set(links, offsets)
+        return self._points(ps)
+
+    def _points(self, ps: PointSet) -> PointKinematics:
         if ps.homogeneous.dim() == 4 and ps.homogeneous.shape[0] != self.batch_size:
             raise ValueError(
                 f"the point set's per-batch offsets are for batch {ps.homogeneous.shape[0]}, "

@@ -35,7 +35,7 @@ import pytorch_kinematics as pk
 import torch
 
 from nullspace_rl.robot.errors import RobotModelError
-from nullspace_rl.robot.kinematics import KinematicState, PointSet
+from nullspace_rl.robot.kinematics import KinematicState, PointSet, PointUnion
 from nullspace_rl.robot.mjcf_chain import (
     _body_joints,
     _pose,
@@ -394,6 +394,36 @@ class Robot:
             homogeneous=torch.nn.functional.pad(offsets, (0, 1), value=1.0).unsqueeze(-1),
             robot=self,
         )
+
+    def point_union(self, point_sets: Sequence[PointSet]) -> PointUnion:
+        """Merge :class:`PointSet` s (of this robot, with ``(K, 3)`` offsets) into a :class:`PointUnion`.
+
+        A point asked for by several sets (same link, same offset) is evaluated once; after
+        ``state.prefetch(union)`` every member set is a slice of one kinematics call.
+        """
+        rows_of: dict[tuple, int] = {}
+        index, offsets, members = [], [], {}
+        for ps in point_sets:
+            if not isinstance(ps, PointSet):
+                raise TypeError(f"point_union takes PointSets (Robot.point_set), got {type(ps).__name__}")
+            ps = self.point_set(ps)  # checks that it is this robot's
+            if ps.offsets.dim() != 2:
+                raise ValueError("point_union: point sets with per-batch offsets (B, K, 3) cannot be merged")
+            rows = []
+            for i, offset in zip(ps.index.tolist(), ps.offsets.tolist()):
+                key = (i, *offset)
+                if key not in rows_of:
+                    rows_of[key] = len(index)
+                    index.append(i)
+                    offsets.append(offset)
+                rows.append(rows_of[key])
+            start = rows[0] if rows else 0
+            consecutive = rows == list(range(start, start + len(rows)))
+            members[id(ps)] = (ps, slice(start, start + len(rows)) if consecutive else torch.tensor(rows))
+        union = self.point_set(
+            torch.tensor(index, dtype=torch.long), torch.tensor(offsets, dtype=_DTYPE).reshape(len(index), 3)
+        )
+        return PointUnion(union, members)
 
     # ------------------------------------------------------------------------------------------ kinematics
     def state(self, q, qd=None) -> KinematicState:
