@@ -8,14 +8,18 @@ import pytest
 import torch
 from test_tasks_harness import ROBOTS, check_task_kinematics, ee_position, get_robot, random_state
 
+from nullspace_rl.robot.kinematics import KinematicState
 from nullspace_rl.robot.types import PointRef
 from nullspace_rl.tasks import (
+    AccelerationCommand,
     AxisAlignment,
     BoxConstraint,
     CylinderConstraint,
+    JointLimits,
     PlaneConstraint,
     PointTarget,
     Posture,
+    Quantity,
     SelfCollisionConstraint,
     SphereConstraint,
     spheres_along,
@@ -232,3 +236,83 @@ def test_posture(robot_name):
     rows = task.rows(robot.state(q, qd))
     torch.testing.assert_close(rows.A, torch.eye(robot.dof, dtype=F64).expand(4, -1, -1))
     torch.testing.assert_close(rows.b, -2.0 * (q - nominal) - 3.0 * qd)
+
+
+class _NamesOnlyState:
+    """A state offering only ``points(links, offsets)``, ``q`` and ``q̇`` (as a duck-typed state would)."""
+
+    def __init__(self, state):
+        self.q, self.qd, self._state = state.q, state.qd, state
+
+    def points(self, links, offsets):
+        return self._state.points(links, offsets)
+
+    def frame(self, link):
+        return self._state.frame(link)
+
+
+def _all_tasks(robot):
+    ee, other = robot.site("ee"), _second_point(robot)
+    pts = [ee, other]
+    spheres = _body_spheres("", robot)
+    command = AccelerationCommand(ee, [[1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
+    return [
+        JointLimits(robot.limits, 0.01),
+        PlaneConstraint(pts, [0.2, 0.1, 1.0], 0.05),
+        BoxConstraint(pts, [-1.0, -1.0, -0.5], [1.0, 1.0, 1.5]),
+        SphereConstraint(pts, [[0.3, 0.1, 0.3], [0.5, 0.0, 0.5]], [0.1, 0.05]),
+        CylinderConstraint(pts, [0.3, 0.2, 0.0], [0.0, 0.0, 1.0], 0.1),
+        CylinderConstraint(pts, [0.1, 0.0, 0.2], [0.0, 0.3, 1.0], 0.1, height=0.4),
+        SelfCollisionConstraint(ee, spheres),
+        PointTarget(pts, [0.4, 0.0, 0.4]),
+        command,
+        Posture(torch.zeros(robot.dof, dtype=F64)),
+        AxisAlignment(ee.link, [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]),
+    ], command
+
+
+@per_robot
+def test_rows_do_not_depend_on_how_the_points_are_evaluated(robot_name, monkeypatch):
+    """Rows and errors from a state that only resolves names, from a KinematicState, and from one whose
+    points were all prefetched in one call, agree; after the prefetch no task evaluates points again."""
+    robot, q, qd, _ = _setup(robot_name, batch=5, seed=21)
+    tasks, command = _all_tasks(robot)
+    command.set_command(torch.randn(5, 2, generator=torch.Generator().manual_seed(22), dtype=F64))
+    names_only = _NamesOnlyState(robot.state(q, qd))
+    plain = robot.state(q, qd)
+    prefetched = robot.state(q, qd)
+    sets = [ps for t in tasks for ps in t.point_sets(robot)]
+    assert len(sets) == 8  # every task on points says which
+    prefetched.prefetch(robot.point_union(sets))
+    calls = []
+    original = KinematicState._points
+    monkeypatch.setattr(KinematicState, "_points", lambda self, ps: calls.append(ps) or original(self, ps))
+    for task in tasks:
+        ref_rows, ref_error = task.rows(names_only), task.error(names_only)
+        for state in (plain, prefetched):
+            rows = task.rows(state)
+            assert rows.equality == ref_rows.equality
+            torch.testing.assert_close(rows.A, ref_rows.A, atol=1e-14, rtol=0)
+            torch.testing.assert_close(rows.b, ref_rows.b, atol=1e-13, rtol=0)
+            torch.testing.assert_close(task.error(state), ref_error, atol=1e-14, rtol=0)
+    plain_calls = [ps for ps in calls if ps.robot is robot]
+    calls.clear()
+    for task in tasks:
+        task.rows(prefetched), task.error(prefetched)
+    assert not calls and plain_calls
+
+
+def test_quantity_packs_and_unpacks_its_four_parts():
+    g = torch.Generator().manual_seed(23)
+    value, rate, bias = (torch.randn(2, 3, 4, generator=g, dtype=F64) for _ in range(3))
+    jac = torch.randn(2, 3, 4, 5, generator=g, dtype=F64)
+    x = Quantity(value, rate, jac, bias)
+    assert x.data.shape == (2, 3, 4, 8)
+    for got, want in zip(x, (value, rate, jac, bias)):
+        torch.testing.assert_close(got, want, atol=0, rtol=0)
+    m = torch.randn(2, 4, generator=g, dtype=F64)
+    y = x.linear(m, 0.5)
+    torch.testing.assert_close(y.value, value @ m.T + 0.5, atol=1e-14, rtol=0)
+    torch.testing.assert_close(y.jacobian, torch.einsum("ij,bkjn->bkin", m, jac), atol=1e-14, rtol=0)
+    torch.testing.assert_close(y.bias, bias @ m.T, atol=1e-14, rtol=0)
+    torch.testing.assert_close(x.take(torch.tensor([2, 0])).rate, rate[:, [2, 0]], atol=0, rtol=0)

@@ -57,6 +57,9 @@ class AccelerationCommand(Task):
         """Forget the command; :meth:`rows` raises until a new one is set."""
         self.command = None
 
+    def point_sets(self, robot) -> tuple:
+        return (self.points.for_robot(robot),)
+
     def kinematics(self, state) -> TaskKinematics:
         """``S p``, ``S ṗ``, ``S J``, ``S J̇ q̇``, each ``(B, d[, n])``."""
         return self.points.quantity(state).linear(self.axes).flatten()
@@ -64,12 +67,13 @@ class AccelerationCommand(Task):
     def rows(self, state) -> Rows:
         if self.command is None:
             raise CommandError(f"{self.name}: no command set; call set_command(a) before rows(state)")
-        k = self.kinematics(state)
-        bsz = k.bias.shape[0]
-        a = self.command.to(k.bias.device)
+        data = self.points.quantity(state).linear(self.axes).data  # (B, 1, d, n + 3): [S J | S p | S ṗ | S J̇q̇]
+        bsz = data.shape[0]
+        a = self.command.to(data.device)
         if a.ndim == 2 and a.shape[0] != bsz:
             raise CommandError(f"command has batch size {a.shape[0]} but the state has {bsz}")
-        return Rows(k.jacobian, a - k.bias, True)
+        flat = data[:, 0]  # one point
+        return Rows(flat[..., :-3], a - flat[..., -1], True)
 
     def error(self, state) -> torch.Tensor:
         """Empty ``(B, 0)``: the task has no error of its own."""

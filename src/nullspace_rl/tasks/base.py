@@ -77,6 +77,15 @@ class Task(ABC):
         """The task error ``e``, shape ``(B, dim)``, signed, in metres or radians (rad/s for velocity
         limits). For an inequality task ``e ≤ 0`` is safe and ``e > 0`` is a violation by ``e``."""
 
+    def point_sets(self, robot) -> tuple:
+        """The :class:`~nullspace_rl.robot.PointSet` s of ``robot`` whose kinematics :meth:`rows` and
+        :meth:`error` ask the state for (empty for tasks on joints or frames only).
+
+        A caller evaluating several tasks at one state may compute them all in one call first
+        (:meth:`Robot.point_union`, :meth:`KinematicState.prefetch`); the rows are the same either way.
+        """
+        return ()
+
     def __repr__(self) -> str:
         return f"{type(self).__name__}(name={self.name!r}, dim={self.dim})"
 

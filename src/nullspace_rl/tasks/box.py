@@ -4,13 +4,13 @@ from __future__ import annotations
 
 import torch
 
-from .base import PDTask, TaskConfigError, TaskKinematics
-from .geometry import PointSet, as_vector
+from .base import TaskConfigError
+from .geometry import PointSet, Quantity, QuantityTask, as_vector
 
 _AXES = "xyz"
 
 
-class BoxConstraint(PDTask):
+class BoxConstraint(QuantityTask):
     r"""Inequality: keep every point ``p`` inside the world-aligned cuboid ``lower ≤ p ≤ upper``.
 
     Six rows per point, stacked point by point; for each point, in this order:
@@ -58,6 +58,9 @@ class BoxConstraint(PDTask):
             for ax in _AXES
         ]
 
-    def kinematics(self, state) -> TaskKinematics:
+    def point_sets(self, robot) -> tuple:
+        return (self.points.for_robot(robot),)
+
+    def quantity(self, state) -> Quantity:
         p = self.points.quantity(state)
-        return p.linear(self._matrix, self._offset.to(p.value)).flatten()
+        return p.linear(self._matrix, self._offset.to(p.data))

@@ -4,11 +4,10 @@ from __future__ import annotations
 
 import torch
 
-from .base import PDTask, TaskKinematics
-from .geometry import PointSet, as_positive, as_unit_vector, as_vector, cat, where
+from .geometry import PointSet, Quantity, QuantityTask, as_positive, as_unit_vector, as_vector, cat, where
 
 
-class CylinderConstraint(PDTask):
+class CylinderConstraint(QuantityTask):
     r"""Inequality: keep every point ``p`` outside a solid cylinder.
 
     The cylinder has axis ``a`` (normalised) through ``c`` and radius ``r``. With ``w = p − c``, the
@@ -70,16 +69,21 @@ class CylinderConstraint(PDTask):
         self.height = None if height is None else as_positive("height", height)
         a = self.axis
         self._radial = torch.eye(3, dtype=torch.float64) - torch.outer(a, a)
+        self._radial_offset = -(self._radial @ self.center)  # P⊥(p − c) = P⊥ p − P⊥ c
+        self._axial = self.axis[None, :]
+        self._axial_offset = -float(self.axis @ self.center)  # a·(p − c)
 
     @property
     def dim(self) -> int:
         return len(self.points)
 
-    def _parts(self, state):
+    def point_sets(self, robot) -> tuple:
+        return (self.points.for_robot(robot),)
+
+    def _parts(self, state, axial: bool = True):
         p = self.points.quantity(state)
-        c = self.center.to(p.value)
-        rho = p.linear(self._radial, -(self._radial.to(c) @ c)).norm()  # ‖P⊥(p − c)‖
-        z = p.linear(self.axis[None, :], -float(self.axis @ self.center))  # a·(p − c)
+        rho = p.linear(self._radial, self._radial_offset.to(p.data)).norm()  # ‖P⊥(p − c)‖
+        z = p.linear(self._axial, self._axial_offset) if axial else None  # a·(p − c)
         return rho, z
 
     def _regions(self, rho: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
@@ -96,17 +100,17 @@ class CylinderConstraint(PDTask):
 
     def region(self, state) -> torch.Tensor:
         """Region of each point, ``(B, K)`` long (class constants); always SIDE/INSIDE if infinite."""
-        rho, z = self._parts(state)
+        rho, z = self._parts(state, axial=self.height is not None)
         if self.height is None:
             return torch.where(rho.value[..., 0] > self.radius, self.SIDE, self.INSIDE)
         return self._regions(rho.value, z.value)
 
-    def kinematics(self, state) -> TaskKinematics:
-        rho, z = self._parts(state)
+    def quantity(self, state) -> Quantity:
+        rho, z = self._parts(state, axial=self.height is not None)
         r = self.radius
         side = rho.affine(-1.0, r)
         if self.height is None:
-            return side.flatten()
+            return side
         h = self.height
         top, bottom = z.affine(-1.0, h), z
         radial_gap = rho.affine(1.0, -r)
@@ -127,4 +131,4 @@ class CylinderConstraint(PDTask):
             (self.BOTTOM_RIM, bottom_rim),
         ):
             e = where(region == code, q, e)
-        return e.flatten()
+        return e

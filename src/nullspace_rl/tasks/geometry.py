@@ -8,113 +8,171 @@ carried with everything the acceleration-level rows need:
 - ``jacobian``: ``J = ∂x/∂q``, shape ``(B, K, d, n)``;
 - ``bias``: ``J̇ q̇``, i.e. ``ẍ`` at ``q̈ = 0``, shape ``(B, K, d)``.
 
+The four are stored side by side in one tensor ``data`` of shape ``(B, K, d, n + 3)``,
+``[J | x | ẋ | J̇ q̇]`` (the layout of :meth:`KinematicState.point_data`): a fixed linear map of the
+quantity is then a single matrix product, and a difference, selection or choice a single operation.
+
 The operations below (fixed linear maps, differences, Euclidean norm, concatenation, selection) are
 exact, including the second-order terms, so a task built from them has rows consistent with
-``d²e/dt²``. Point kinematics from the robot is the usual starting point (:func:`point_quantity`).
+``d²e/dt²``. Point kinematics from the robot is the usual starting point (:meth:`PointSet.quantity`).
 """
 
 from __future__ import annotations
 
 import math
-from typing import NamedTuple, Sequence
+from abc import abstractmethod
+from typing import Sequence
 
 import torch
 
 from nullspace_rl.robot.types import PointRef
 
-from .base import TaskConfigError, TaskKinematics
+from .base import PDTask, Rows, TaskConfigError, TaskKinematics
 
 #: Norms below this (metres) are treated as this value when dividing, so the unit direction and the
 #: curvature term stay finite at a singular point (where the direction itself is undefined).
 NORM_EPS = 1e-9
 
+# Columns of Quantity.data after the Jacobian's n: value, rate, bias.
+_VALUE, _RATE, _BIAS = -3, -2, -1
 
-class Quantity(NamedTuple):
-    """A batched vector quantity with its derivatives (see the module docstring for shapes)."""
 
-    value: torch.Tensor
-    rate: torch.Tensor
-    jacobian: torch.Tensor
-    bias: torch.Tensor
+class Quantity:
+    """A batched vector quantity with its derivatives (see the module docstring for shapes).
+
+    ``Quantity(value, rate, jacobian, bias)`` packs the four into :attr:`data`; the fields are views of
+    it. It unpacks like the tuple ``(value, rate, jacobian, bias)``.
+    """
+
+    __slots__ = ("data",)
+
+    def __init__(self, value: torch.Tensor, rate: torch.Tensor, jacobian: torch.Tensor, bias: torch.Tensor):
+        self.data = torch.cat([jacobian, torch.stack([value, rate, bias], dim=-1)], dim=-1)
+
+    @classmethod
+    def from_data(cls, data: torch.Tensor) -> "Quantity":
+        """Wrap ``data`` ``(B, K, d, n + 3)`` laid out as ``[J | x | ẋ | J̇ q̇]`` (not copied)."""
+        q = object.__new__(cls)
+        q.data = data
+        return q
+
+    @property
+    def value(self) -> torch.Tensor:
+        return self.data[..., _VALUE]
+
+    @property
+    def rate(self) -> torch.Tensor:
+        return self.data[..., _RATE]
+
+    @property
+    def jacobian(self) -> torch.Tensor:
+        return self.data[..., :_VALUE]
+
+    @property
+    def bias(self) -> torch.Tensor:
+        return self.data[..., _BIAS]
+
+    def __iter__(self):
+        return iter((self.value, self.rate, self.jacobian, self.bias))
+
+    def __repr__(self) -> str:
+        b, k, d, c = self.data.shape
+        return f"Quantity(B={b}, K={k}, d={d}, n={c - 3})"
 
     def linear(self, matrix: torch.Tensor, offset: torch.Tensor | float | None = None) -> "Quantity":
         """``y = M x + c`` for a fixed ``M`` (``(d', d)``) and ``c`` (broadcast to ``(K, d')``).
 
         ``ẏ = M ẋ``, ``J_y = M J``, ``J̇_y q̇ = M J̇ q̇``.
         """
-        m = matrix.to(self.value)
-        value = torch.einsum("ij,bkj->bki", m, self.value)
+        data = matrix.to(self.data) @ self.data  # (d', d) @ (B, K, d, n + 3)
         if offset is not None:
-            value = value + offset
-        return Quantity(
-            value,
-            torch.einsum("ij,bkj->bki", m, self.rate),
-            torch.einsum("ij,bkjn->bkin", m, self.jacobian),
-            torch.einsum("ij,bkj->bki", m, self.bias),
-        )
+            data[..., _VALUE] += offset
+        return Quantity.from_data(data)
 
     def affine(self, scale: float, shift: torch.Tensor | float = 0.0) -> "Quantity":
         """``y = s x + c`` for a scalar ``s`` and a constant ``c`` (broadcast to ``(K, d)``)."""
-        return Quantity(scale * self.value + shift, scale * self.rate, scale * self.jacobian, scale * self.bias)
+        data = scale * self.data
+        if not (isinstance(shift, float) and shift == 0.0):
+            data[..., _VALUE] += shift
+        return Quantity.from_data(data)
 
     def __sub__(self, other: "Quantity") -> "Quantity":
         """Difference of two moving quantities (relative kinematics): every term subtracts."""
-        return Quantity(*(a - b for a, b in zip(self, other)))
+        return Quantity.from_data(self.data - other.data)
 
     def take(self, index: torch.Tensor) -> "Quantity":
         """Select (or repeat) entries along ``K``."""
-        return Quantity(*(t[:, index] for t in self))
+        return Quantity.from_data(self.data[:, index])
 
     def norm(self, eps: float = NORM_EPS) -> "Quantity":
         """``ρ = ‖x‖`` over ``d`` (result ``d = 1``), with ``u = x/ρ``:
 
         ``ρ̇ = u·ẋ``, ``J_ρ = uᵀ J``, ``J̇_ρ q̇ = u·(J̇ q̇) + (‖ẋ‖² − (u·ẋ)²)/ρ``.
         """
-        rho = torch.linalg.vector_norm(self.value, dim=-1, keepdim=True)
+        x, xd = self.data[..., _VALUE], self.data[..., _RATE]
+        rho = torch.linalg.vector_norm(x, dim=-1, keepdim=True)  # (B, K, 1)
         rho_safe = rho.clamp_min(eps)
-        u = self.value / rho_safe
-        rate = (u * self.rate).sum(-1, keepdim=True)
-        jac = torch.einsum("bkd,bkdn->bkn", u, self.jacobian).unsqueeze(-2)
-        curvature = ((self.rate * self.rate).sum(-1, keepdim=True) - rate * rate) / rho_safe
-        bias = (u * self.bias).sum(-1, keepdim=True) + curvature
-        return Quantity(rho, rate, jac, bias)
+        u = x / rho_safe
+        rate = (u * xd).sum(-1, keepdim=True)
+        curvature = ((xd * xd).sum(-1, keepdim=True) - rate * rate) / rho_safe
+        data = u.unsqueeze(-2) @ self.data  # (B, K, 1, n + 3): [uᵀJ | u·x | u·ẋ | u·J̇q̇]
+        data[..., _VALUE] = rho
+        data[..., _BIAS] += curvature
+        return Quantity.from_data(data)
 
     def flatten(self) -> TaskKinematics:
         """Rows stacked point by point: ``(B, K·d)`` (and ``(B, K·d, n)`` for the Jacobian)."""
-        b, k, d = self.value.shape
-        n = self.jacobian.shape[-1]
-        return TaskKinematics(
-            self.value.reshape(b, k * d),
-            self.rate.reshape(b, k * d),
-            self.jacobian.reshape(b, k * d, n),
-            self.bias.reshape(b, k * d),
-        )
+        b, k, d, c = self.data.shape
+        flat = self.data.reshape(b, k * d, c)
+        return TaskKinematics(flat[..., _VALUE], flat[..., _RATE], flat[..., :_VALUE], flat[..., _BIAS])
+
+    def pd_rows(self, kp: float, kd: float, equality: bool) -> Rows:
+        """Rows ``A = J``, ``b = −Kp x − Kd ẋ − J̇ q̇`` stacked point by point (eq. 6)."""
+        b, k, d, c = self.data.shape
+        flat = self.data.reshape(b, k * d, c)
+        gains = torch.tensor([-kp, -kd, -1.0], dtype=flat.dtype, device=flat.device)
+        return Rows(flat[..., :_VALUE], flat[..., _VALUE:] @ gains, equality)
 
 
 def cat(quantities: Sequence[Quantity]) -> Quantity:
     """Concatenate quantities along ``d`` (same ``B`` and ``K``)."""
-    values, rates, jacobians, biases = zip(*quantities)
-    return Quantity(torch.cat(values, -1), torch.cat(rates, -1), torch.cat(jacobians, -2), torch.cat(biases, -1))
+    return Quantity.from_data(torch.cat([q.data for q in quantities], dim=-2))
 
 
 def where(mask: torch.Tensor, a: Quantity, b: Quantity) -> Quantity:
     """Entry-wise choice: ``a`` where ``mask`` (shape ``(B, K)``) is true, else ``b``."""
-    m = mask[..., None]  # (B, K, 1), broadcasting over d (and over n below)
-    return Quantity(
-        torch.where(m, a.value, b.value),
-        torch.where(m, a.rate, b.rate),
-        torch.where(m[..., None], a.jacobian, b.jacobian),
-        torch.where(m, a.bias, b.bias),
-    )
+    return Quantity.from_data(torch.where(mask[..., None, None], a.data, b.data))
 
 
 def constant(value: torch.Tensor, like: Quantity) -> Quantity:
     """A fixed quantity (e.g. a point in the world), shape ``(K, d)``, batched like ``like``."""
-    v = value.to(like.value)
-    bsz, n = like.value.shape[0], like.jacobian.shape[-1]
+    v = value.to(like.data)
+    bsz, c = like.data.shape[0], like.data.shape[-1]
     k, d = v.shape
-    zeros = like.value.new_zeros(bsz, k, d)
-    return Quantity(v.expand(bsz, k, d), zeros, like.value.new_zeros(bsz, k, d, n), zeros)
+    data = like.data.new_zeros(bsz, k, d, c)
+    data[..., _VALUE] = v
+    return Quantity.from_data(data)
+
+
+class QuantityTask(PDTask):
+    """A PD task whose task function is a :class:`Quantity` (of the robot's points).
+
+    Subclasses implement :meth:`quantity`; :meth:`kinematics` flattens it and :meth:`rows` applies the
+    PD law to it directly (``A = J_e``, ``b = −Kp e − Kd ė − J̇_e q̇``).
+    """
+
+    @abstractmethod
+    def quantity(self, state) -> Quantity:
+        """The task function ``e`` with its derivatives at ``state``, ``K`` entries of dimension ``d``."""
+
+    def kinematics(self, state) -> TaskKinematics:
+        return self.quantity(state).flatten()
+
+    def error(self, state) -> torch.Tensor:
+        return self.quantity(state).flatten().error
+
+    def rows(self, state) -> Rows:
+        return self.quantity(state).pd_rows(self.kp, self.kd, self.equality)
 
 
 # --------------------------------------------------------------------------------------------------
@@ -154,14 +212,15 @@ class PointSet:
         return cached
 
     def quantity(self, state) -> Quantity:
-        """World positions of the points and their derivatives, one ``state.points`` call.
+        """World positions of the points and their derivatives (``d = 3``).
 
-        With a :class:`~nullspace_rl.robot.KinematicState` the points are resolved once per robot
-        (:meth:`for_robot`); any other state only needs ``points(links, offsets)``.
+        With a :class:`~nullspace_rl.robot.KinematicState`: ``state.point_data`` of the points resolved
+        once per robot (:meth:`for_robot`), so evaluated once per state (or served from a
+        ``state.prefetch``). Any other state only needs ``points(links, offsets)``.
         """
         robot = getattr(state, "robot", None)
-        if robot is not None and hasattr(robot, "point_set"):
-            return point_quantity(state.points(self.for_robot(robot)))
+        if robot is not None and hasattr(state, "point_data"):
+            return Quantity.from_data(state.point_data(self.for_robot(robot)))
         return point_quantity(state.points(self.links, self.offsets.to(state.q.device)))
 
 

@@ -103,6 +103,7 @@ class JointLimits(Task):
         self.velocity_gain = 1.0 / self.dt if velocity_gain is None else check_gain("velocity_gain", velocity_gain)
         eye = torch.eye(n, dtype=torch.float64)
         self._A = torch.cat([eye, -eye] * 3)  # (6n, n)
+        self._cached = None  # see _constants
 
     @property
     def n(self) -> int:
@@ -127,20 +128,39 @@ class JointLimits(Task):
         if q.shape[-1] != self.n:
             raise TaskConfigError(f"limits are for {self.n} joints but the robot state has {q.shape[-1]}")
 
+    def _constants(self, q: torch.Tensor) -> tuple[torch.Tensor, ...]:
+        """Per-call constants of :meth:`rows`, rebuilt only when a limit, gain, dtype or device changes."""
+        tensors = (self.q_min, self.q_max, self.qd_max, self.qdd_max)
+        key = (self.kp, self.kd, self.velocity_gain, q.dtype, q.device)
+        cached = self._cached
+        if cached is None or cached[0] != key or not all(a is b for a, b in zip(cached[1], tensors)):
+            q_min, q_max, v, a = (t.to(q) for t in (self.q_min, self.q_max, self.qd_max, self.qdd_max))
+            sign = torch.tensor([[1.0], [-1.0]], dtype=q.dtype, device=q.device)  # upper rows, lower rows
+            cached = self._cached = (key, tensors, (
+                sign,
+                torch.stack([q_max, q_min]),  # (2, n): the limit each row group's position row faces
+                self.kp * sign,
+                v,
+                -a,
+                torch.stack([a, a]),
+                self._A.to(q),
+            ))
+        return cached[2]
+
     def rows(self, state) -> Rows:
         q, qd = state.q, state.qd
         self._check(q)
-        q_min, q_max, v, a = (t.to(q) for t in (self.q_min, self.q_max, self.qd_max, self.qdd_max))
-        kv = self.velocity_gain
-        # Bounds as rows "±q̈ ≤ b" (upper rows +q̈, lower rows −q̈).
-        vel_up = torch.maximum(kv * (v - qd), -a)
-        vel_lo = torch.maximum(kv * (v + qd), -a)
-        pos_up = torch.maximum(torch.maximum(-self.kp * (q - q_max) - self.kd * qd, -a), -vel_lo)
-        pos_lo = torch.maximum(torch.maximum(-self.kp * (q_min - q) + self.kd * qd, -a), -vel_up)
-        acc = a.expand_as(q)
-        b = torch.cat([pos_up, pos_lo, vel_up, vel_lo, acc, acc], dim=-1)
-        A = self._A.to(q).expand(q.shape[0], -1, -1)
-        return Rows(A, b, False)
+        sign, limit, kp_sign, v, neg_a, acc, A = self._constants(q)
+        bsz, n = q.shape
+        # Bounds as rows "±q̈ ≤ b", upper (+q̈) and lower (−q̈) rows side by side along axis 1, where
+        # ``s = ±1``: velocity ``k_v (q̇_max − s q̇)``, position ``s (−Kp (q − q_lim) − Kd q̇)``.
+        s_qd = qd.unsqueeze(1) * sign  # (B, 2, n): [q̇, −q̇]
+        vel = torch.maximum(self.velocity_gain * (v - s_qd), neg_a)  # [velocity_upper, velocity_lower]
+        pos = kp_sign * (limit - q.unsqueeze(1)) - self.kd * s_qd
+        # A position row never contradicts the opposite velocity row (see the class docstring).
+        pos = torch.maximum(torch.maximum(pos, neg_a), -vel.flip(1))
+        b = torch.cat([pos, vel, acc.expand(bsz, 2, n)], dim=1).reshape(bsz, 6 * n)
+        return Rows(A.expand(bsz, -1, -1), b, False)
 
     def error(self, state) -> torch.Tensor:
         q, qd = state.q, state.qd

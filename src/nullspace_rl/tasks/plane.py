@@ -2,11 +2,10 @@
 
 from __future__ import annotations
 
-from .base import PDTask, TaskKinematics
-from .geometry import PointSet, as_scalar, as_unit_vector
+from .geometry import PointSet, Quantity, QuantityTask, as_scalar, as_unit_vector
 
 
-class PlaneConstraint(PDTask):
+class PlaneConstraint(QuantityTask):
     r"""Inequality: keep every point ``p`` in the half-space ``n·p ≥ d``.
 
     ``n`` (normalised at construction) points into the allowed side; ``d`` is the plane's offset
@@ -30,11 +29,14 @@ class PlaneConstraint(PDTask):
         self.points = PointSet(points)
         self.normal = as_unit_vector("normal", normal, 3)
         self.offset = as_scalar("offset", offset)
+        self._matrix = -self.normal[None, :]  # (1, 3): e = −n·p + d
 
     @property
     def dim(self) -> int:
         return len(self.points)
 
-    def kinematics(self, state) -> TaskKinematics:
-        p = self.points.quantity(state)
-        return p.linear(-self.normal[None, :], self.offset).flatten()
+    def point_sets(self, robot) -> tuple:
+        return (self.points.for_robot(robot),)
+
+    def quantity(self, state) -> Quantity:
+        return self.points.quantity(state).linear(self._matrix, self.offset)

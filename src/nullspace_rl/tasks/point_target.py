@@ -4,11 +4,11 @@ from __future__ import annotations
 
 import torch
 
-from .base import PDTask, TaskConfigError, TaskKinematics
-from .geometry import PointSet, as_axes, as_tensor
+from .base import TaskConfigError
+from .geometry import PointSet, Quantity, QuantityTask, as_axes, as_tensor
 
 
-class PointTarget(PDTask):
+class PointTarget(QuantityTask):
     r"""Equality: drive each point ``p_k`` to its goal ``g_k`` along selected world axes.
 
     ``e = S (p − g)`` with ``S`` the ``(d, 3)`` selection matrix ``axes`` (default ``I₃``; rows used
@@ -44,7 +44,10 @@ class PointTarget(PDTask):
     def dim(self) -> int:
         return len(self.points) * self.axes.shape[0]
 
-    def kinematics(self, state) -> TaskKinematics:
+    def point_sets(self, robot) -> tuple:
+        return (self.points.for_robot(robot),)
+
+    def quantity(self, state) -> Quantity:
         p = self.points.quantity(state)
-        offset = -(self.target @ self.axes.T).to(p.value)  # (K, d)
-        return p.linear(self.axes, offset).flatten()
+        offset = -(self.target @ self.axes.T).to(p.data)  # (K, d)
+        return p.linear(self.axes, offset)

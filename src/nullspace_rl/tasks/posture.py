@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import torch
 
-from .base import PDTask, TaskConfigError, TaskKinematics
+from .base import PDTask, Rows, TaskConfigError, TaskKinematics
 from .geometry import as_tensor
 
 
@@ -27,15 +27,27 @@ class Posture(PDTask):
         if q0.ndim != 1 or q0.numel() == 0:
             raise TaskConfigError(f"nominal_q must have shape (n,), got shape {tuple(q0.shape)}")
         self.nominal_q = q0
+        self._eye = torch.eye(q0.numel(), dtype=torch.float64)
 
     @property
     def dim(self) -> int:
         return self.nominal_q.numel()
 
-    def kinematics(self, state) -> TaskKinematics:
-        q, qd = state.q, state.qd
+    def _check(self, q: torch.Tensor) -> None:
         n = self.dim
         if q.shape[-1] != n:
             raise TaskConfigError(f"nominal_q has {n} joints but the robot state has {q.shape[-1]}")
-        eye = torch.eye(n, dtype=q.dtype, device=q.device).expand(q.shape[0], n, n)
+
+    def kinematics(self, state) -> TaskKinematics:
+        q, qd = state.q, state.qd
+        self._check(q)
+        n = self.dim
+        eye = self._eye.to(q).expand(q.shape[0], n, n)
         return TaskKinematics(q - self.nominal_q.to(q), qd, eye, torch.zeros_like(q))
+
+    def rows(self, state) -> Rows:
+        q, qd = state.q, state.qd
+        self._check(q)
+        n = self.dim
+        b = -self.kp * (q - self.nominal_q.to(q)) - self.kd * qd  # J̇_e q̇ = 0
+        return Rows(self._eye.to(q).expand(q.shape[0], n, n), b, True)

@@ -7,10 +7,10 @@ from typing import NamedTuple, Sequence
 
 import torch
 
-from .base import PDTask, TaskConfigError, TaskKinematics
 from nullspace_rl.robot.types import PointRef
 
-from .geometry import PointSet, Quantity, as_positive, as_tensor, as_vector, constant
+from .base import TaskConfigError
+from .geometry import PointSet, Quantity, QuantityTask, as_positive, as_tensor, as_vector
 
 
 class LinkSphere(NamedTuple):
@@ -46,9 +46,9 @@ def _pairs(n_points: int, n_spheres: int) -> tuple[torch.Tensor, torch.Tensor]:
     return pi, si
 
 
-def _outside(points: Quantity, centers: Quantity, radii: torch.Tensor) -> TaskKinematics:
-    """``e = r − ‖p − c‖`` per (point, sphere) pair, with exact relative kinematics."""
-    return (points - centers).norm().affine(-1.0, radii.to(points.value)[:, None]).flatten()
+def _outside(relative: Quantity, radii: torch.Tensor) -> Quantity:
+    """``e = r − ‖w‖`` per (point, sphere) pair, ``w = p − c`` the point relative to the centre."""
+    return relative.norm().affine(-1.0, radii.to(relative.data)[:, None])
 
 
 def _radii(param: str, radius, count: int) -> torch.Tensor:
@@ -62,7 +62,7 @@ def _radii(param: str, radius, count: int) -> torch.Tensor:
     return r
 
 
-class SphereConstraint(PDTask):
+class SphereConstraint(QuantityTask):
     r"""Inequality: keep every point ``p`` outside fixed spheres (centres ``c_j`` in the world).
 
     One row per (point, sphere), stacked point by point, spheres in the order given:
@@ -90,18 +90,21 @@ class SphereConstraint(PDTask):
         self.centers = c
         self.radii = _radii("radius", radius, c.shape[0])
         self._pi, self._si = _pairs(len(self.points), c.shape[0])
+        self._pair_centers, self._pair_radii = self.centers[self._si], self.radii[self._si]
 
     @property
     def dim(self) -> int:
         return len(self.points) * self.centers.shape[0]
 
-    def kinematics(self, state) -> TaskKinematics:
+    def point_sets(self, robot) -> tuple:
+        return (self.points.for_robot(robot),)
+
+    def quantity(self, state) -> Quantity:
         p = self.points.quantity(state).take(self._pi)
-        c = constant(self.centers[self._si], p)
-        return _outside(p, c, self.radii[self._si])
+        return _outside(p.affine(1.0, -self._pair_centers.to(p.data)), self._pair_radii)  # c fixed: w = p − c
 
 
-class SelfCollisionConstraint(PDTask):
+class SelfCollisionConstraint(QuantityTask):
     r"""Inequality: keep a point (e.g. the end effector) outside spheres fixed to the robot's links.
 
     Both the point ``p`` and each centre ``c_j`` move with ``q``; the rows use their relative
@@ -142,12 +145,15 @@ class SelfCollisionConstraint(PDTask):
         self.radii = torch.tensor(radii, dtype=torch.float64)
         k = len(self.points)
         pi, si = _pairs(k, len(links))
-        self._pi, self._ci, self._si = pi, si + k, si
+        self._pi, self._ci, self._pair_radii = pi, si + k, self.radii[si]
 
     @property
     def dim(self) -> int:
         return len(self.points) * len(self.spheres)
 
-    def kinematics(self, state) -> TaskKinematics:
+    def point_sets(self, robot) -> tuple:
+        return (self._all_points.for_robot(robot),)
+
+    def quantity(self, state) -> Quantity:
         allq = self._all_points.quantity(state)
-        return _outside(allq.take(self._pi), allq.take(self._ci), self.radii[self._si])
+        return _outside(allq.take(self._pi) - allq.take(self._ci), self._pair_radii)
