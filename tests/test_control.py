@@ -75,6 +75,31 @@ def test_batch_equals_single_solves(controller):
     torch.testing.assert_close(batch, single, atol=1e-9, rtol=0)
 
 
+def test_level_rows_are_each_levels_task_rows_in_order(controller):
+    """The controller's rows (points of all tasks evaluated at once, one numpy conversion) are the
+    tasks' own rows on a plain state, inequality tasks first within a level, in task order."""
+    rng = np.random.default_rng(3)
+    q = torch.as_tensor(START + rng.uniform(-0.3, 0.3, (3, 3)))
+    qd = torch.as_tensor(rng.uniform(-0.5, 0.5, (3, 3)))
+    controller.command_task.set_command(torch.as_tensor(rng.uniform(-1, 1, (3, 2))))
+    rows = controller.level_rows(controller.state(q, qd))
+    plain = controller.robot.state(q, qd)
+    assert len(rows) == len(controller.levels)
+    for level, got in zip(controller.levels, rows):
+        expected = []
+        for equality in (False, True):
+            mine = [t.rows(plain) for t in level if t.equality == equality]
+            if mine:
+                expected += [torch.cat([r.A for r in mine], 1).numpy(), torch.cat([r.b for r in mine], 1).numpy()]
+            else:
+                expected += [None, None]
+        for a, e in zip(got, expected):
+            if e is None:
+                assert a is None
+            else:
+                np.testing.assert_allclose(a, e, atol=1e-13, rtol=0)
+
+
 def test_level0_failure_brakes_within_acceleration_limits(controller, monkeypatch):
     failed = HQPResult(x=None, slacks=[None] * 4, ok=False, failed_level=0, status=("x",) * 4, iterations=(0,) * 4)
     monkeypatch.setattr(controller.qp, "solve", lambda levels: failed)

@@ -73,7 +73,7 @@ def run_closed_loop(
     for step in range(steps):
         q = torch.from_numpy(data.qpos[robot.qpos_indices].copy())
         qd = torch.from_numpy(data.qvel[robot.qvel_indices].copy())
-        state = robot.state(q, qd)
+        state = controller.state(q, qd)
         for t in tasks:
             e = t.error(state)
             if e.numel():

@@ -2,7 +2,9 @@
 
 ``HierarchicalController`` turns the joint state ``(q, q̇)`` into a joint acceleration ``q̈``:
 
-1. one batched kinematics evaluation of the robot (:meth:`Robot.state`);
+1. one batched kinematics evaluation of the robot (:meth:`Robot.state`), and one of all the points
+   the tasks use (their :meth:`~nullspace_rl.tasks.Task.point_sets`, merged by
+   :meth:`Robot.point_union` and evaluated by :meth:`KinematicState.prefetch`);
 2. every task's rows ``A q̈ ≤ b`` / ``A q̈ = b`` (eq. 2, 6), concatenated per priority level;
 3. :class:`~nullspace_rl.hqp.HierarchicalQP` solves the levels in order (eq. 5–7).
 
@@ -88,21 +90,53 @@ class HierarchicalController:
         self.solve_count = 0
         self.partial_failure_count = 0
         self.brake_count = 0
+        self._points = None  # (robot PointSets of the tasks, their PointUnion), built on first use
 
     @property
     def tasks(self) -> list[Task]:
         """All tasks, highest priority first."""
         return [t for level in self.levels for t in level]
 
+    def state(self, q, qd=None):
+        """:meth:`Robot.state` at ``(q, q̇)`` with the points of every task evaluated in one call."""
+        state = self.robot.state(q, qd)
+        robot = self.robot
+        sets = [ps for task in self.tasks for ps in task.point_sets(robot)]
+        if self._points is None or len(sets) != len(self._points[0]) or any(
+            a is not b for a, b in zip(sets, self._points[0])
+        ):
+            self._points = (sets, robot.point_union(sets) if sets else None)
+        if self._points[1] is not None:
+            state.prefetch(self._points[1])
+        return state
+
     def level_rows(self, state) -> list[tuple[np.ndarray | None, ...]]:
         """Per level, the stacked ``(A_ineq, b_ineq, A_eq, b_eq)`` as numpy arrays with a batch axis."""
-        out = []
+        # Rows in the order level 0 inequalities, level 0 equalities, level 1 ..., concatenated and
+        # converted to numpy once; each level's blocks are views of those two arrays.
+        blocks = []  # per level: [(ineq rows), (eq rows)]
         for level in self.levels:
             ineq, eq = [], []
             for task in level:
                 rows = task.rows(state)
                 (eq if rows.equality else ineq).append(rows)
-            out.append((*_stack(ineq), *_stack(eq)))
+            blocks.append((ineq, eq))
+        ordered = [r for ineq, eq in blocks for r in (*ineq, *eq)]
+        if not ordered:
+            return [(None, None, None, None) for _ in self.levels]
+        A = _numpy(torch.cat([r.A for r in ordered], dim=1) if len(ordered) > 1 else ordered[0].A)
+        b = _numpy(torch.cat([r.b for r in ordered], dim=1) if len(ordered) > 1 else ordered[0].b)
+        out, start = [], 0
+        for ineq, eq in blocks:
+            level = []
+            for group in (ineq, eq):
+                if group:
+                    stop = start + sum(r.b.shape[1] for r in group)
+                    level += [A[:, start:stop], b[:, start:stop]]
+                    start = stop
+                else:
+                    level += [None, None]
+            out.append(tuple(level))
         return out
 
     def solve(self, q, qd, command: torch.Tensor | None = None) -> ControlOutput:
@@ -117,15 +151,14 @@ class HierarchicalController:
             self.command_task.set_command(command)
         elif command is not None:
             raise ValueError("a command was given but the stack has no AccelerationCommand task")
-        state = self.robot.state(q, qd)
+        state = self.state(q, qd)
         rows = self.level_rows(state)
         batch, n = state.q.shape
         qdd = np.zeros((batch, n))
         slacks = [np.zeros((batch, _rows_count(r))) for r in rows]
         failed_level = np.full(batch, -1, dtype=np.int64)
         braked = np.zeros(batch, dtype=bool)
-        qd_np = state.qd.detach().cpu().numpy()
-        acc_limit = self.robot.limits.acceleration.detach().cpu().numpy()
+        qd_np = acc_limit = None  # for braking, on the first failure
         for i in range(batch):
             levels = [Level(*(None if a is None else a[i] for a in r)) for r in rows]
             result = self.qp.solve(levels)
@@ -136,6 +169,8 @@ class HierarchicalController:
                 continue
             failed_level[i] = result.failed_level
             if result.x is None:
+                if qd_np is None:
+                    qd_np, acc_limit = _numpy(state.qd), _numpy(self.robot.limits.acceleration)
                 braked[i] = True
                 qdd[i] = np.clip(-qd_np[i] / self.dt, -acc_limit, acc_limit)
                 self.brake_count += 1
@@ -160,16 +195,12 @@ class HierarchicalController:
 
     def errors(self, q, qd) -> dict[str, torch.Tensor]:
         """Each task's signed error ``e`` (``(B, dim)``) at ``(q, q̇)``, keyed by task name."""
-        state = self.robot.state(q, qd)
+        state = self.state(q, qd)
         return {t.name: t.error(state) for t in self.tasks}
 
 
-def _stack(rows) -> tuple[np.ndarray | None, np.ndarray | None]:
-    if not rows:
-        return None, None
-    A = torch.cat([r.A for r in rows], dim=1).detach().cpu().numpy()
-    b = torch.cat([r.b for r in rows], dim=1).detach().cpu().numpy()
-    return A, b
+def _numpy(t: torch.Tensor) -> np.ndarray:
+    return t.numpy(force=True)
 
 
 def _rows_count(level_rows) -> int:
