@@ -43,6 +43,7 @@ def main(cfg: DictConfig) -> None:
             _, s = run_episode(env, policy, int(cfg.episode.max_policy_steps))
             stats.append(s)
             f.write(json.dumps({"episode": i, **s.as_dict()}) + "\n")
+            f.flush()
             log.info("episode %d: return %.1f, %d steps, success %s, violated %s, max error %.4f",
                      i, s.episode_return, s.steps, s.success, s.violated, s.max_error)
     summary = {"env": cfg.env.name, "safety": cfg.safety.mode, **summarize(stats), "policy": str(cfg.policy)}
