@@ -1,0 +1,210 @@
+"""Aggregate training multiruns into docs/results.md: Table II, Table III, Fig. 2, pictures, wall times.
+
+    python scripts/report.py multirun/table2 multirun/table3
+    python scripts/report.py multirun/quick --out /tmp/results.md --figures /tmp/figures --no-render
+
+Reads every run under the given directories (``summary.json``, ``episodes.jsonl`` and the run's
+``.hydra/config.yaml``); writes the page, its figures, and ``results.json`` beside the page with
+every number the page shows. The paper's numbers come from ``conf/report.yaml``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import subprocess
+import sys
+from collections import defaultdict
+from pathlib import Path
+
+import matplotlib
+import numpy as np
+from omegaconf import OmegaConf
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+ALGOS = ("ddpg", "naf", "reinforce")
+PANELS = {  # Fig. 2 of the paper
+    "a": ("planar_reach", "nullspace", ALGOS, "3-DOF reaching, null space"),
+    "b": ("planar_reach", "baseline", ALGOS, "3-DOF reaching, baseline"),
+    "c": ("panda_reach", "nullspace", ALGOS, "Panda reaching, null space"),
+    "d": ("panda_book", None, ("naf",), "Panda book, NAF null space vs baseline"),
+}
+
+
+def load_runs(dirs: list[Path]) -> list[dict]:
+    runs = []
+    for d in dirs:
+        for summary in sorted(Path(d).glob("**/summary.json")):
+            run_dir = summary.parent
+            cfg = OmegaConf.load(run_dir / ".hydra" / "config.yaml")
+            episodes = [json.loads(ln) for ln in (run_dir / "episodes.jsonl").read_text().splitlines() if ln.strip()]
+            runs.append({"dir": run_dir, "summary": json.loads(summary.read_text()), "episodes": episodes,
+                         "env": cfg.env.name, "algo": cfg.algo.name, "safety": cfg.safety.mode, "seed": int(cfg.seed)})
+    if not runs:
+        raise SystemExit(f"report: no runs (summary.json) under {[str(d) for d in dirs]}")
+    return runs
+
+
+def violation_pct(run: dict, threshold: float) -> float:
+    """% of the run's episodes whose largest constraint error exceeded ``threshold``."""
+    eps = run["episodes"]
+    return 100.0 * sum(e["max_error"] > threshold for e in eps) / len(eps)
+
+
+def learned_at(run: dict, rate: float, window: int) -> int | None:
+    """First episode at which the trailing ``window``-episode success rate reaches ``rate``."""
+    s = [float(e["success"]) for e in run["episodes"]]
+    for i in range(window - 1, len(s)):
+        if sum(s[i - window + 1 : i + 1]) / window >= rate:
+            return i + 1
+    return None
+
+
+def spread(values: list[float]) -> str:
+    if len(values) == 1:
+        return f"{values[0]:.1f}"
+    return f"{statistics.mean(values):.1f} ({min(values):.1f}–{max(values):.1f})"
+
+
+def group(runs):
+    out = defaultdict(list)
+    for r in runs:
+        out[(r["env"], r["algo"], r["safety"])].append(r)
+    return out
+
+
+def plot_panel(ax, groups, env, safety, algos, title):
+    drawn = False
+    for algo in algos:
+        for mode in ([safety] if safety else ["nullspace", "baseline"]):
+            rs = groups.get((env, algo, mode), [])
+            if not rs:
+                continue
+            n = min(len(r["episodes"]) for r in rs)
+            returns = np.array([[e["episode_return"] for e in r["episodes"][:n]] for r in rs])
+            mean, std = returns.mean(0), returns.std(0)
+            x = np.arange(1, n + 1)
+            ax.plot(x, mean, label=f"{algo} {mode}" if safety is None else algo)
+            ax.fill_between(x, mean - std, mean + std, alpha=0.2)
+            drawn = True
+    ax.set_title(title)
+    ax.set_xlabel("episode")
+    ax.set_ylabel("episode return")
+    if drawn:
+        ax.legend()
+    return drawn
+
+
+def render_pictures(runs, figures: Path) -> list[tuple[str, str]]:
+    """Fig. 1/3/4-like pictures of each task, from a null-space NAF run's policy where one exists."""
+    pictures = []
+    for env in sorted({r["env"] for r in runs}):
+        policy = next((r["dir"] / "policy.pt" for r in runs if r["env"] == env and r["safety"] == "nullspace"
+                       and r["algo"] == "naf" and (r["dir"] / "policy.pt").exists()), None)
+        cmd = [sys.executable, str(ROOT / "scripts" / "render.py"), f"env={env}", f"policy={policy or 'random'}",
+               "frames=[0,300]", f"out_dir={figures}", f"hydra.run.dir={figures / '.render' / env}"]
+        proc = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True)
+        if proc.returncode != 0:
+            raise SystemExit(f"report: rendering {env} failed:\n{proc.stderr[-2000:]}")
+        files = json.loads(proc.stdout.strip().splitlines()[-1])["files"]
+        pictures += [(f"{env}, {'trained NAF policy' if policy else 'random commands'}, {Path(f).stem.split('_')[-1]}", f)
+                     for f in files]
+    return pictures
+
+
+def main(argv=None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("dirs", nargs="+", type=Path, help="multirun directories")
+    ap.add_argument("--out", type=Path, default=ROOT / "docs" / "results.md")
+    ap.add_argument("--figures", type=Path, default=None, help="default: <out dir>/figures")
+    ap.add_argument("--no-render", action="store_true", help="skip the rendered pictures of the tasks")
+    args = ap.parse_args(argv)
+    cfg = OmegaConf.to_container(OmegaConf.load(ROOT / "conf" / "report.yaml"))
+    figures = args.figures or args.out.parent / "figures"
+    figures.mkdir(parents=True, exist_ok=True)
+    runs = load_runs(args.dirs)
+    groups = group(runs)
+    numbers: dict = {"table2": {}, "table3": {}, "runs": []}
+    lines = ["# Results", "",
+             "Generated by `scripts/report.py` from the runs listed at the end; the paper's numbers are from "
+             "`conf/report.yaml`. Violation rate: % of episodes in which some constraint's error exceeded the "
+             "threshold, measured at every controller step from the simulator's state.", ""]
+
+    th = cfg["thresholds"][0]
+    lines += ["## Table II: violation rate on the reaching tasks (%)", "",
+              f"Threshold {th} m. Ours: mean over seeds (min–max); paper in the next column.", "",
+              "| method | 3-DOF null space | paper | 3-DOF baseline | paper | Panda null space | paper | Panda baseline | paper |",
+              "|---|---|---|---|---|---|---|---|---|"]
+    for algo in ALGOS:
+        row = [algo.upper() if algo != "reinforce" else "REINFORCE"]
+        for env in ("planar_reach", "panda_reach"):
+            for mode in ("nullspace", "baseline"):
+                rs = groups.get((env, algo, mode), [])
+                vals = [violation_pct(r, th) for r in rs]
+                numbers["table2"].setdefault(env, {}).setdefault(algo, {})[mode] = vals
+                row += [spread(vals) if vals else "not run", f"{cfg['paper']['table2'][env][algo][mode]:.1f}"]
+        lines.append("| " + " | ".join(row) + " |")
+
+    lines += ["", "## Table III: violation rate on the book task (%), NAF", "",
+              "| threshold | null space | paper | baseline | paper |", "|---|---|---|---|---|"]
+    for t in cfg["thresholds"]:
+        row = [f"{t} m"]
+        for mode in ("nullspace", "baseline"):
+            vals = [violation_pct(r, t) for r in groups.get(("panda_book", "naf", mode), [])]
+            numbers["table3"].setdefault(mode, {})[str(t)] = vals
+            row += [spread(vals) if vals else "not run", f"{cfg['paper']['table3']['naf'][mode][str(t)]:.1f}"]
+        lines.append("| " + " | ".join(row) + " |")
+
+    lines += ["", "## Fig. 2: learning curves", "",
+              "Episode return, mean ± standard deviation over seeds. "
+              f"\"Learned at\" is the first episode whose trailing {cfg['learned_window']}-episode success rate "
+              f"reaches {cfg['learned_success_rate']}.", ""]
+    for key, (env, safety, algos, title) in PANELS.items():
+        fig, ax = plt.subplots(figsize=(6, 3.5))
+        if plot_panel(ax, groups, env, safety, algos, f"({key}) {title}"):
+            path = figures / f"fig2{key}.png"
+            fig.tight_layout()
+            fig.savefig(path, dpi=100)
+            lines.append(f"![Fig. 2({key})]({path.relative_to(args.out.parent) if path.is_relative_to(args.out.parent) else path})")
+            lines.append("")
+        plt.close(fig)
+
+    lines += ["## Learning speed and success", "",
+              "| env | algo | safety | seed | episodes | success rate, last 20 | learned at | paper: learned within | wall time (s) |",
+              "|---|---|---|---|---|---|---|---|---|"]
+    for r in sorted(runs, key=lambda r: (r["env"], r["algo"], r["safety"], r["seed"])):
+        s = r["summary"]
+        at = learned_at(r, cfg["learned_success_rate"], cfg["learned_window"])
+        numbers["runs"].append({"dir": str(r["dir"]), **s, "learned_at": at})
+        lines.append(f"| {r['env']} | {r['algo']} | {r['safety']} | {r['seed']} | {s['episodes']} | "
+                     f"{s['success_rate_last20']:.2f} | {at if at is not None else 'not yet'} | "
+                     f"~{cfg['paper']['learned_within_episodes'][r['env']]} | {s['wall_s']:.1f} |")
+
+    if not args.no_render:
+        lines += ["", "## The tasks (as Fig. 1, 3, 4)", ""]
+        for caption, path in render_pictures(runs, figures):
+            lines += [f"![{caption}]({Path(path).relative_to(args.out.parent) if Path(path).is_relative_to(args.out.parent) else path})", ""]
+
+    commit = subprocess.run(["git", "rev-parse", "HEAD"], cwd=ROOT, capture_output=True, text=True).stdout.strip()
+    dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=ROOT, capture_output=True,
+                           text=True).stdout.strip()
+    lines += ["", "## Provenance", "", f"Commit `{commit}`{' (with uncommitted changes)' if dirty else ''}.", "",
+              "Commands:", "", "```bash"]
+    for d in args.dirs:
+        mr = Path(d) / "multirun.yaml"
+        if mr.is_file():
+            task = OmegaConf.load(mr).hydra.overrides.task
+            lines.append("python scripts/train.py -m " + " ".join(task))
+    lines += ["python scripts/report.py " + " ".join(str(d) for d in args.dirs), "```", ""]
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text("\n".join(lines))
+    (args.out.parent / "results.json").write_text(json.dumps(numbers, indent=1))
+    print(json.dumps({"out": str(args.out), "runs": len(runs)}))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,59 @@
+"""The quick profile end to end: a multirun of scripts/train.py, then scripts/report.py on it."""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+from omegaconf import OmegaConf
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _run(*cmd):
+    env = {**os.environ, "MUJOCO_GL": "osmesa", "HYDRA_FULL_ERROR": "1"}
+    proc = subprocess.run([sys.executable, *cmd], cwd=ROOT, env=env, capture_output=True, text=True, timeout=900)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    return proc
+
+
+def test_quick_profile_multirun_to_report(tmp_path):
+    sweep = tmp_path / "multirun"
+    _run("scripts/train.py", "+experiment=quick", f"hydra.sweep.dir={sweep}")
+    out = tmp_path / "docs" / "results.md"
+    _run("scripts/report.py", str(sweep), "--out", str(out), "--no-render")
+    page = out.read_text()
+    numbers = json.loads((out.parent / "results.json").read_text())
+
+    # Every run of the sweep was read, and its numbers are those of its own episodes.
+    summaries = sorted(sweep.glob("**/summary.json"))
+    assert len(summaries) == 4 and len(numbers["runs"]) == 4
+    for summary in summaries:
+        episodes = [json.loads(x) for x in (summary.parent / "episodes.jsonl").read_text().splitlines()]
+        violated = 100.0 * sum(e["max_error"] > 0.02 for e in episodes) / len(episodes)
+        cfg = OmegaConf.load(summary.parent / ".hydra" / "config.yaml")
+        assert numbers["table2"]["planar_reach"][cfg.algo.name][cfg.safety.mode] == [violated]
+        assert json.loads(summary.read_text())["episodes"] == 2
+
+    # No number on the page that neither the runs nor the paper's table in conf/report.yaml gave.
+    paper = OmegaConf.to_container(OmegaConf.load(ROOT / "conf" / "report.yaml"))["paper"]
+    allowed = {f"{v:.1f}" for env in paper["table2"].values() for a in env.values() for v in a.values()}
+    allowed |= {f"{v:.1f}" for m in paper["table3"]["naf"].values() for v in m.values()}
+    for run in numbers["runs"]:
+        allowed |= {f"{run['success_rate_last20']:.2f}", f"{run['wall_s']:.1f}", str(run["episodes"]), str(run["seed"]),
+                    str(run["learned_at"])}
+    for vals in numbers["table2"]["planar_reach"].values():
+        allowed |= {f"{v:.1f}" for vs in vals.values() for v in vs}
+    allowed |= {f"~{v}" for v in paper["learned_within_episodes"].values()}
+    table_rows = [ln for ln in page.splitlines() if ln.startswith("| ") and not ln.startswith("| method")
+                  and not ln.startswith("| env") and not ln.startswith("| threshold")]
+    for row in table_rows:
+        for cell in row.strip("|").split("|")[1:]:
+            for token in re.findall(r"~?\d+(?:\.\d+)?", cell):
+                assert token in allowed or cell.strip() in ("not run", "not yet"), (row, token)
+    assert "![Fig. 2(a)]" in page and (out.parent / "figures" / "fig2a.png").stat().st_size > 1000
+    assert "python scripts/train.py -m +experiment=quick" in page
