@@ -80,3 +80,24 @@ def test_column_mismatch_names_level_and_argument():
 def test_bad_solver_parameters_raise(kwargs, word):
     with pytest.raises(HQPConfigError, match=word):
         HierarchicalQP(**kwargs)
+
+
+def test_level_without_copies_is_a_read_only_view():
+    A, b = np.ones((2, 3)), np.zeros(2)
+    level = Level(A_ineq=A, b_ineq=b, copy=False)
+    assert np.shares_memory(level.A_ineq, A) and np.shares_memory(level.b_ineq, b)
+    with pytest.raises(ValueError):
+        level.A_ineq[0, 0] = 2.0
+    A[0, 0] = 5.0  # the caller's array stays writable (and the level sees the change)
+    assert level.A_ineq[0, 0] == 5.0
+    assert Level(A_eq=np.eye(2, dtype=np.float32), b_eq=np.ones(2), copy=False).A_eq.dtype == np.float64
+    with pytest.raises(HQPConfigError, match="NaN"):
+        Level(A_eq=np.array([[np.nan]]), b_eq=np.ones(1), copy=False)
+
+
+def test_unvalidated_level_takes_the_arrays_as_given():
+    A, b = np.eye(2), np.ones(2)
+    level = Level(A_eq=A, b_eq=b, copy=False, validate=False)
+    assert level.A_eq is A and level.b_eq is b
+    assert (level.m_ineq, level.m_eq) == (0, 2)
+    assert Level(validate=False).is_empty

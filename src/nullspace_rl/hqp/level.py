@@ -12,8 +12,9 @@ _EMPTY_B = np.zeros(0)
 _EMPTY_B.flags.writeable = False
 
 
-def _as_rows(A, b, a_name: str, b_name: str, where: str) -> tuple[np.ndarray, np.ndarray]:
-    """Validate one (A, b) pair and return read-only float64 copies.
+def _as_rows(A, b, a_name: str, b_name: str, where: str, copy: bool = True) -> tuple[np.ndarray, np.ndarray]:
+    """Validate one (A, b) pair and return read-only float64 copies (or read-only views if
+    ``copy`` is False and they already are float64 arrays).
 
     ``A`` must be 2-D real floating, ``b`` 1-D real floating with ``len(b) == A.shape[0]``,
     both finite. ``A = b = None`` stands for zero rows.
@@ -23,8 +24,8 @@ def _as_rows(A, b, a_name: str, b_name: str, where: str) -> tuple[np.ndarray, np
     if A is None or b is None:
         given, missing = (a_name, b_name) if b is None else (b_name, a_name)
         raise HQPConfigError(f"{where}: {given} given without {missing}")
-    A = _as_float_array(A, a_name, where)
-    b = _as_float_array(b, b_name, where)
+    A = _as_float_array(A, a_name, where, copy)
+    b = _as_float_array(b, b_name, where, copy)
     if A.ndim != 2:
         raise HQPConfigError(f"{where}: {a_name} must be 2-D, got shape {A.shape}")
     if b.ndim != 1:
@@ -41,11 +42,14 @@ def _as_rows(A, b, a_name: str, b_name: str, where: str) -> tuple[np.ndarray, np
     return A, b
 
 
-def _as_float_array(value, name: str, where: str) -> np.ndarray:
-    """Copy ``value`` to float64, refusing integer, bool, complex and object dtypes."""
+def _as_float_array(value, name: str, where: str, copy: bool = True) -> np.ndarray:
+    """Copy ``value`` to float64 (a view when ``copy`` is False and it is float64 already),
+    refusing integer, bool, complex and object dtypes."""
     arr = np.asarray(value)
     if arr.dtype.kind != "f":
         raise HQPConfigError(f"{where}: {name} must have a real floating dtype, got {arr.dtype}")
+    if not copy and arr.dtype == np.float64:
+        return arr.view()  # its own flags: making it read-only leaves the caller's array alone
     return np.array(arr, dtype=np.float64, order="C", copy=True)
 
 
@@ -56,6 +60,11 @@ class Level:
     ``(0,)``); a level with no rows at all is allowed and leaves the solution unchanged. Arrays are copied to read-only float64 and
     validated here, so a level that exists is well formed; only the number of
     columns is checked later, against ``n``, by :meth:`HierarchicalQP.solve`.
+
+    ``copy=False`` keeps float64 arrays as read-only views instead of copies (the level then
+    changes if the caller writes to the arrays it gave: it must not). ``validate=False`` also
+    skips every check: for a caller that has already checked shapes, dtype (float64) and
+    finiteness, e.g. of a whole batch at once.
 
     Raises:
         HQPConfigError: ``A`` without ``b`` (or the reverse), ``A`` not 2-D, ``b`` not
@@ -70,9 +79,13 @@ class Level:
     A_eq: np.ndarray
     b_eq: np.ndarray
 
-    def __init__(self, A_ineq=None, b_ineq=None, A_eq=None, b_eq=None):
-        self.A_ineq, self.b_ineq = _as_rows(A_ineq, b_ineq, "A_ineq", "b_ineq", "Level")
-        self.A_eq, self.b_eq = _as_rows(A_eq, b_eq, "A_eq", "b_eq", "Level")
+    def __init__(self, A_ineq=None, b_ineq=None, A_eq=None, b_eq=None, *, copy: bool = True, validate: bool = True):
+        if validate:
+            self.A_ineq, self.b_ineq = _as_rows(A_ineq, b_ineq, "A_ineq", "b_ineq", "Level", copy)
+            self.A_eq, self.b_eq = _as_rows(A_eq, b_eq, "A_eq", "b_eq", "Level", copy)
+            return
+        self.A_ineq, self.b_ineq = (_EMPTY_A, _EMPTY_B) if A_ineq is None else (A_ineq, b_ineq)
+        self.A_eq, self.b_eq = (_EMPTY_A, _EMPTY_B) if A_eq is None else (A_eq, b_eq)
 
     @property
     def m_ineq(self) -> int:
