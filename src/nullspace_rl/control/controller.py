@@ -159,8 +159,14 @@ class HierarchicalController:
         failed_level = np.full(batch, -1, dtype=np.int64)
         braked = np.zeros(batch, dtype=bool)
         qd_np = acc_limit = None  # for braking, on the first failure
+        # Rows checked once for the whole batch (float64 from torch, shapes by construction): then
+        # each element's levels are views, built without copies or further checks.
+        finite = all(a is None or np.isfinite(a).all() for r in rows for a in r)
         for i in range(batch):
-            levels = [Level(*(None if a is None else a[i] for a in r)) for r in rows]
+            if finite:
+                levels = [Level(*(None if a is None else a[i] for a in r), copy=False, validate=False) for r in rows]
+            else:  # Level names the offending array
+                levels = [Level(*(None if a is None else a[i] for a in r)) for r in rows]
             result = self.qp.solve(levels)
             if result.ok:
                 qdd[i] = result.x

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import torch
 
 from .base import CommandError, Rows, Task, TaskConfigError, TaskKinematics
@@ -49,7 +51,9 @@ class AccelerationCommand(Task):
             raise CommandError(f"command must be float64, got {a.dtype}")
         if not (a.ndim in (1, 2) and a.shape[-1] == d):
             raise CommandError(f"command must have shape (B, {d}) or ({d},), got {tuple(a.shape)}")
-        if not torch.isfinite(a).all():
+        # One reduction: a finite sum means finite entries (NaN/inf propagate); if it is not
+        # finite, the entries decide (a sum of large finite entries may overflow).
+        if not math.isfinite(float(a.sum())) and not torch.isfinite(a).all():
             raise CommandError("command must be finite, got NaN or inf entries")
         self.command = a
 
