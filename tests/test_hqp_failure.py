@@ -107,3 +107,61 @@ def test_not_a_level(bad):
 
     with pytest.raises(HQPConfigError, match="level 0"):
         HierarchicalQP(2).solve([bad])
+
+
+# ------------------------------------------------------------------------------------- DAQP backend
+def fail_daqp(monkeypatch, exitflag):
+    """Make every DAQP solve report ``exitflag`` (after really solving) while ``switch["on"]``."""
+    import daqp
+
+    real = daqp.Model
+    switch = {"on": True}
+
+    class Failing:
+        def __init__(self):
+            object.__setattr__(self, "_model", real())
+
+        def __getattr__(self, name):
+            return getattr(self._model, name)
+
+        def __setattr__(self, name, value):
+            setattr(self._model, name, value)
+
+        def solve(self):
+            x, fval, flag, info = self._model.solve()
+            return x, fval, exitflag if switch["on"] else flag, info
+
+    monkeypatch.setattr(daqp, "Model", Failing)
+    return switch
+
+
+def test_daqp_failure_falls_back_to_piqp(monkeypatch):
+    """A level DAQP fails on is solved by PIQP on the same arrays: same solution, counted as a retry."""
+    levels = stack()
+    expected = HierarchicalQP(3).solve(levels)
+    fail_daqp(monkeypatch, -1)
+    qp = HierarchicalQP(3, solver="daqp")
+    res = qp.solve(levels)
+    assert res.ok and qp.failure_count == 0 and qp.retry_count == 3
+    np.testing.assert_allclose(res.x, expected.x, atol=1e-9)
+
+
+def test_daqp_and_piqp_fallback_failure_is_reported(monkeypatch):
+    fail_daqp(monkeypatch, -4)
+    qp = HierarchicalQP(3, solver="daqp", max_iter=1, retry_settings={}, shortcut=False)
+    res = qp.solve(stack())
+    assert res.failed_level == 0 and res.x is None and res.status[0] == "PIQP_MAX_ITER_REACHED"
+    assert qp.failure_count == 1
+
+
+def test_daqp_recovers_after_failure(monkeypatch):
+    levels = stack()
+    qp = HierarchicalQP(3, solver="daqp", retry_settings={}, max_iter=1)
+    switch = fail_daqp(monkeypatch, -2)
+    assert not qp.solve(levels).ok and qp.failure_count == 1
+    switch["on"] = False
+    res = qp.solve(levels)  # set up afresh after the failure
+    assert res.ok and all(it > 0 for it in res.iterations)
+    again = qp.solve(levels)  # the update path, warm-started from the last active set
+    np.testing.assert_allclose(again.x, res.x, atol=1e-12)
+    np.testing.assert_allclose(res.x, HierarchicalQP(3).solve(levels).x, atol=1e-6)

@@ -75,6 +75,9 @@ def test_column_mismatch_names_level_and_argument():
         (dict(n=3, max_iter=0), "max_iter"),
         (dict(n=3, solver_settings={"no_such_setting": 1}), "no_such_setting"),
         (dict(n=3, retry_settings={"tau": "fast"}), "tau"),
+        (dict(n=3, solver="osqp"), "solver"),
+        (dict(n=3, solver="daqp", solver_settings={"tau": 0.9}), "tau"),
+        (dict(n=3, solver="daqp", solver_settings={"primal_tol": "tight"}), "primal_tol"),
     ],
 )
 def test_bad_solver_parameters_raise(kwargs, word):

@@ -12,7 +12,9 @@ import pytest
 
 qpsolvers = pytest.importorskip("qpsolvers")
 
-from nullspace_rl.hqp import HierarchicalQP, Level  # noqa: E402
+from hqp_backends import make_qp  # noqa: E402,F401  (fixture)
+
+from nullspace_rl.hqp import Level  # noqa: E402
 
 LAM, EQ_BAND, INEQ_BAND = 5e-5, 1e-5, 1e-6
 # DAQP accepts 1e-6 constraint violations by default: too loose next to multipliers of ~100.
@@ -68,14 +70,14 @@ def random_levels(rng, n):
 
 @pytest.mark.parametrize("solver", [s for s in ("daqp", "quadprog") if s in qpsolvers.available_solvers])
 @pytest.mark.parametrize("n", [3, 7])
-def test_level_objectives_match_reference(n, solver):
+def test_level_objectives_match_reference(n, solver, make_qp):
     rng = np.random.default_rng(100 + n)
     compared = 0
     for _ in range(25):
         levels = random_levels(rng, n)
         x_opt = []
         for p in range(len(levels)):
-            qp = HierarchicalQP(n, regularization=LAM, equality_band=EQ_BAND, inequality_band=INEQ_BAND)
+            qp = make_qp(n, regularization=LAM, equality_band=EQ_BAND, inequality_band=INEQ_BAND)
             res = qp.solve(levels[: p + 1])
             assert res.ok, res.status
             ours = 0.5 * (res.slacks[p] @ res.slacks[p] + LAM * res.x @ res.x)

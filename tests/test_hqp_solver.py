@@ -3,7 +3,9 @@
 import numpy as np
 import pytest
 
-from nullspace_rl.hqp import HierarchicalQP, HQPResult, Level
+from hqp_backends import make_qp  # noqa: F401  (fixture)
+
+from nullspace_rl.hqp import HQPResult, Level
 
 LAM = 5e-5
 
@@ -33,7 +35,7 @@ def random_stack(rng, n):
     return levels
 
 
-def test_single_equality_level_is_damped_pseudo_inverse():
+def test_single_equality_level_is_damped_pseudo_inverse(make_qp):
     rng = np.random.default_rng(0)
     for n, m in [(3, 2), (7, 3), (7, 7), (3, 5)]:
         for _ in range(10):
@@ -42,19 +44,19 @@ def test_single_equality_level_is_damped_pseudo_inverse():
             # both forms of the damped pseudo-inverse agree
             np.testing.assert_allclose(A.T @ np.linalg.solve(A @ A.T + LAM * np.eye(m), b), expected, atol=1e-8)
             for shortcut in (True, False):
-                res = HierarchicalQP(n, regularization=LAM, shortcut=shortcut).solve([Level(A_eq=A, b_eq=b)])
+                res = make_qp(n, regularization=LAM, shortcut=shortcut).solve([Level(A_eq=A, b_eq=b)])
                 assert res.ok
                 np.testing.assert_allclose(res.x, expected, atol=1e-6 * max(1.0, np.abs(expected).max()))
                 np.testing.assert_allclose(res.slacks[0], A @ res.x - b, atol=1e-12)
 
 
-def test_equality_level_below_inactive_limits_is_damped_pseudo_inverse():
+def test_equality_level_below_inactive_limits_is_damped_pseudo_inverse(make_qp):
     # far-away limits frozen above the task, both levels solved by PIQP (no shortcut)
     rng = np.random.default_rng(1)
     n = 7
     limits = Level(A_ineq=np.vstack([np.eye(n), -np.eye(n)]), b_ineq=np.full(2 * n, 100.0))
     A, b = rng.standard_normal((3, n)), rng.standard_normal(3)
-    res = HierarchicalQP(n, shortcut=False).solve([limits, Level(A_eq=A, b_eq=b)])
+    res = make_qp(n, shortcut=False).solve([limits, Level(A_eq=A, b_eq=b)])
     expected = np.linalg.solve(A.T @ A + LAM * np.eye(n), A.T @ b)
     np.testing.assert_allclose(res.x, expected, atol=1e-6)
     assert all(it > 0 for it in res.iterations)
@@ -67,17 +69,17 @@ def band_scale(A, b, x):
 
 @pytest.mark.parametrize("shortcut", [True, False])
 @pytest.mark.parametrize("n", [3, 7])
-def test_strict_priority_on_random_stacks(n, shortcut):
+def test_strict_priority_on_random_stacks(n, shortcut, make_qp):
     rng = np.random.default_rng(10 + n)
     for _ in range(100):
         levels = random_stack(rng, n)
-        qp = HierarchicalQP(n, shortcut=shortcut)
+        qp = make_qp(n, shortcut=shortcut)
         full = qp.solve(levels)
         assert full.ok, full.status
         assert len(full.slacks) == len(levels)
         for p in range(len(levels) - 1):
             level = levels[p]
-            alone = HierarchicalQP(n, shortcut=shortcut).solve(levels[: p + 1])
+            alone = make_qp(n, shortcut=shortcut).solve(levels[: p + 1])
             # the same level-p optimum, whatever comes below
             np.testing.assert_allclose(full.slacks[p], alone.slacks[p], atol=1e-9)
             # the final solution keeps every row of level p at its optimal slack, up to the band
@@ -100,9 +102,9 @@ def test_strict_priority_on_random_stacks(n, shortcut):
 
 
 @pytest.mark.parametrize("n", [3, 7])
-def test_shortcut_and_piqp_agree(n):
+def test_shortcut_and_piqp_agree(n, make_qp):
     rng = np.random.default_rng(20 + n)
-    with_shortcut, without = HierarchicalQP(n), HierarchicalQP(n, shortcut=False)
+    with_shortcut, without = make_qp(n), make_qp(n, shortcut=False)
     used = 0
     for i in range(60):
         levels = random_stack(rng, n)
@@ -115,19 +117,19 @@ def test_shortcut_and_piqp_agree(n):
     assert used > 10  # the shortcut was exercised
 
 
-def test_result_fields():
-    res = HierarchicalQP(2).solve([Level(A_eq=np.eye(2), b_eq=np.ones(2)), Level()])
+def test_result_fields(make_qp):
+    res = make_qp(2).solve([Level(A_eq=np.eye(2), b_eq=np.ones(2)), Level()])
     assert isinstance(res, HQPResult)
     assert res.ok and res.failed_level is None and res.num_solved == 2
     assert res.status == ("solved", "empty")
     assert res.x.shape == (2,) and res.slacks[1].shape == (0,)
 
 
-def test_level_infeasible_on_its_own():
+def test_level_infeasible_on_its_own(make_qp):
     # level 0: x0 <= 1, feasible; level 1: x1 >= 3 and x1 <= 2 cannot both hold
     limits = Level(A_ineq=np.array([[1.0, 0.0]]), b_ineq=np.array([1.0]))
     conflict = Level(A_ineq=np.array([[0.0, -1.0], [0.0, 1.0], [-1.0, 0.0]]), b_ineq=np.array([-3.0, 2.0, -5.0]))
-    res = HierarchicalQP(2).solve([limits, conflict])
+    res = make_qp(2).solve([limits, conflict])
     assert res.ok
     np.testing.assert_allclose(res.slacks[0], 0.0, atol=1e-9)
     w = res.slacks[1]
@@ -137,14 +139,14 @@ def test_level_infeasible_on_its_own():
     np.testing.assert_allclose(res.x[1], 2.5, atol=1e-4)
 
 
-def test_frozen_bounds_without_interior():
+def test_frozen_bounds_without_interior(make_qp):
     # level 0 pins x0 between x0 <= 1 and -x0 <= -1; two more levels below it
     n = 3
     pin = Level(A_ineq=np.array([[1.0, 0.0, 0.0], [-1.0, 0.0, 0.0]]), b_ineq=np.array([1.0, -1.0]))
     task = Level(A_eq=np.array([[1.0, 1.0, 0.0]]), b_eq=np.array([4.0]))
     posture = Level(A_eq=np.eye(n), b_eq=np.array([-2.0, 0.5, 7.0]))
     for shortcut in (True, False):
-        res = HierarchicalQP(n, shortcut=shortcut).solve([pin, task, posture])
+        res = make_qp(n, shortcut=shortcut).solve([pin, task, posture])
         assert res.ok, res.status
         # λ in level 0 lets x0 give way by about λ: x0 = 1/(1+λ)
         np.testing.assert_allclose(res.x[0], 1.0, atol=2e-4)
@@ -154,9 +156,9 @@ def test_frozen_bounds_without_interior():
 
 
 @pytest.mark.parametrize("shortcut", [True, False])
-def test_rank_deficient_rows(shortcut):
+def test_rank_deficient_rows(shortcut, make_qp):
     n = 3
-    qp = HierarchicalQP(n, shortcut=shortcut)
+    qp = make_qp(n, shortcut=shortcut)
     # duplicate equality rows with conflicting targets: least squares takes the mean
     dup = Level(A_eq=np.array([[1.0, 0, 0], [1.0, 0, 0]]), b_eq=np.array([1.0, 3.0]))
     res = qp.solve([dup])
@@ -176,9 +178,9 @@ def test_rank_deficient_rows(shortcut):
     np.testing.assert_allclose(J @ res.x, [1.0, 2.0], atol=1e-4)
 
 
-def test_empty_levels():
+def test_empty_levels(make_qp):
     n = 3
-    qp = HierarchicalQP(n)
+    qp = make_qp(n)
     res = qp.solve([Level(), Level(), Level()])
     assert res.ok and res.status == ("empty",) * 3
     np.testing.assert_array_equal(res.x, np.zeros(n))
@@ -192,10 +194,10 @@ def test_empty_levels():
 
 
 @pytest.mark.parametrize("shortcut", [True, False])
-def test_equality_level_conflicting_with_higher_inequality(shortcut):
+def test_equality_level_conflicting_with_higher_inequality(shortcut, make_qp):
     limit = Level(A_ineq=np.array([[1.0, 0.0]]), b_ineq=np.array([0.5]))
     task = Level(A_eq=np.array([[1.0, 0.0], [0.0, 1.0]]), b_eq=np.array([2.0, -1.0]))
-    res = HierarchicalQP(2, shortcut=shortcut).solve([limit, task])
+    res = make_qp(2, shortcut=shortcut).solve([limit, task])
     assert res.ok
     assert res.x[0] <= 0.5 + 2e-6
     np.testing.assert_allclose(res.x, [0.5, -1.0], atol=1e-4)
@@ -203,9 +205,9 @@ def test_equality_level_conflicting_with_higher_inequality(shortcut):
 
 
 @pytest.mark.parametrize("n", [3, 7])
-def test_update_path_matches_fresh_setup(n):
+def test_update_path_matches_fresh_setup(n, make_qp):
     rng = np.random.default_rng(42 + n)
-    qp = HierarchicalQP(n, shortcut=False)
+    qp = make_qp(n, shortcut=False)
     sizes = [(25, 0), (0, 2 if n == 3 else 3), (0, n)]
     first_workspaces = None
     for _ in range(15):
@@ -218,7 +220,7 @@ def test_update_path_matches_fresh_setup(n):
                 kw.update(A_eq=rng.standard_normal((m_eq, n)), b_eq=3 * rng.standard_normal(m_eq))
             levels.append(Level(**kw))
         reused = qp.solve(levels)
-        fresh = HierarchicalQP(n, shortcut=False).solve(levels)
+        fresh = make_qp(n, shortcut=False).solve(levels)
         assert reused.ok and fresh.ok
         np.testing.assert_allclose(reused.x, fresh.x, atol=1e-9)
         for a, b in zip(reused.slacks, fresh.slacks):
@@ -228,6 +230,6 @@ def test_update_path_matches_fresh_setup(n):
         assert all(a is b for a, b in zip(qp._workspaces, first_workspaces))  # same solvers, updated
     # a change of shape sets up a new solver and is still right
     levels[1] = Level(A_eq=rng.standard_normal((1, n)), b_eq=rng.standard_normal(1))
-    reused, fresh = qp.solve(levels), HierarchicalQP(n, shortcut=False).solve(levels)
+    reused, fresh = qp.solve(levels), make_qp(n, shortcut=False).solve(levels)
     assert qp._workspaces[1] is not first_workspaces[1]
     np.testing.assert_allclose(reused.x, fresh.x, atol=1e-9)

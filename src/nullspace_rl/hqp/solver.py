@@ -1,4 +1,4 @@
-"""Strict-priority hierarchical QP (paper eq. 5-7), one PIQP solve per level."""
+"""Strict-priority hierarchical QP (paper eq. 5-7), one PIQP (or DAQP) solve per level."""
 
 from __future__ import annotations
 
@@ -15,12 +15,14 @@ from .frozen import FrozenBlock, freeze
 from .level import Level
 from .result import EMPTY, NON_FINITE, SKIPPED, SOLVED, HQPResult
 from .unconstrained import is_feasible, unconstrained_optimum
-from .workspace import LevelWorkspace
+from .workspace import DaqpWorkspace, LevelWorkspace
 
 logger = logging.getLogger(__name__)
 
 # A more cautious step and no Ruiz scaling: rescued every stalled level seen in testing.
 DEFAULT_RETRY_SETTINGS: Mapping[str, Any] = MappingProxyType({"tau": 0.95, "preconditioner_iter": 0})
+#: Backends: the workspace class of each.
+SOLVERS = {"piqp": LevelWorkspace, "daqp": DaqpWorkspace}
 
 
 class HierarchicalQP:
@@ -56,7 +58,14 @@ class HierarchicalQP:
     pinned or duplicated rows; a failed level is retried once from a fresh setup with
     ``retry_settings``.
 
-    One PIQP solver is kept per level and only updated while that level's row counts and
+    ``solver="daqp"`` solves the same QPs with DAQP, a dual active-set method (exact up to
+    rounding: on the controller's stacks its solutions agree with a PIQP run at 1e-13 to within
+    that run's error, where the default PIQP tolerances leave ~1e-5), run with
+    ``primal_tol = eps_abs`` and ``dual_tol = eps_rel`` and warm-started from the previous
+    solve's active set. When DAQP fails on a level (seen about once in a thousand random
+    degenerate stacks, reported as infeasible), that level is solved by PIQP as above.
+
+    One solver is kept per level and only updated while that level's row counts and
     those of the levels above are unchanged. A failed level (status not solved, or
     non-finite x) stops the solve: ``x`` is the last solved level's optimum, or ``None``
     if level 0 failed; :attr:`failure_count` is incremented and one warning logged.
@@ -66,16 +75,20 @@ class HierarchicalQP:
         regularization: λ >= 0, weight of ``½λ‖x‖²`` at every level.
         equality_band: Half-width (>= 0) of a frozen equality row, for rows of size <= 1.
         inequality_band: Allowance (>= 0) on a frozen inequality row, for rows of size <= 1.
-        eps_abs, eps_rel: PIQP residual and duality-gap tolerances.
-        max_iter: PIQP iteration limit per attempt.
+        eps_abs, eps_rel: PIQP residual and duality-gap tolerances (DAQP: primal and dual
+            tolerances).
+        max_iter: PIQP iteration limit per attempt (DAQP keeps its own ``iter_limit`` unless
+            ``solver_settings`` sets it).
         shortcut: Try a level's closed-form unconstrained minimiser first; when it
             satisfies the level's and the frozen rows it is the exact optimum (``w = 0``)
             and PIQP is not called (``iterations`` 0). Typical for a limit level far from
             its limits, or a task the limits do not block. Not tried once a level with
             equality rows is frozen: its thin band is then almost never met by chance.
-        solver_settings: Further PIQP settings by name (override the above).
-        retry_settings: PIQP settings of the one retry after a failure; ``None`` or ``{}``
+        solver_settings: Further settings of the backend by name (override the above): PIQP
+            settings, or DAQP settings with ``solver="daqp"``.
+        retry_settings: PIQP settings of the one retry after a PIQP failure; ``None`` or ``{}``
             for no retry.
+        solver: ``"piqp"`` (default) or ``"daqp"`` (with PIQP as the fallback).
     """
 
     def __init__(
@@ -91,7 +104,10 @@ class HierarchicalQP:
         shortcut: bool = True,
         solver_settings: Mapping[str, Any] | None = None,
         retry_settings: Mapping[str, Any] | None = DEFAULT_RETRY_SETTINGS,
+        solver: str = "piqp",
     ):
+        if solver not in SOLVERS:
+            raise HQPConfigError(f"HierarchicalQP: solver must be one of {sorted(SOLVERS)}, got {solver!r}")
         if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
             raise HQPConfigError(f"HierarchicalQP: n must be a positive integer, got {n!r}")
         for name, value in (
@@ -110,7 +126,8 @@ class HierarchicalQP:
         self.equality_band = float(equality_band)
         self.inequality_band = float(inequality_band)
         self.shortcut = bool(shortcut)
-        self.settings: dict[str, Any] = {
+        self.solver = solver
+        piqp_settings = {
             "eps_abs": eps_abs,
             "eps_rel": eps_rel,
             "eps_duality_gap_abs": eps_abs,
@@ -120,11 +137,16 @@ class HierarchicalQP:
             "delta_init": 1e-2,
             "rho_init": 1e-4,
             "max_iter": max_iter,
-            **(solver_settings or {}),
         }
+        if solver == "piqp":
+            self.settings: dict[str, Any] = {**piqp_settings, **(solver_settings or {})}
+            self.fallback_settings: dict[str, Any] | None = None
+        else:
+            self.settings = {"primal_tol": eps_abs, "dual_tol": eps_rel, **(solver_settings or {})}
+            self.fallback_settings = piqp_settings
         self.retry_settings: dict[str, Any] = dict(retry_settings or {})
-        _check_settings(self.settings, "solver_settings")
-        _check_settings(self.retry_settings, "retry_settings")
+        _check_settings(solver, self.settings, "solver_settings")
+        _check_settings("piqp", self.retry_settings, "retry_settings")
         self.failure_count = 0  # solves with a failed level
         self.retry_count = 0  # levels that needed the retry
         self._workspaces: list[LevelWorkspace | None] = []
@@ -164,12 +186,12 @@ class HierarchicalQP:
             if x_p is None or not is_feasible(x_p, level, frozen):
                 ws = self._workspace(p, m_ineq, k, key)
                 ws.load(level, frozen, lam)
-                st = ws.solve()
+                solved, name = ws.outcome(ws.solve())
                 iterations[p] = ws.iterations
                 self.retry_count += ws.retried
                 x_p = ws.x
-                if st != piqp.PIQP_SOLVED or not np.isfinite(x_p).all():
-                    status[p] = st.name if st != piqp.PIQP_SOLVED else NON_FINITE
+                if not solved or not np.isfinite(x_p).all():
+                    status[p] = name if not solved else NON_FINITE
                     failed = p
                     break
                 x_p = x_p.copy()
@@ -208,13 +230,26 @@ class HierarchicalQP:
     def _workspace(self, p: int, m: int, k: int, key: tuple) -> LevelWorkspace:
         ws = self._workspaces[p]
         if ws is None or ws.key != key:
-            ws = LevelWorkspace(self.n, m, k, key, self.settings, self.retry_settings)
+            if self.solver == "daqp":
+                ws = DaqpWorkspace(self.n, m, k, key, self.settings, self.retry_settings, self.fallback_settings)
+            else:
+                ws = LevelWorkspace(self.n, m, k, key, self.settings, self.retry_settings)
             self._workspaces[p] = ws
         return ws
 
 
-def _check_settings(settings: Mapping[str, Any], what: str) -> None:
-    """Raise HQPConfigError unless every name is a PIQP setting accepting its value."""
+def _check_settings(solver: str, settings: Mapping[str, Any], what: str) -> None:
+    """Raise HQPConfigError unless every name is a setting of the backend accepting its value."""
+    if solver == "daqp":
+        import daqp
+
+        known = daqp.Model().settings
+        for name, value in settings.items():
+            if name not in known:
+                raise HQPConfigError(f"HierarchicalQP: bad DAQP setting in {what}: {name}={value!r} (no such setting)")
+            if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+                raise HQPConfigError(f"HierarchicalQP: bad DAQP setting in {what}: {name}={value!r} (not a number)")
+        return
     probe = piqp.DenseSolver().settings
     for name, value in settings.items():
         try:

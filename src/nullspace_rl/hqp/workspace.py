@@ -1,4 +1,8 @@
-"""PIQP solver and preallocated QP arrays for one level, reused across calls of equal shape."""
+"""Solver and preallocated QP arrays for one level, reused across calls of equal shape.
+
+Two backends share the arrays and their layout: :class:`LevelWorkspace` (PIQP, interior point, the
+default) and :class:`DaqpWorkspace` (DAQP, dual active set).
+"""
 
 from __future__ import annotations
 
@@ -12,8 +16,8 @@ from .frozen import FrozenBlock
 from .level import Level
 
 
-class LevelWorkspace:
-    """The QP of one level in PIQP form, on decision variables ``z = [x, w]``.
+class _Workspace:
+    """The QP of one level on decision variables ``z = [x, w]``.
 
     With ``n`` variables ``x``, ``m`` own inequality rows (slacks ``w``) and ``k`` frozen
     rows ``lo <= F x <= hi`` of the levels above::
@@ -23,38 +27,27 @@ class LevelWorkspace:
         G = [[F, 0], [A_ineq, -I]]               h_l = [lo, -inf],  h_u = [hi, b_ineq]
 
     i.e. ``½(‖w‖² + ‖A_eq x - b_eq‖² + λ‖x‖²)`` up to a constant: the equality slack
-    ``A_eq x - b_eq`` is eliminated into the objective. The PIQP solver is set up once and
+    ``A_eq x - b_eq`` is eliminated into the objective. The solver is set up once and
     then only updated while ``key`` (the row counts of this level and of the levels above)
     is unchanged; the arrays are allocated once per key and overwritten in place.
     """
 
-    __slots__ = ("key", "n", "m", "k", "H", "c", "G", "h_l", "h_u", "solver", "retry_settings",
+    __slots__ = ("key", "n", "m", "k", "H", "c", "G", "h_l", "h_u", "retry_settings",
                  "iterations", "retried", "_ready")
 
-    def __init__(
-        self,
-        n: int,
-        m: int,
-        k: int,
-        key: Any,
-        settings: Mapping[str, Any],
-        retry_settings: Mapping[str, Any] | None = None,
-    ):
+    def __init__(self, n: int, m: int, k: int, key: Any, retry_settings: Mapping[str, Any] | None, order: str):
         self.key, self.n, self.m, self.k = key, n, m, k
         self.retry_settings = dict(retry_settings or {})
         self.iterations = 0
         self.retried = False
         nz = n + m
-        self.H = np.zeros((nz, nz), order="F")
+        self.H = np.zeros((nz, nz), order=order)
         self.H[n:, n:] = np.eye(m)
         self.c = np.zeros(nz)
-        self.G = np.zeros((k + m, nz), order="F")
+        self.G = np.zeros((k + m, nz), order=order)
         self.G[k:, n:] = -np.eye(m)
         self.h_l = np.full(k + m, -np.inf)
         self.h_u = np.zeros(k + m)
-        self.solver = piqp.DenseSolver()
-        for name, value in settings.items():
-            setattr(self.solver.settings, name, value)
         self._ready = False
 
     def load(self, level: Level, frozen: Sequence[FrozenBlock], regularization: float) -> None:
@@ -80,29 +73,36 @@ class LevelWorkspace:
             self.G[k:, :n] = level.A_ineq
             self.h_u[k:] = level.b_ineq
 
+
+class LevelWorkspace(_Workspace):
+    """One level's QP (see :class:`_Workspace`) solved by PIQP's ``DenseSolver``."""
+
+    __slots__ = ("solver",)
+
+    def __init__(
+        self,
+        n: int,
+        m: int,
+        k: int,
+        key: Any,
+        settings: Mapping[str, Any],
+        retry_settings: Mapping[str, Any] | None = None,
+    ):
+        super().__init__(n, m, k, key, retry_settings, order="F")
+        self.solver = _piqp_solver(settings)
+
+    @staticmethod
+    def outcome(status: piqp.Status) -> tuple[bool, str]:
+        """``(solved, status name)`` of a status returned by :meth:`solve`."""
+        return status == piqp.PIQP_SOLVED, status.name
+
     def solve(self) -> piqp.Status:
         """Run PIQP: ``setup`` the first time or after a failure, ``update`` otherwise.
 
         A failed attempt is retried once from a fresh ``setup`` with ``retry_settings``
         applied (the solver's own settings are restored afterwards).
         """
-        s = self.solver
-        if self._ready:
-            s.update(P=self.H, c=self.c, G=self.G, h_l=self.h_l, h_u=self.h_u)
-        else:
-            s.setup(self.H, self.c, None, None, self.G, self.h_l, self.h_u)
-        status = s.solve()
-        self.iterations = s.result.info.iter
-        self.retried = status != piqp.PIQP_SOLVED and bool(self.retry_settings)
-        if self.retried:
-            saved = {name: getattr(s.settings, name) for name in self.retry_settings}
-            for name, value in self.retry_settings.items():
-                setattr(s.settings, name, value)
-            s.setup(self.H, self.c, None, None, self.G, self.h_l, self.h_u)
-            status = s.solve()
-            self.iterations += s.result.info.iter
-            for name, value in saved.items():
-                setattr(s.settings, name, value)
+        status, self.iterations, self.retried = _run_piqp(self, self.solver, update=self._ready)
         # After a failure PIQP's internal state is not trusted: set up afresh next time.
         self._ready = status == piqp.PIQP_SOLVED
         return status
@@ -111,3 +111,121 @@ class LevelWorkspace:
     def x(self) -> np.ndarray:
         """The ``x`` part of the last solution."""
         return self.solver.result.x[: self.n]
+
+
+def _piqp_solver(settings: Mapping[str, Any]) -> piqp.DenseSolver:
+    solver = piqp.DenseSolver()
+    for name, value in settings.items():
+        setattr(solver.settings, name, value)
+    return solver
+
+
+def _run_piqp(ws: _Workspace, s: piqp.DenseSolver, update: bool) -> tuple[piqp.Status, int, bool]:
+    """Solve ``ws``'s arrays with ``s`` (``update`` or a fresh ``setup``), retrying once from a fresh
+    setup with ``ws.retry_settings`` after a failure. Returns ``(status, iterations, retried)``."""
+    if update:
+        s.update(P=ws.H, c=ws.c, G=ws.G, h_l=ws.h_l, h_u=ws.h_u)
+    else:
+        s.setup(ws.H, ws.c, None, None, ws.G, ws.h_l, ws.h_u)
+    status = s.solve()
+    iterations = s.result.info.iter
+    retried = status != piqp.PIQP_SOLVED and bool(ws.retry_settings)
+    if retried:
+        saved = {name: getattr(s.settings, name) for name in ws.retry_settings}
+        for name, value in ws.retry_settings.items():
+            setattr(s.settings, name, value)
+        s.setup(ws.H, ws.c, None, None, ws.G, ws.h_l, ws.h_u)
+        status = s.solve()
+        iterations += s.result.info.iter
+        for name, value in saved.items():
+            setattr(s.settings, name, value)
+    return status, iterations, retried
+
+
+#: DAQP exit flags (``> 0`` is a solution).
+DAQP_STATUS = {
+    1: "DAQP_OPTIMAL",
+    2: "DAQP_SOFT_OPTIMAL",
+    -1: "DAQP_INFEASIBLE",
+    -2: "DAQP_CYCLING",
+    -3: "DAQP_UNBOUNDED",
+    -4: "DAQP_ITERLIMIT",
+    -5: "DAQP_NONCONVEX",
+    -6: "DAQP_OVERDETERMINED_INITIAL",
+}
+
+
+class DaqpWorkspace(_Workspace):
+    """One level's QP (see :class:`_Workspace`) solved by DAQP (dual active set), PIQP as fallback.
+
+    The DAQP model is set up once per shape and then updated; an update keeps the previous
+    solve's active set as the starting guess (a warm start; the optimum of the strictly convex QP
+    does not depend on it). When DAQP fails (rarely, on ill-conditioned stacks with thin frozen
+    bands; it reports them infeasible) the same arrays are solved by PIQP with
+    ``fallback_settings``, retried once with ``retry_settings`` as in :class:`LevelWorkspace`;
+    ``retried`` is then True.
+    """
+
+    __slots__ = ("model", "sense", "fallback_settings", "_fallback", "_x")
+
+    def __init__(
+        self,
+        n: int,
+        m: int,
+        k: int,
+        key: Any,
+        settings: Mapping[str, Any],
+        retry_settings: Mapping[str, Any] | None = None,
+        fallback_settings: Mapping[str, Any] | None = None,
+    ):
+        import daqp
+
+        super().__init__(n, m, k, key, retry_settings, order="C")
+        self.model = daqp.Model()
+        self.model.settings = dict(settings)
+        self.sense = np.zeros(k + m, dtype=np.int32)
+        self.fallback_settings = dict(fallback_settings or {})
+        self._fallback: piqp.DenseSolver | None = None
+        self._x = np.zeros(n)
+
+    @staticmethod
+    def outcome(status) -> tuple[bool, str]:
+        """``(solved, status name)``: a DAQP exit flag (``> 0`` solved) or a PIQP status."""
+        if isinstance(status, piqp.Status):
+            return LevelWorkspace.outcome(status)
+        return status > 0, DAQP_STATUS.get(int(status), f"DAQP_EXITFLAG_{int(status)}")
+
+    def solve(self):
+        """Run DAQP (``setup`` the first time or after a failure, else ``update``); on failure, PIQP.
+
+        Returns DAQP's exit flag, or PIQP's status when it was used.
+        """
+        model = self.model
+        if self._ready:
+            flag = model.update(H=self.H, f=self.c, A=self.G, bupper=self.h_u, blower=self.h_l)
+        else:
+            self.sense[:] = 0  # no active set to start from
+            flag = model.setup(self.H, self.c, self.G, self.h_u, self.h_l, self.sense)[0]
+        self.iterations = 0
+        if flag >= 0:
+            x, _, flag, info = model.solve()
+            self.iterations = info["iterations"]
+            if flag > 0:
+                self._x = x[: self.n]
+        # After a failure DAQP's state (its active set) is not trusted: set up afresh next time.
+        self._ready = flag > 0
+        self.retried = flag <= 0
+        if flag > 0:
+            return flag
+        if self._fallback is None:
+            self._fallback = _piqp_solver(self.fallback_settings)
+        status, iterations, _ = _run_piqp(self, self._fallback, update=False)
+        self.iterations += iterations
+        if status == piqp.PIQP_SOLVED:
+            self._x = self._fallback.result.x[: self.n].copy()
+        return status
+
+    @property
+    def x(self) -> np.ndarray:
+        """The ``x`` part of the last solution."""
+        return self._x
