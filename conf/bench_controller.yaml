@@ -33,6 +33,7 @@ panda:
 
 control_dt: 0.01
 regularization: 5.0e-5
+qp_solver: piqp         # HierarchicalQP backend: piqp or daqp
 batch: 64
 repeats: 300          # timed control steps per case at batch 1 (a tenth of that at batch 64)
 physics_repeats: 5000

@@ -5,7 +5,7 @@ For the 3-DOF Table I stack and the Panda reaching stack, at batch 1, and per en
 pose with random velocities and commands. Prints a table and, as the last line, JSON:
 ``{"planar_us_per_step", "panda_us_per_step", "panda_batch64_us_per_env", "physics_us_per_step"}``.
 
-    python scripts/bench_controller.py
+    python scripts/bench_controller.py [qp_solver=daqp]
 """
 
 from __future__ import annotations
@@ -26,7 +26,7 @@ from nullspace_rl.robot import asset_path, load_robot
 def _controller(case: DictConfig, cfg: DictConfig) -> HierarchicalController:
     robot = load_robot(case.robot, limits=case.limits)
     levels = build_levels(robot, case.stack.levels, cfg.control_dt)
-    return HierarchicalController(robot, levels, cfg.control_dt, regularization=cfg.regularization)
+    return HierarchicalController(robot, levels, cfg.control_dt, regularization=cfg.regularization, solver=cfg.qp_solver)
 
 
 def _states(case: DictConfig, batch: int, count: int, rng: np.random.Generator):
@@ -71,7 +71,7 @@ def main(cfg: DictConfig) -> None:
     physics_us = time_physics_step(cfg.planar.robot, cfg.physics_repeats)
     failures = planar.partial_failure_count + planar.brake_count + panda.partial_failure_count + panda.brake_count
 
-    print(f"torch threads: {torch.get_num_threads()}; QP failures during the run: {failures}")
+    print(f"torch threads: {torch.get_num_threads()}; QP backend: {cfg.qp_solver}; QP failures during the run: {failures}")
     print(f"{'case':<40} {'µs':>10}")
     print(f"{'planar3 Table I stack, batch 1':<40} {planar_us:>10.1f}")
     print(f"{'panda reaching stack, batch 1':<40} {panda_us:>10.1f}")

@@ -58,6 +58,7 @@ class HierarchicalController:
         levels: tasks per priority level, highest priority first.
         dt: control period in seconds (used by the braking fallback).
         regularization: λ of the objective ``½(‖w‖² + λ‖q̈‖²)``.
+        solver: the QP backend of :class:`~nullspace_rl.hqp.HierarchicalQP`, ``"piqp"`` or ``"daqp"``.
     """
 
     def __init__(
@@ -66,6 +67,8 @@ class HierarchicalController:
         levels: Sequence[Sequence[Task]],
         dt: float,
         regularization: float = 5e-5,
+        *,
+        solver: str = "piqp",
     ):
         if not levels:
             raise ControllerConfigError("levels must hold at least one priority level")
@@ -82,7 +85,7 @@ class HierarchicalController:
             raise ControllerConfigError(f"dt must be positive, got {dt!r}")
         self.robot = robot
         self.dt = float(dt)
-        self.qp = HierarchicalQP(robot.dof, regularization=regularization)
+        self.qp = HierarchicalQP(robot.dof, regularization=regularization, solver=solver)
         commands = [t for t in self.tasks if isinstance(t, AccelerationCommand)]
         if len(commands) > 1:
             raise ControllerConfigError("at most one AccelerationCommand task per stack")
