@@ -316,3 +316,38 @@ def test_quantity_packs_and_unpacks_its_four_parts():
     torch.testing.assert_close(y.jacobian, torch.einsum("ij,bkjn->bkin", m, jac), atol=1e-14, rtol=0)
     torch.testing.assert_close(y.bias, bias @ m.T, atol=1e-14, rtol=0)
     torch.testing.assert_close(x.take(torch.tensor([2, 0])).rate, rate[:, [2, 0]], atol=0, rtol=0)
+
+
+@per_robot
+def test_task_stack_rows_are_the_tasks_rows_concatenated(robot_name):
+    """Runs of linear point tasks (planes and boxes on the same points, one and two points) are
+    evaluated together; the stacked rows are still each task's own rows, in order."""
+    robot, q, qd, _ = _setup(robot_name, batch=3, seed=24)
+    from nullspace_rl.tasks import TaskStack
+
+    ee, other = robot.site("ee"), _second_point(robot)
+    tasks, command = _all_tasks(robot)
+    command.set_command(torch.zeros(3, 2, dtype=F64))
+    planes = [PlaneConstraint(ee, [0.0, 0.0, 1.0], 0.1 * i, kp=1.0 + i, kd=2.0 + i, name=f"p{i}") for i in range(3)]
+    pair = [ee, other]
+    linear_pair = [
+        PlaneConstraint(pair, [1.0, 0.0, 0.0], -0.5),
+        BoxConstraint(pair, [-1.0, -1.0, -0.5], [1.0, 1.0, 1.5], kp=3.0, kd=4.0),
+        PlaneConstraint(pair, [0.0, 1.0, 0.0], -0.4, kp=16.0, kd=9.0),
+    ]
+    stacked_tasks = planes + tasks[:2] + linear_pair + tasks[2:] + planes[:1]
+    stack = TaskStack(stacked_tasks)
+    state = robot.state(q, qd)
+    A, b, counts = stack.rows(state)
+    assert counts == [t.dim for t in stacked_tasks]
+    ref = [t.rows(robot.state(q, qd)) for t in stacked_tasks]
+    torch.testing.assert_close(A, torch.cat([r.A for r in ref], 1), atol=1e-14, rtol=0)
+    torch.testing.assert_close(b, torch.cat([r.b for r in ref], 1), atol=1e-13, rtol=0)
+    assert any(type(run).__name__ == "_LinearRun" and len(run.counts) == 3 for run in stack._plan[1])
+    # a parameter changed between steps is picked up
+    planes[1].offset = 0.7
+    linear_pair[1].upper = torch.tensor([2.0, 2.0, 2.0], dtype=F64)
+    A2, b2, _ = stack.rows(robot.state(q, qd))
+    ref2 = torch.cat([t.rows(robot.state(q, qd)).b for t in stacked_tasks], 1)
+    torch.testing.assert_close(b2, ref2, atol=1e-13, rtol=0)
+    assert not torch.allclose(b2, b)

@@ -7,6 +7,8 @@ Constraints (inequality): :class:`JointLimits`, :class:`PlaneConstraint`, :class
 :class:`BoxConstraint`, :class:`SphereConstraint`, :class:`SelfCollisionConstraint`.
 Motion tasks (equality): :class:`PointTarget`, :class:`AccelerationCommand` (the RL task),
 :class:`Posture`, :class:`AxisAlignment`.
+
+:class:`TaskStack` evaluates the rows of several tasks at one state with fewer tensor operations.
 """
 
 from .acceleration_command import AccelerationCommand
@@ -14,12 +16,13 @@ from .axis_alignment import AxisAlignment
 from .base import CommandError, PDTask, Rows, Task, TaskConfigError, TaskKinematics, check_gain
 from .box import BoxConstraint
 from .cylinder import CylinderConstraint
-from .geometry import Quantity
+from .geometry import LinearPointTask, Quantity, QuantityTask
 from .joint_limits import ROW_KINDS, JointLimitConstraint, JointLimits
 from .plane import PlaneConstraint
 from .point_target import PointTarget
 from .posture import Posture
 from .sphere import LinkSphere, SelfCollisionConstraint, SphereConstraint, spheres_along
+from .stack import TaskStack
 
 __all__ = [
     "AccelerationCommand",
@@ -29,12 +32,14 @@ __all__ = [
     "CylinderConstraint",
     "JointLimitConstraint",
     "JointLimits",
+    "LinearPointTask",
     "LinkSphere",
     "PDTask",
     "PlaneConstraint",
     "PointTarget",
     "Posture",
     "Quantity",
+    "QuantityTask",
     "ROW_KINDS",
     "Rows",
     "SelfCollisionConstraint",
@@ -42,6 +47,7 @@ __all__ = [
     "Task",
     "TaskConfigError",
     "TaskKinematics",
+    "TaskStack",
     "check_gain",
     "spheres_along",
 ]

@@ -5,12 +5,12 @@ from __future__ import annotations
 import torch
 
 from .base import TaskConfigError
-from .geometry import PointSet, Quantity, QuantityTask, as_vector
+from .geometry import LinearPointTask, PointSet, as_vector
 
 _AXES = "xyz"
 
 
-class BoxConstraint(QuantityTask):
+class BoxConstraint(LinearPointTask):
     r"""Inequality: keep every point ``p`` inside the world-aligned cuboid ``lower ≤ p ≤ upper``.
 
     Six rows per point, stacked point by point; for each point, in this order:
@@ -40,9 +40,7 @@ class BoxConstraint(QuantityTask):
                 f"lower must be < upper on every axis; not on {', '.join(bad)} "
                 f"(lower={self.lower.tolist()}, upper={self.upper.tolist()})"
             )
-        eye = torch.eye(3, dtype=torch.float64)
-        self._matrix = torch.cat([-eye, eye])  # (6, 3)
-        self._offset = torch.cat([self.lower, -self.upper])  # (6,)
+        self._map = None  # (lower, upper, M, c), see linear_map
 
     @property
     def dim(self) -> int:
@@ -58,9 +56,10 @@ class BoxConstraint(QuantityTask):
             for ax in _AXES
         ]
 
-    def point_sets(self, robot) -> tuple:
-        return (self.points.for_robot(robot),)
-
-    def quantity(self, state) -> Quantity:
-        p = self.points.quantity(state)
-        return p.linear(self._matrix, self._offset.to(p.data))
+    def linear_map(self) -> tuple[torch.Tensor, torch.Tensor]:
+        """``M = [−I; I]`` ``(6, 3)``, ``c = [lower; −upper]``."""
+        m = self._map
+        if m is None or m[0] is not self.lower or m[1] is not self.upper:
+            eye = torch.eye(3, dtype=torch.float64)
+            m = self._map = (self.lower, self.upper, torch.cat([-eye, eye]), torch.cat([self.lower, -self.upper]))
+        return m[2], m[3]

@@ -20,6 +20,7 @@ exact, including the second-order terms, so a task built from them has rows cons
 from __future__ import annotations
 
 import math
+import weakref
 from abc import abstractmethod
 from typing import Sequence
 
@@ -175,6 +176,31 @@ class QuantityTask(PDTask):
         return self.quantity(state).pd_rows(self.kp, self.kd, self.equality)
 
 
+class LinearPointTask(QuantityTask):
+    """A PD task on a fixed affine map of its points: ``e_k = M p_k + c_k`` for each point ``k``.
+
+    Subclasses set ``self.points`` (a :class:`PointSet`) and implement :meth:`linear_map`. Several
+    such tasks on the same points are evaluated by :class:`~nullspace_rl.tasks.TaskStack` with a
+    single matrix product.
+    """
+
+    points: "PointSet"
+
+    @abstractmethod
+    def linear_map(self) -> tuple[torch.Tensor, torch.Tensor | float]:
+        """``(M, c)``: ``M`` ``(d, 3)`` and ``c`` broadcastable to ``(K, d)``, both float64.
+
+        The same objects are returned while the task's parameters are unchanged.
+        """
+
+    def point_sets(self, robot) -> tuple:
+        return (self.points.for_robot(robot),)
+
+    def quantity(self, state) -> Quantity:
+        matrix, offset = self.linear_map()
+        return self.points.quantity(state).linear(matrix, offset)
+
+
 # --------------------------------------------------------------------------------------------------
 # Points attached to links
 
@@ -205,10 +231,19 @@ class PointSet:
         return len(self.links)
 
     def for_robot(self, robot):
-        """The points as ``robot.point_set(...)``: validated and laid out once, then reused."""
+        """The points as ``robot.point_set(...)``: validated and laid out once, then reused.
+
+        Point sets with the same links and offsets share one robot PointSet, so a state evaluates
+        them once (``state.point_data`` is memoized per PointSet).
+        """
         cached = self._robot_set
         if cached is None or cached.robot is not robot:
-            cached = self._robot_set = robot.point_set(self.links, self.offsets)
+            shared = _SHARED_POINT_SETS.setdefault(robot, {})
+            key = (tuple(self.links), self.offsets.numpy().tobytes())
+            cached = shared.get(key)
+            if cached is None:
+                cached = shared[key] = robot.point_set(self.links, self.offsets)
+            self._robot_set = cached
         return cached
 
     def quantity(self, state) -> Quantity:
@@ -222,6 +257,10 @@ class PointSet:
         if robot is not None and hasattr(state, "point_data"):
             return Quantity.from_data(state.point_data(self.for_robot(robot)))
         return point_quantity(state.points(self.links, self.offsets.to(state.q.device)))
+
+
+# robot -> {(links, offsets): robot PointSet}, see PointSet.for_robot.
+_SHARED_POINT_SETS: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
 
 
 def point_quantity(pk) -> Quantity:

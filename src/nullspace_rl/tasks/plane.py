@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
-from .geometry import PointSet, Quantity, QuantityTask, as_scalar, as_unit_vector
+import torch
+
+from .geometry import LinearPointTask, PointSet, as_scalar, as_unit_vector
 
 
-class PlaneConstraint(QuantityTask):
+class PlaneConstraint(LinearPointTask):
     r"""Inequality: keep every point ``p`` in the half-space ``n·p ≥ d``.
 
     ``n`` (normalised at construction) points into the allowed side; ``d`` is the plane's offset
@@ -29,14 +31,15 @@ class PlaneConstraint(QuantityTask):
         self.points = PointSet(points)
         self.normal = as_unit_vector("normal", normal, 3)
         self.offset = as_scalar("offset", offset)
-        self._matrix = -self.normal[None, :]  # (1, 3): e = −n·p + d
+        self._map = None  # (normal, offset, M, c), see linear_map
 
     @property
     def dim(self) -> int:
         return len(self.points)
 
-    def point_sets(self, robot) -> tuple:
-        return (self.points.for_robot(robot),)
-
-    def quantity(self, state) -> Quantity:
-        return self.points.quantity(state).linear(self._matrix, self.offset)
+    def linear_map(self) -> tuple[torch.Tensor, float]:
+        """``M = −nᵀ`` ``(1, 3)``, ``c = d``: ``e = −n·p + d``."""
+        m = self._map
+        if m is None or m[0] is not self.normal or m[1] != self.offset:
+            m = self._map = (self.normal, self.offset, -self.normal[None, :], self.offset)
+        return m[2], m[3]
