@@ -25,7 +25,7 @@ import torch
 
 from nullspace_rl.hqp import HierarchicalQP, Level
 from nullspace_rl.robot import Robot
-from nullspace_rl.tasks import AccelerationCommand, Task
+from nullspace_rl.tasks import AccelerationCommand, Task, TaskStack
 
 log = logging.getLogger(__name__)
 
@@ -94,6 +94,7 @@ class HierarchicalController:
         self.partial_failure_count = 0
         self.brake_count = 0
         self._points = None  # (robot PointSets of the tasks, their PointUnion), built on first use
+        self._stack: TaskStack | None = None  # every task in row order, see level_rows
 
     @property
     def tasks(self) -> list[Task]:
@@ -114,33 +115,31 @@ class HierarchicalController:
         return state
 
     def level_rows(self, state) -> list[tuple[np.ndarray | None, ...]]:
-        """Per level, the stacked ``(A_ineq, b_ineq, A_eq, b_eq)`` as numpy arrays with a batch axis."""
-        # Rows in the order level 0 inequalities, level 0 equalities, level 1 ..., concatenated and
-        # converted to numpy once; each level's blocks are views of those two arrays.
-        blocks = []  # per level: [(ineq rows), (eq rows)]
-        for level in self.levels:
-            ineq, eq = [], []
-            for task in level:
-                rows = task.rows(state)
-                (eq if rows.equality else ineq).append(rows)
-            blocks.append((ineq, eq))
-        ordered = [r for ineq, eq in blocks for r in (*ineq, *eq)]
+        """Per level, the stacked ``(A_ineq, b_ineq, A_eq, b_eq)`` as numpy arrays with a batch axis.
+
+        A task's rows are inequalities or equalities by its ``equality`` flag; within a level, the
+        inequality tasks come first, each group in task order.
+        """
+        # All rows in the order level 0 inequalities, level 0 equalities, level 1 ..., evaluated by
+        # one TaskStack and converted to numpy once; each level's blocks are views of the arrays.
+        groups = [[t for t in level if t.equality == eq] for level in self.levels for eq in (False, True)]
+        ordered = [t for group in groups for t in group]
+        stack = self._stack
+        if stack is None or len(stack.tasks) != len(ordered) or any(a is not b for a, b in zip(stack.tasks, ordered)):
+            stack = self._stack = TaskStack(ordered)
         if not ordered:
             return [(None, None, None, None) for _ in self.levels]
-        A = _numpy(torch.cat([r.A for r in ordered], dim=1) if len(ordered) > 1 else ordered[0].A)
-        b = _numpy(torch.cat([r.b for r in ordered], dim=1) if len(ordered) > 1 else ordered[0].b)
-        out, start = [], 0
-        for ineq, eq in blocks:
-            level = []
-            for group in (ineq, eq):
-                if group:
-                    stop = start + sum(r.b.shape[1] for r in group)
-                    level += [A[:, start:stop], b[:, start:stop]]
-                    start = stop
-                else:
-                    level += [None, None]
-            out.append(tuple(level))
-        return out
+        A, b, counts = stack.rows(state)
+        A, b = _numpy(A), _numpy(b)
+        blocks, start, t = [], 0, 0
+        for group in groups:
+            if group:
+                stop = start + sum(counts[t : t + len(group)])
+                blocks += [A[:, start:stop], b[:, start:stop]]
+                start, t = stop, t + len(group)
+            else:
+                blocks += [None, None]
+        return [tuple(blocks[4 * p : 4 * p + 4]) for p in range(len(self.levels))]
 
     def solve(self, q, qd, command: torch.Tensor | None = None) -> ControlOutput:
         """Joint accelerations for joint states ``q``, ``qd`` (``(B, n)`` or ``(n,)``).
