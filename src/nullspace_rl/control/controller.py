@@ -164,9 +164,14 @@ class HierarchicalController:
         # Rows checked once for the whole batch (float64 from torch, shapes by construction): then
         # each element's levels are views, built without copies or further checks.
         finite = all(a is None or np.isfinite(a).all() for r in rows for a in r)
+        empty = (None, None)
         for i in range(batch):
             if finite:
-                levels = [Level(*(None if a is None else a[i] for a in r), copy=False, validate=False) for r in rows]
+                levels = [
+                    Level(*(empty if Ai is None else (Ai[i], bi[i])), *(empty if Ae is None else (Ae[i], be[i])),
+                          copy=False, validate=False)
+                    for Ai, bi, Ae, be in rows
+                ]
             else:  # Level names the offending array
                 levels = [Level(*(None if a is None else a[i] for a in r)) for r in rows]
             result = self.qp.solve(levels)

@@ -11,7 +11,7 @@ FrozenBlock = tuple[np.ndarray, "np.ndarray | float", np.ndarray]
 
 
 def freeze(
-    level: Level, x: np.ndarray, inequality_band: float, equality_band: float
+    level: Level, x: np.ndarray, inequality_band: float, equality_band: float, blocks: bool = True
 ) -> tuple[np.ndarray, list[FrozenBlock]]:
     """The slack of ``level`` at its optimum ``x*`` and the rows that hold it there (paper eq. 7).
 
@@ -24,25 +24,28 @@ def freeze(
     The bands keep an interior for the next interior-point solve; scaling them by ``s``
     makes them relative for rows larger than 1. A zero row constrains nothing; it gets the
     vacuous bound ``|0| <= 1`` instead of a near-zero one that stalls the solver.
+    ``blocks=False`` (for the last level) computes the slack only and returns no blocks.
     """
-    blocks: list[FrozenBlock] = []
+    out: list[FrozenBlock] = []
     slacks = []
     if level.m_ineq:
         A, b = level.A_ineq, level.b_ineq
         Ax = A @ x
         h = np.maximum(Ax, b)
         slacks.append(h - b)
-        hi = h + inequality_band * _scale(Ax, b)
-        _vacuous(A, hi, 1.0)
-        blocks.append((A, -np.inf, hi))
+        if blocks:
+            hi = h + inequality_band * _scale(Ax, b)
+            _vacuous(A, hi, 1.0)
+            out.append((A, -np.inf, hi))
     if level.m_eq:
         A, b = level.A_eq, level.b_eq
         Ax = A @ x
         slacks.append(Ax - b)
-        band = equality_band * _scale(Ax, b)
-        _vacuous(A, band, 1.0)
-        blocks.append((A, Ax - band, Ax + band))
-    return (slacks[0] if len(slacks) == 1 else np.concatenate(slacks)), blocks
+        if blocks:
+            band = equality_band * _scale(Ax, b)
+            _vacuous(A, band, 1.0)
+            out.append((A, Ax - band, Ax + band))
+    return (slacks[0] if len(slacks) == 1 else np.concatenate(slacks)), out
 
 
 def _scale(Ax: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -54,6 +57,6 @@ def _scale(Ax: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 def _vacuous(A: np.ndarray, bound: np.ndarray, value: float) -> None:
     """Set ``bound`` to ``value`` on the zero rows of ``A``."""
-    zero = ~A.any(axis=1)
-    if zero.any():
-        bound[zero] = value
+    nonzero = A.any(axis=1)
+    if not nonzero.all():
+        bound[~nonzero] = value

@@ -14,7 +14,7 @@ from .errors import HQPConfigError
 from .frozen import FrozenBlock, freeze
 from .level import Level
 from .result import EMPTY, NON_FINITE, SKIPPED, SOLVED, HQPResult
-from .unconstrained import is_feasible, unconstrained_optimum
+from .unconstrained import is_feasible, normal_equations, unconstrained_optimum
 from .workspace import DaqpWorkspace, LevelWorkspace
 
 logger = logging.getLogger(__name__)
@@ -181,11 +181,12 @@ class HierarchicalQP:
             if m_ineq == 0 and m_eq == 0:
                 slacks[p], status[p] = np.zeros(0), EMPTY
                 continue
+            normal = normal_equations(level, n, lam) if m_eq else None
             # Once a band is frozen, an unconstrained optimum inside it would be a coincidence.
-            x_p = unconstrained_optimum(level, n, lam) if self.shortcut and not band_frozen else None
+            x_p = unconstrained_optimum(level, n, lam, normal) if self.shortcut and not band_frozen else None
             if x_p is None or not is_feasible(x_p, level, frozen):
                 ws = self._workspace(p, m_ineq, k, key)
-                ws.load(level, frozen, lam)
+                ws.load(level, frozen, lam, normal)
                 solved, name = ws.outcome(ws.solve())
                 iterations[p] = ws.iterations
                 self.retry_count += ws.retried
@@ -197,7 +198,8 @@ class HierarchicalQP:
                 x_p = x_p.copy()
             x = x_p
             status[p] = SOLVED
-            slacks[p], blocks = freeze(level, x, self.inequality_band, self.equality_band)
+            # The last level's rows bound nothing below it: its slack only.
+            slacks[p], blocks = freeze(level, x, self.inequality_band, self.equality_band, blocks=p < num - 1)
             frozen += blocks
             k += m_ineq + m_eq
             band_frozen = band_frozen or m_eq > 0

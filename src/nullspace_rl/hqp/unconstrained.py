@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Sequence
 
 import numpy as np
@@ -10,19 +11,41 @@ from .frozen import FrozenBlock
 from .level import Level
 
 
-def unconstrained_optimum(level: Level, n: int, regularization: float) -> np.ndarray | None:
+def normal_equations(level: Level, n: int, regularization: float) -> tuple[np.ndarray, np.ndarray]:
+    """``(A_eqᵀA_eq + λI, A_eqᵀ b_eq)`` (``(λI, 0)`` without equality rows): the level's objective
+    ``½(‖A_eq x - b_eq‖² + λ‖x‖²)`` is ``½ xᵀ M x - gᵀ x`` + const. Without equality rows the
+    arrays returned are shared and read-only."""
+    lam_eye, zeros = _constants(n, float(regularization))
+    if not level.m_eq:
+        return lam_eye, zeros
+    A, b = level.A_eq, level.b_eq
+    M = A.T @ A
+    np.add(M, lam_eye, out=M)
+    return M, A.T @ b
+
+
+@functools.lru_cache(maxsize=16)
+def _constants(n: int, regularization: float) -> tuple[np.ndarray, np.ndarray]:
+    lam_eye = regularization * np.eye(n)
+    zeros = np.zeros(n)
+    lam_eye.flags.writeable = zeros.flags.writeable = False
+    return lam_eye, zeros
+
+
+def unconstrained_optimum(
+    level: Level, n: int, regularization: float, normal: tuple[np.ndarray, np.ndarray] | None = None
+) -> np.ndarray | None:
     """Minimiser of ``½(‖A_eq x - b_eq‖² + λ‖x‖²)`` with every inequality ignored.
 
     Returns ``(A_eqᵀA_eq + λI)⁻¹ A_eqᵀ b_eq`` (``0`` without equality rows), or ``None``
-    when that matrix is singular (λ = 0 and rank-deficient ``A_eq``).
+    when that matrix is singular (λ = 0 and rank-deficient ``A_eq``). ``normal`` may give
+    :func:`normal_equations` already computed.
     """
     if not level.m_eq:
         return np.zeros(n) if regularization > 0.0 else None
-    A, b = level.A_eq, level.b_eq
-    M = A.T @ A
-    M.flat[:: n + 1] += regularization
+    M, g = normal_equations(level, n, regularization) if normal is None else normal
     try:
-        x = np.linalg.solve(M, A.T @ b)
+        x = np.linalg.solve(M, g)
     except np.linalg.LinAlgError:
         return None
     return x if np.isfinite(x).all() else None
@@ -38,6 +61,8 @@ def is_feasible(x: np.ndarray, level: Level, frozen: Sequence[FrozenBlock]) -> b
         return False
     for F, lo, hi in frozen:
         Fx = F @ x
-        if not ((Fx <= hi).all() and (Fx >= lo).all()):
+        if not (Fx <= hi).all():
+            return False
+        if not (isinstance(lo, float) and lo == -np.inf) and not (Fx >= lo).all():
             return False
     return True

@@ -14,6 +14,7 @@ import piqp
 
 from .frozen import FrozenBlock
 from .level import Level
+from .unconstrained import normal_equations
 
 
 class _Workspace:
@@ -50,17 +51,20 @@ class _Workspace:
         self.h_u = np.zeros(k + m)
         self._ready = False
 
-    def load(self, level: Level, frozen: Sequence[FrozenBlock], regularization: float) -> None:
-        """Write this call's data into the preallocated arrays (shapes must match ``key``)."""
+    def load(
+        self,
+        level: Level,
+        frozen: Sequence[FrozenBlock],
+        regularization: float,
+        normal: tuple[np.ndarray, np.ndarray] | None = None,
+    ) -> None:
+        """Write this call's data into the preallocated arrays (shapes must match ``key``).
+
+        ``normal`` may give the level's :func:`~nullspace_rl.hqp.unconstrained.normal_equations`.
+        """
         n, k, c = self.n, self.k, self.c
-        if level.m_eq:
-            Hxx = level.A_eq.T @ level.A_eq
-            np.matmul(level.b_eq, level.A_eq, out=c[:n])
-            np.negative(c[:n], out=c[:n])
-        else:
-            Hxx = np.zeros((n, n))
-            c[:n] = 0.0
-        Hxx.flat[:: n + 1] += regularization
+        Hxx, g = normal_equations(level, n, regularization) if normal is None else normal
+        np.negative(g, out=c[:n])
         self.H[:n, :n] = Hxx
         r = 0
         for F, lo, hi in frozen:
