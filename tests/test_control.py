@@ -100,6 +100,19 @@ def test_level_rows_are_each_levels_task_rows_in_order(controller):
                 np.testing.assert_allclose(a, e, atol=1e-13, rtol=0)
 
 
+def test_tasks_stay_differentiable_after_solving(controller):
+    """solve runs without autograd; what it caches in the tasks must not be inference tensors."""
+    q, qd = torch.as_tensor(START), torch.zeros(3, dtype=torch.float64)
+    controller.solve(q, qd, torch.tensor([0.3, -0.2], dtype=torch.float64))
+    qd = torch.full((3,), 0.1, dtype=torch.float64)
+    for make_state in (controller.state, controller.robot.state):  # prefetched points, or each task's own
+        q = torch.as_tensor(START).clone().requires_grad_(True)
+        state = make_state(q, qd)
+        total = sum(t.rows(state).b.sum() + t.error(state).sum() for t in controller.tasks)
+        total.backward()
+        assert torch.isfinite(q.grad).all() and q.grad.abs().sum() > 0
+
+
 def test_level0_failure_brakes_within_acceleration_limits(controller, monkeypatch):
     failed = HQPResult(x=None, slacks=[None] * 4, ok=False, failed_level=0, status=("x",) * 4, iterations=(0,) * 4)
     monkeypatch.setattr(controller.qp, "solve", lambda levels: failed)

@@ -109,7 +109,8 @@ class HierarchicalController:
         if self._points is None or len(sets) != len(self._points[0]) or any(
             a is not b for a, b in zip(sets, self._points[0])
         ):
-            self._points = (sets, robot.point_union(sets) if sets else None)
+            with torch.inference_mode(False):  # kept across calls: never an inference tensor
+                self._points = (sets, robot.point_union(sets) if sets else None)
         if self._points[1] is not None:
             state.prefetch(self._points[1])
         return state
@@ -153,8 +154,10 @@ class HierarchicalController:
             self.command_task.set_command(command)
         elif command is not None:
             raise ValueError("a command was given but the stack has no AccelerationCommand task")
-        state = self.state(q, qd)
-        rows = self.level_rows(state)
+        # Nothing here is differentiated and every result leaves as numpy: no autograd bookkeeping.
+        with torch.inference_mode():
+            state = self.state(q, qd)
+            rows = self.level_rows(state)
         batch, n = state.q.shape
         qdd = np.zeros((batch, n))
         slacks = [np.zeros((batch, _rows_count(r))) for r in rows]

@@ -60,6 +60,7 @@ class BoxConstraint(LinearPointTask):
         """``M = [−I; I]`` ``(6, 3)``, ``c = [lower; −upper]``."""
         m = self._map
         if m is None or m[0] is not self.lower or m[1] is not self.upper:
-            eye = torch.eye(3, dtype=torch.float64)
-            m = self._map = (self.lower, self.upper, torch.cat([-eye, eye]), torch.cat([self.lower, -self.upper]))
+            with torch.inference_mode(False):  # kept across calls: never an inference tensor
+                eye = torch.eye(3, dtype=torch.float64)
+                m = self._map = (self.lower, self.upper, torch.cat([-eye, eye]), torch.cat([self.lower, -self.upper]))
         return m[2], m[3]

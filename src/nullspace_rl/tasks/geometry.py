@@ -242,7 +242,8 @@ class PointSet:
             key = (tuple(self.links), self.offsets.numpy().tobytes())
             cached = shared.get(key)
             if cached is None:
-                cached = shared[key] = robot.point_set(self.links, self.offsets)
+                with torch.inference_mode(False):  # kept across calls: never an inference tensor
+                    cached = shared[key] = robot.point_set(self.links, self.offsets)
             self._robot_set = cached
         return cached
 

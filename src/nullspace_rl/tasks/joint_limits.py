@@ -134,17 +134,18 @@ class JointLimits(Task):
         key = (self.kp, self.kd, self.velocity_gain, q.dtype, q.device)
         cached = self._cached
         if cached is None or cached[0] != key or not all(a is b for a, b in zip(cached[1], tensors)):
-            q_min, q_max, v, a = (t.to(q) for t in (self.q_min, self.q_max, self.qd_max, self.qdd_max))
-            sign = torch.tensor([[1.0], [-1.0]], dtype=q.dtype, device=q.device)  # upper rows, lower rows
-            cached = self._cached = (key, tensors, (
-                sign,
-                torch.stack([q_max, q_min]),  # (2, n): the limit each row group's position row faces
-                self.kp * sign,
-                v,
-                -a,
-                torch.stack([a, a]),
-                self._A.to(q),
-            ))
+            with torch.inference_mode(False):  # kept across calls: never an inference tensor
+                q_min, q_max, v, a = (t.to(q) for t in (self.q_min, self.q_max, self.qd_max, self.qdd_max))
+                sign = torch.tensor([[1.0], [-1.0]], dtype=q.dtype, device=q.device)  # upper rows, lower rows
+                cached = self._cached = (key, tensors, (
+                    sign,
+                    torch.stack([q_max, q_min]),  # (2, n): the limit each row group's position row faces
+                    self.kp * sign,
+                    v,
+                    -a,
+                    torch.stack([a, a]),
+                    self._A.to(q),
+                ))
         return cached[2]
 
     def rows(self, state) -> Rows:

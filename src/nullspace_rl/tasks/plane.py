@@ -41,5 +41,6 @@ class PlaneConstraint(LinearPointTask):
         """``M = −nᵀ`` ``(1, 3)``, ``c = d``: ``e = −n·p + d``."""
         m = self._map
         if m is None or m[0] is not self.normal or m[1] != self.offset:
-            m = self._map = (self.normal, self.offset, -self.normal[None, :], self.offset)
+            with torch.inference_mode(False):  # kept across calls: never an inference tensor
+                m = self._map = (self.normal, self.offset, -self.normal[None, :], self.offset)
         return m[2], m[3]

@@ -61,24 +61,40 @@ class TaskStack:
             else:
                 key.append(None)
         plan = self._plan
-        if plan is not None and len(plan[0]) == len(key) and all(
-            a is b or (a is not None and b is not None and all(x is y or (type(x) is float and x == y) for x, y in zip(a, b)))
-            for a, b in zip(plan[0], key)
-        ):
+        if plan is not None and _same(plan[0], key):
             return plan[1]
         runs, i = [], 0
-        while i < len(self.tasks):
-            j = i + 1
-            if key[i] is not None:
-                while j < len(self.tasks) and key[j] is not None and key[j][0] is key[i][0]:
-                    j += 1
-            if j - i > 1:
-                runs.append(_LinearRun(self.tasks[i:j], [k[1:] for k in key[i:j]], key[i][0]))
-            else:
-                runs.append(self.tasks[i])
-            i = j
+        with torch.inference_mode(False):  # kept across calls: never an inference tensor
+            while i < len(self.tasks):
+                j = i + 1
+                if key[i] is not None:
+                    while j < len(self.tasks) and key[j] is not None and key[j][0] is key[i][0]:
+                        j += 1
+                if j - i > 1:
+                    runs.append(_LinearRun(self.tasks[i:j], [k[1:] for k in key[i:j]], key[i][0]))
+                else:
+                    runs.append(self.tasks[i])
+                i = j
         self._plan = (key, runs)
         return runs
+
+
+def _same(old: list, new: list) -> bool:
+    """Whether two plan keys match: the same objects, and equal gains and float offsets."""
+    if len(old) != len(new):
+        return False
+    for a, b in zip(old, new):
+        if a is None or b is None:
+            if a is not b:
+                return False
+            continue
+        ps_a, m_a, c_a, kp_a, kd_a = a
+        ps_b, m_b, c_b, kp_b, kd_b = b
+        if ps_a is not ps_b or m_a is not m_b or kp_a != kp_b or kd_a != kd_b:
+            return False
+        if c_a is not c_b and not (isinstance(c_a, float) and isinstance(c_b, float) and c_a == c_b):
+            return False
+    return True
 
 
 class _LinearRun:
