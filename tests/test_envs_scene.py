@@ -158,8 +158,8 @@ def test_book_reset_pose(envs):
     lo, hi = np.array([-0.2, -0.1, 0.0]), np.array([0.2, 0.2, 0.9])
     assert np.all(ee - lo > 0.1) and np.all(hi - ee > 0.1)
     corners = np.array([env.physics.named.data.site_xpos[f"book_corner_{i}"] for i in range(4)])
-    box = env.safety_config["switches"][0]["condition"]
-    assert not np.all((corners >= box["lower"]) & (corners <= box["upper"]))  # the switch to C1 has not fired
+    height = env.safety_config["switches"][0]["condition"]["of"][0]["height"]
+    assert not np.all(corners[:, 2] > height)  # the switch to C1 cannot fire yet
     q = torch.tensor(env.config["start_q"], dtype=F64)
     lim = env.robot.limits
     assert torch.all(q - lim.position_lower > 0.3) and torch.all(lim.position_upper - q > 0.3)

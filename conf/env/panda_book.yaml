@@ -113,16 +113,17 @@ safety:
         - - {type: axis_alignment, name: book_x_along_world_x, link: hand, local_axis: [0.0, 1.0, 0.0], target_axis: [1.0, 0.0, 0.0], kp: 1.0, kd: 2.0}
         - - {type: acceleration_command, name: rl_command, point: ee, axes: [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]}
         - - {type: posture, name: posture, nominal_q: "${.......start_q}", kp: 1.0, kd: 2.0}
-  # Enter C1 once all four corners are inside the C1 cuboid (each switch fires at most once per
-  # episode). The reference switches when the corners are above the top layer's floor (z > 0.555);
-  # that lets the switch happen in a state that already breaks C1 (its floor is at 0.56, and C0
-  # allows corners up to y = 0.29 against C1's 0.2), which then counts as a violation. Requiring the
-  # C1 cuboid itself implies the reference's condition and makes C1 hold at the switch.
+  # Enter C1 once all four corners are above the top layer's floor (the reference's condition) and
+  # C1's constraints hold and will keep holding under their own dynamics (target_phase_safe: every
+  # C1 row has e <= 0 and de/dt + lambda e <= 0). The reference's condition alone lets the switch happen
+  # in a state that already breaks C1 (its floor is at 0.56, and C0 allows corners up to y = 0.29
+  # against C1's 0.2) or that moves towards a C1 wall too fast to stop: both then count as violations.
+  # Each switch fires at most once per episode.
   switches:
     - from: C0
       to: C1
       condition:
-        type: points_inside_box
-        points: [book_corner_0, book_corner_1, book_corner_2, book_corner_3]
-        lower: ${....phases.C1.levels.1.0.lower}
-        upper: ${....phases.C1.levels.1.0.upper}
+        type: all
+        of:
+          - {type: points_above, points: [book_corner_0, book_corner_1, book_corner_2, book_corner_3], height: 0.555}
+          - {type: target_phase_safe}

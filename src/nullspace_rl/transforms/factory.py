@@ -84,7 +84,7 @@ def make_safe_env(
         ),
     ]
     if phased:
-        transforms.append(ConstraintPhases(list(full), switches, robot=robot, phase_key=phase_key, **keys))
+        transforms.append(ConstraintPhases(full, switches, robot=robot, phase_key=phase_key, **keys))
     if policy_steps > 1:
         transforms.append(HoldCommand(policy_steps, reward=hold_reward))
     if double_to_float:

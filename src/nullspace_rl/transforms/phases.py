@@ -13,6 +13,11 @@ Conditions are built from config by type (:data:`CONDITION_TYPES`, extendable wi
     {type: points_above, points: ee, height: 0.3, axis: [1, 0, 0]}  # along another axis
     {type: points_inside_box, points: [...], lower: [x, y, z], upper: [x, y, z]}
     {type: callable, fn: "package.module:function"}               # or fn: a callable
+    {type: target_phase_safe, margin: 0.0}   # the entered phase's constraints hold and stay held
+    {type: all, of: [<condition>, ...]}      # every one of them
+
+``target_phase_safe`` (:data:`PHASE_CONDITION_TYPES`) is built from the tasks of the phase the switch
+enters, so it needs ``phases`` given as a mapping phase name -> controller.
 
 A condition is called as ``condition(state, tensordict) -> (N,) bool`` with the robot's
 :class:`~nullspace_rl.robot.KinematicState` at the new joint state (``N`` the flattened batch) and the
@@ -34,6 +39,7 @@ from torchrl.envs.transforms import Transform
 
 from nullspace_rl.control import StackSpecError, resolve_points
 from nullspace_rl.robot import Robot
+from nullspace_rl.tasks import PDTask, Task
 from nullspace_rl.transforms._common import (
     TransformConfigError,
     flag_spec,
@@ -133,6 +139,53 @@ def callable_condition(robot: Robot | None, spec: Mapping, path: str) -> Conditi
     return fn
 
 
+def entry_rate(task) -> float:
+    """The faster decay rate ``λ`` of the task's error dynamics ``ë = −Kp e − Kd ė``.
+
+    From a state with ``e ≤ 0`` and ``ė + λ e ≤ 0`` those dynamics never take ``e`` above 0 (the slow
+    mode's coefficient is then ``≤ 0``); with ``Kd² < 4 Kp`` they oscillate and no such state exists.
+    """
+    disc = task.kd**2 - 4.0 * task.kp
+    if disc < 0:
+        raise PhaseSpecError(
+            f"task {task.name!r}: kd² < 4 kp (kp={task.kp}, kd={task.kd}) oscillates; entering its phase "
+            "safely needs critically damped or overdamped gains"
+        )
+    return 0.5 * (task.kd + disc**0.5)
+
+
+def target_phase_safe(tasks: Sequence[Task], spec: Mapping, path: str) -> Condition:
+    """Every constraint of the phase being entered holds and stays held under its own dynamics:
+    ``e ≤ −margin`` and ``ė + λ e ≤ 0`` on every row (``λ`` from :func:`entry_rate`).
+
+    Entering a phase only where its constraints are satisfied is not enough: a point moving towards a
+    wall at speed ``ė`` from distance ``−e`` overshoots it under ``ë ≤ −Kp e − Kd ė`` unless
+    ``ė + λ e ≤ 0``. Joint limits, which are not PD tasks, are left out (they hold in every phase).
+    """
+    _check_keys(spec, {"margin"}, path)
+    margin = float(spec.get("margin", 0.0))
+    if not margin >= 0:
+        raise PhaseSpecError(f"{path}.margin: expected a number >= 0, got {spec.get('margin')!r}")
+    checked = [(t, entry_rate(t)) for t in tasks if not t.equality and isinstance(t, PDTask)]
+    if not checked:
+        raise PhaseSpecError(f"{path}: the target phase has no PD constraint to check")
+
+    def condition(state, tensordict) -> torch.Tensor:
+        ok = None
+        for task, rate in checked:
+            k = task.kinematics(state)
+            row_ok = ((k.error <= -margin) & (k.rate + rate * k.error <= 0)).all(dim=-1)
+            ok = row_ok if ok is None else ok & row_ok
+        return ok
+
+    return condition
+
+
+#: Condition types built from the target phase's tasks rather than from the robot.
+PHASE_CONDITION_TYPES: dict[str, Callable[[Sequence[Task], Mapping, str], Condition]] = {
+    "target_phase_safe": target_phase_safe,
+}
+
 #: Condition types a switch spec may name, and the builder of each: ``(robot, spec, path) -> condition``.
 CONDITION_TYPES: dict[str, Callable[[Robot | None, Mapping, str], Condition]] = {
     "points_above": points_above,
@@ -148,16 +201,37 @@ def register_condition(name: str, builder: Callable[[Robot | None, Mapping, str]
     CONDITION_TYPES[name] = builder
 
 
-def build_condition(robot: Robot | None, spec: Any, path: str = "condition") -> Condition:
-    """A condition from its spec (a mapping with ``type``) or a callable given as is."""
+def build_condition(robot: Robot | None, spec: Any, path: str = "condition", target_tasks=None) -> Condition:
+    """A condition from its spec (a mapping with ``type``) or a callable given as is; ``target_tasks``
+    (the tasks of the phase the switch enters) serve the :data:`PHASE_CONDITION_TYPES`."""
     if callable(spec) and not isinstance(spec, Mapping):
         return spec
     if not isinstance(spec, Mapping):
         raise PhaseSpecError(f"{path}: a condition is a mapping with a 'type' or a callable, got {spec!r}")
     spec = _plain(spec)
     kind = spec.get("type")
+    if kind == "all":
+        _check_keys(spec, {"of"}, path)
+        parts = spec.get("of")
+        if not isinstance(parts, Sequence) or isinstance(parts, (str, Mapping)) or not parts:
+            raise PhaseSpecError(f"{path}.of: a non-empty list of conditions, got {parts!r}")
+        built = [build_condition(robot, c, f"{path}.of[{i}]", target_tasks) for i, c in enumerate(parts)]
+
+        def every(state, tensordict) -> torch.Tensor:
+            ok = built[0](state, tensordict)
+            for c in built[1:]:
+                ok = ok & c(state, tensordict)
+            return ok
+
+        return every
+    if kind in PHASE_CONDITION_TYPES:
+        if target_tasks is None:
+            raise PhaseSpecError(f"{path}.type: {kind!r} needs the phases' tasks: give ConstraintPhases a mapping "
+                                 "phase name -> HierarchicalController")
+        return PHASE_CONDITION_TYPES[kind](target_tasks, spec, path)
     if kind not in CONDITION_TYPES:
-        raise PhaseSpecError(f"{path}.type: unknown condition type {kind!r}; known: {sorted(CONDITION_TYPES)}")
+        known = sorted([*CONDITION_TYPES, *PHASE_CONDITION_TYPES, "all"])
+        raise PhaseSpecError(f"{path}.type: unknown condition type {kind!r}; known: {known}")
     return CONDITION_TYPES[kind](robot, spec, path)
 
 
@@ -213,6 +287,7 @@ class ConstraintPhases(Transform):
             raise PhaseSpecError(f"phases: names must be unique, got {names}")
         self.phase_names = names
         self.robot = robot
+        phase_tasks = {n: c.tasks for n, c in phases.items() if hasattr(c, "tasks")} if isinstance(phases, Mapping) else {}
         built = []
         for i, s in enumerate(_plain(list(switches))):
             path = f"switches[{i}]"
@@ -228,7 +303,7 @@ class ConstraintPhases(Transform):
             target = self._phase_index(s.get("to"), f"{path}.to")
             if source == target:
                 raise PhaseSpecError(f"{path}: from and to are the same phase {names[source]!r}")
-            condition = build_condition(robot, s["condition"], f"{path}.condition")
+            condition = build_condition(robot, s["condition"], f"{path}.condition", phase_tasks.get(names[target]))
             built.append(Switch(source, target, condition, str(s.get("name", f"{names[source]}->{names[target]}"))))
         self.switches = built
         self.phase_key = unravel_key(phase_key)
