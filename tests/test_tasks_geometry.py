@@ -335,7 +335,11 @@ def test_task_stack_rows_are_the_tasks_rows_concatenated(robot_name):
         BoxConstraint(pair, [-1.0, -1.0, -0.5], [1.0, 1.0, 1.5], kp=3.0, kd=4.0),
         PlaneConstraint(pair, [0.0, 1.0, 0.0], -0.4, kp=16.0, kd=9.0),
     ]
-    stacked_tasks = planes + tasks[:2] + linear_pair + tasks[2:] + planes[:1]
+    cylinders = [
+        CylinderConstraint(ee, [0.3 + 0.1 * i, 0.2, 0.0], [0.1 * i, 0.0, 1.0], 0.1, kp=1.0 + i, kd=2.0 * i + 1, name=f"c{i}")
+        for i in range(3)
+    ]
+    stacked_tasks = planes + tasks[:2] + linear_pair + tasks[2:] + cylinders + planes[:1]
     stack = TaskStack(stacked_tasks)
     state = robot.state(q, qd)
     A, b, counts = stack.rows(state)
@@ -343,10 +347,13 @@ def test_task_stack_rows_are_the_tasks_rows_concatenated(robot_name):
     ref = [t.rows(robot.state(q, qd)) for t in stacked_tasks]
     torch.testing.assert_close(A, torch.cat([r.A for r in ref], 1), atol=1e-14, rtol=0)
     torch.testing.assert_close(b, torch.cat([r.b for r in ref], 1), atol=1e-13, rtol=0)
-    assert any(type(run).__name__ == "_LinearRun" and len(run.counts) == 3 for run in stack._plan[1])
+    kinds = [(type(run).__name__, len(run.counts)) for run in stack._plan[1] if hasattr(run, "counts")]
+    assert ("_LinearRun", 3) in kinds and ("_DistanceRun", 3) in kinds  # the planes, the cylinders
+    assert ("_DistanceRun", 2) in kinds  # a sphere and an infinite cylinder on two points
     # a parameter changed between steps is picked up
     planes[1].offset = 0.7
     linear_pair[1].upper = torch.tensor([2.0, 2.0, 2.0], dtype=F64)
+    cylinders[2].center = torch.tensor([0.0, 0.5, 0.0], dtype=F64)
     A2, b2, _ = stack.rows(robot.state(q, qd))
     ref2 = torch.cat([t.rows(robot.state(q, qd)).b for t in stacked_tasks], 1)
     torch.testing.assert_close(b2, ref2, atol=1e-13, rtol=0)

@@ -4,10 +4,10 @@ from __future__ import annotations
 
 import torch
 
-from .geometry import PointSet, Quantity, QuantityTask, as_positive, as_unit_vector, as_vector, cat, where
+from .geometry import DistancePointTask, PointSet, Quantity, as_positive, as_unit_vector, as_vector, cat, where
 
 
-class CylinderConstraint(QuantityTask):
+class CylinderConstraint(DistancePointTask):
     r"""Inequality: keep every point ``p`` outside a solid cylinder.
 
     The cylinder has axis ``a`` (normalised) through ``c`` and radius ``r``. With ``w = p − c``, the
@@ -67,23 +67,34 @@ class CylinderConstraint(QuantityTask):
         self.axis = as_unit_vector("axis", axis, 3)
         self.radius = as_positive("radius", radius)
         self.height = None if height is None else as_positive("height", height)
-        a = self.axis
-        self._radial = torch.eye(3, dtype=torch.float64) - torch.outer(a, a)
-        self._radial_offset = -(self._radial @ self.center)  # P⊥(p − c) = P⊥ p − P⊥ c
-        self._axial = self.axis[None, :]
-        self._axial_offset = -float(self.axis @ self.center)  # a·(p − c)
+        self._cached = None  # see _maps
 
     @property
     def dim(self) -> int:
         return len(self.points)
 
-    def point_sets(self, robot) -> tuple:
-        return (self.points.for_robot(robot),)
+    def _maps(self) -> tuple:
+        """``(P⊥, −P⊥ c, a, −a·c, distance terms)``, rebuilt when the centre, axis or radius change."""
+        key = (self.center, self.axis, self.radius)
+        cached = self._cached
+        if cached is None or cached[0][0] is not key[0] or cached[0][1] is not key[1] or cached[0][2] != key[2]:
+            with torch.inference_mode(False):  # kept across calls: never an inference tensor
+                a = self.axis
+                radial = torch.eye(3, dtype=torch.float64) - torch.outer(a, a)
+                radial_offset = -(radial @ self.center)  # P⊥(p − c) = P⊥ p − P⊥ c
+                terms = (radial[None], radial_offset[None], torch.tensor([self.radius], dtype=torch.float64))
+                cached = self._cached = (key, (radial, radial_offset, a[None, :], -float(a @ self.center), terms))
+        return cached[1]
+
+    def distance_terms(self):
+        """Infinite: ``(P⊥, −P⊥ c, r)``, ``e = r − ‖P⊥ p − P⊥ c‖``; finite: None."""
+        return None if self.height is not None else self._maps()[4]
 
     def _parts(self, state, axial: bool = True):
+        radial, radial_offset, axial_row, axial_offset, _ = self._maps()
         p = self.points.quantity(state)
-        rho = p.linear(self._radial, self._radial_offset.to(p.data)).norm()  # ‖P⊥(p − c)‖
-        z = p.linear(self._axial, self._axial_offset) if axial else None  # a·(p − c)
+        rho = p.linear(radial, radial_offset.to(p.data)).norm()  # ‖P⊥(p − c)‖
+        z = p.linear(axial_row, axial_offset) if axial else None  # a·(p − c)
         return rho, z
 
     def _regions(self, rho: torch.Tensor, z: torch.Tensor) -> torch.Tensor:

@@ -201,6 +201,27 @@ class LinearPointTask(QuantityTask):
         return self.points.quantity(state).linear(matrix, offset)
 
 
+class DistancePointTask(QuantityTask):
+    """A PD task on distances: ``e = r_j − ‖M_j p_k + c_j‖`` for each point ``k`` and term ``j``
+    (rows point by point, then term by term), e.g. spheres (``M = I``) or infinite cylinders
+    (``M`` the projection across the axis).
+
+    Subclasses set ``self.points`` and implement :meth:`distance_terms`; several such tasks on the
+    same points are evaluated together by :class:`~nullspace_rl.tasks.TaskStack`.
+    """
+
+    points: "PointSet"
+
+    @abstractmethod
+    def distance_terms(self) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor] | None:
+        """``(M, c, r)``: ``(J, 3, 3)``, ``(J, 3)``, ``(J,)`` float64, the same objects while the
+        task's parameters are unchanged; or None when the task is not of this form (then its rows
+        are evaluated on their own)."""
+
+    def point_sets(self, robot) -> tuple:
+        return (self.points.for_robot(robot),)
+
+
 # --------------------------------------------------------------------------------------------------
 # Points attached to links
 

@@ -10,7 +10,7 @@ import torch
 from nullspace_rl.robot.types import PointRef
 
 from .base import TaskConfigError
-from .geometry import PointSet, Quantity, QuantityTask, as_positive, as_tensor, as_vector
+from .geometry import DistancePointTask, PointSet, Quantity, QuantityTask, as_positive, as_tensor, as_vector
 
 
 class LinkSphere(NamedTuple):
@@ -62,7 +62,7 @@ def _radii(param: str, radius, count: int) -> torch.Tensor:
     return r
 
 
-class SphereConstraint(QuantityTask):
+class SphereConstraint(DistancePointTask):
     r"""Inequality: keep every point ``p`` outside fixed spheres (centres ``c_j`` in the world).
 
     One row per (point, sphere), stacked point by point, spheres in the order given:
@@ -90,18 +90,32 @@ class SphereConstraint(QuantityTask):
         self.centers = c
         self.radii = _radii("radius", radius, c.shape[0])
         self._pi, self._si = _pairs(len(self.points), c.shape[0])
-        self._pair_centers, self._pair_radii = self.centers[self._si], self.radii[self._si]
+        self._cached = None  # see _maps
 
     @property
     def dim(self) -> int:
         return len(self.points) * self.centers.shape[0]
 
-    def point_sets(self, robot) -> tuple:
-        return (self.points.for_robot(robot),)
+    def _maps(self) -> tuple:
+        """``(centre, radius) of each (point, sphere) row, distance terms)``, rebuilt when the centres
+        or radii change."""
+        cached = self._cached
+        if cached is None or cached[0] is not self.centers or cached[1] is not self.radii:
+            with torch.inference_mode(False):  # kept across calls: never an inference tensor
+                s = self.centers.shape[0]
+                eye = torch.eye(3, dtype=torch.float64).expand(s, 3, 3).clone()
+                cached = self._cached = (self.centers, self.radii, self.centers[self._si], self.radii[self._si],
+                                         (eye, -self.centers, self.radii))
+        return cached[2:]
+
+    def distance_terms(self):
+        """``(I, −c_j, r_j)`` per sphere: ``e = r_j − ‖p − c_j‖``."""
+        return self._maps()[2]
 
     def quantity(self, state) -> Quantity:
+        centers, radii, _ = self._maps()
         p = self.points.quantity(state).take(self._pi)
-        return _outside(p.affine(1.0, -self._pair_centers.to(p.data)), self._pair_radii)  # c fixed: w = p − c
+        return _outside(p.affine(1.0, -centers.to(p.data)), radii)  # c fixed: w = p − c
 
 
 class SelfCollisionConstraint(QuantityTask):
@@ -145,7 +159,8 @@ class SelfCollisionConstraint(QuantityTask):
         self.radii = torch.tensor(radii, dtype=torch.float64)
         k = len(self.points)
         pi, si = _pairs(k, len(links))
-        self._pi, self._ci, self._pair_radii = pi, si + k, self.radii[si]
+        self._pi, self._ci, self._si = pi, si + k, si
+        self._pair_radii = (self.radii, self.radii[si])  # radius of each row, for these radii
 
     @property
     def dim(self) -> int:
@@ -156,4 +171,7 @@ class SelfCollisionConstraint(QuantityTask):
 
     def quantity(self, state) -> Quantity:
         allq = self._all_points.quantity(state)
-        return _outside(allq.take(self._pi) - allq.take(self._ci), self._pair_radii)
+        if self._pair_radii[0] is not self.radii:
+            with torch.inference_mode(False):  # kept across calls: never an inference tensor
+                self._pair_radii = (self.radii, self.radii[self._si])
+        return _outside(allq.take(self._pi) - allq.take(self._ci), self._pair_radii[1])

@@ -2,11 +2,14 @@
 
 A control step evaluates many small tasks at one state; at small batch sizes the cost is the number
 of tensor operations, not their size. :class:`TaskStack` returns exactly the concatenation of the
-tasks' own :meth:`~nullspace_rl.tasks.Task.rows`, but evaluates each run of consecutive
-:class:`~nullspace_rl.tasks.geometry.LinearPointTask` s on the same points (e.g. the planes of a
-workspace, all on the end effector) together: their maps ``M_t`` are stacked into one matrix, so
-the whole run costs one matrix product with the point data and a few operations for ``b``, instead
-of several per task.
+tasks' own :meth:`~nullspace_rl.tasks.Task.rows`, but evaluates runs of consecutive tasks of one
+kind on the same points together:
+
+- :class:`~nullspace_rl.tasks.geometry.LinearPointTask` s (e.g. the planes of a workspace, all on
+  the end effector): their maps ``M_t`` are stacked into one matrix, so the whole run costs one
+  matrix product with the point data and a few operations for ``b``, instead of several per task;
+- :class:`~nullspace_rl.tasks.geometry.DistancePointTask` s (e.g. cylindrical obstacles): one
+  matrix product for all their terms, then one norm for all of them.
 """
 
 from __future__ import annotations
@@ -16,7 +19,7 @@ from collections.abc import Sequence
 import torch
 
 from .base import Task
-from .geometry import LinearPointTask
+from .geometry import DistancePointTask, LinearPointTask, Quantity
 
 
 class TaskStack:
@@ -36,7 +39,7 @@ class TaskStack:
         robot = getattr(state, "robot", None)
         pieces_A, pieces_b, counts = [], [], []
         for run in self._runs(robot, state):
-            if isinstance(run, _LinearRun):
+            if isinstance(run, _Run):
                 A, b = run.rows(state)
                 pieces_A.append(A)
                 pieces_b.append(b)
@@ -53,13 +56,15 @@ class TaskStack:
     def _runs(self, robot, state) -> list:
         """The tasks grouped into runs, rebuilt when a task's map, gains or points change."""
         fusable = robot is not None and hasattr(state, "point_data")
-        key = []
+        key = []  # per task: None, or (run class, robot PointSet, map parameters..., kp, kd)
         for t in self.tasks:
+            terms = None
             if fusable and isinstance(t, LinearPointTask):
-                matrix, offset = t.linear_map()
-                key.append((t.points.for_robot(robot), matrix, offset, t.kp, t.kd))
-            else:
-                key.append(None)
+                terms = (_LinearRun, *t.linear_map())
+            elif fusable and isinstance(t, DistancePointTask):
+                terms = t.distance_terms()
+                terms = None if terms is None else (_DistanceRun, *terms)
+            key.append(None if terms is None else (terms[0], t.points.for_robot(robot), *terms[1:], t.kp, t.kd))
         plan = self._plan
         if plan is not None and _same(plan[0], key):
             return plan[1]
@@ -68,10 +73,11 @@ class TaskStack:
             while i < len(self.tasks):
                 j = i + 1
                 if key[i] is not None:
-                    while j < len(self.tasks) and key[j] is not None and key[j][0] is key[i][0]:
+                    while (j < len(self.tasks) and key[j] is not None and key[j][0] is key[i][0]
+                           and key[j][1] is key[i][1]):
                         j += 1
                 if j - i > 1:
-                    runs.append(_LinearRun(self.tasks[i:j], [k[1:] for k in key[i:j]], key[i][0]))
+                    runs.append(key[i][0]([k[2:] for k in key[i:j]], key[i][1]))
                 else:
                     runs.append(self.tasks[i])
                 i = j
@@ -88,49 +94,95 @@ def _same(old: list, new: list) -> bool:
             if a is not b:
                 return False
             continue
-        ps_a, m_a, c_a, kp_a, kd_a = a
-        ps_b, m_b, c_b, kp_b, kd_b = b
-        if ps_a is not ps_b or m_a is not m_b or kp_a != kp_b or kd_a != kd_b:
+        if len(a) != len(b):
             return False
-        if c_a is not c_b and not (isinstance(c_a, float) and isinstance(c_b, float) and c_a == c_b):
-            return False
+        for x, y in zip(a, b):  # tensors and point sets: the same objects; numbers: equal
+            if x is not y and not (isinstance(x, float) and isinstance(y, float) and x == y):
+                return False
     return True
 
 
-class _LinearRun:
-    """Consecutive linear point tasks on one robot PointSet, as one matrix product.
+class _Run:
+    """Consecutive tasks of one kind on one robot PointSet, evaluated together.
 
-    With the point data ``X`` ``(B, K, 3, n + 3)`` = ``[J | p | ṗ | J̇q̇]`` and the stacked maps
-    ``M = [M_1; …; M_r]`` ``(D, 3)``, ``Y = M X`` holds every task's ``[J_e | e − c | ė | J̇_e q̇]``;
-    rows are reordered task by task (then point by point, as each task stacks them), ``A = J_e`` and
-    ``b = −Kp (e − c) − Kd ė − J̇_e q̇ − Kp c`` with each row's own gains.
+    ``counts`` is each task's number of rows. Rows come task by task, each task's point by point as
+    the task stacks them; ``gains`` ``(R, 3)`` holds each row's ``(−Kp, −Kd, −1)``.
     """
 
-    def __init__(self, tasks: list[LinearPointTask], maps: list[tuple], point_set):
+    def __init__(self, point_set, widths: list[int], gains: list[tuple[float, float]]):
+        """``widths``: rows per point of each task (in the run's stacked layout, point-major)."""
         self.point_set = point_set
         k = len(point_set.links)
-        matrices, gains, constants, order, self.counts = [], [], [], [], []
+        total = sum(widths)
+        order, rows_gains, self.counts = [], [], []
         start = 0
-        total = sum(m[0].shape[0] for m in maps)
-        for matrix, offset, kp, kd in maps:
-            d = matrix.shape[0]
-            matrices.append(matrix.to(torch.float64))
-            c = torch.as_tensor(offset, dtype=torch.float64).expand(k, d)
+        for width, (kp, kd) in zip(widths, gains):
             for point in range(k):
-                order += [point * total + start + i for i in range(d)]
-                gains += [[-kp, -kd, -1.0]] * d
-                constants.append(-kp * c[point])
-            self.counts.append(k * d)
-            start += d
-        self.matrix = torch.cat(matrices)  # (D, 3)
+                order += [point * total + start + i for i in range(width)]
+            rows_gains += [[-kp, -kd, -1.0]] * (k * width)
+            self.counts.append(k * width)
+            start += width
+        # Evaluated point-major over all tasks' rows; the order puts them task by task.
         self.order = None if order == list(range(len(order))) else torch.tensor(order)
-        self.gains = torch.tensor(gains, dtype=torch.float64)  # (R, 3)
-        self.constants = torch.cat(constants)  # (R,)
+        self.gains = torch.tensor(rows_gains, dtype=torch.float64)  # (R, 3)
+
+    def _by_task(self, rows: torch.Tensor) -> torch.Tensor:
+        return rows if self.order is None else rows[:, self.order]
+
+    def _pd(self, data: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """``A``, ``b`` from ``[J_e | e | ė | J̇_e q̇]`` rows ``(B, R, n + 3)``."""
+        return data[..., :-3], torch.linalg.vecdot(data[..., -3:], self.gains)
+
+
+class _LinearRun(_Run):
+    """Linear point tasks: with the point data ``X`` ``(B, K, 3, n + 3)`` = ``[J | p | ṗ | J̇q̇]`` and
+    the stacked maps ``M = [M_1; …; M_r]`` ``(D, 3)``, ``Y = M X`` holds every task's
+    ``[J_e | e − c | ė | J̇_e q̇]``; ``b = −Kp (e − c) − Kd ė − J̇_e q̇ − Kp c`` with each row's own
+    gains.
+    """
+
+    def __init__(self, maps: list[tuple], point_set):
+        k = len(point_set.links)
+        widths = [m[0].shape[0] for m in maps]
+        super().__init__(point_set, widths, [(kp, kd) for _, _, kp, kd in maps])
+        self.matrix = torch.cat([m[0] for m in maps]).to(torch.float64)  # (D, 3)
+        constants = []
+        for (matrix, offset, kp, kd), width in zip(maps, widths):
+            c = torch.as_tensor(offset, dtype=torch.float64).expand(k, width)
+            constants += [-kp * c[point] for point in range(k)]
+        self.constants = torch.cat(constants)  # (R,), in task order
 
     def rows(self, state) -> tuple[torch.Tensor, torch.Tensor]:
         data = state.point_data(self.point_set)  # (B, K, 3, n + 3)
         b, k, _, c = data.shape
-        y = (self.matrix @ data).reshape(b, -1, c)  # (B, K·D, n + 3)
-        if self.order is not None:
-            y = y[:, self.order]
-        return y[..., :-3], torch.linalg.vecdot(y[..., -3:], self.gains) + self.constants
+        y = self._by_task((self.matrix @ data).reshape(b, -1, c))  # (B, R, n + 3)
+        A, b = self._pd(y)
+        return A, b + self.constants
+
+
+class _DistanceRun(_Run):
+    """Distance tasks: every term ``(M_j, c_j, r_j)`` of every task in one matrix product
+    ``[M_1; …; M_J] X``, then one norm of all ``M_j p + c_j`` and ``e = r_j − ‖·‖``."""
+
+    def __init__(self, maps: list[tuple], point_set):
+        k = len(point_set.links)
+        widths = [m[0].shape[0] for m in maps]  # terms per point
+        super().__init__(point_set, widths, [(kp, kd) for *_, kp, kd in maps])
+        matrices = torch.cat([m[0] for m in maps]).to(torch.float64)  # (J, 3, 3)
+        self.terms = matrices.shape[0]
+        self.matrix = matrices.reshape(-1, 3)  # (3J, 3)
+        offsets, radii = [], []
+        for matrix, offset, radius, *_ in maps:
+            offsets += [offset] * k
+            radii += [radius] * k
+        # Per row in task order: each task's (K·J_t) rows are its terms repeated for every point.
+        self.offsets = torch.cat(offsets).to(torch.float64)  # (R, 3)
+        self.radii = torch.cat(radii).to(torch.float64)[:, None]  # (R, 1)
+
+    def rows(self, state) -> tuple[torch.Tensor, torch.Tensor]:
+        data = state.point_data(self.point_set)  # (B, K, 3, n + 3)
+        b, k, _, c = data.shape
+        y = self._by_task((self.matrix @ data).reshape(b, k * self.terms, 3, c))  # (B, R, 3, n + 3)
+        y[..., -3] += self.offsets
+        e = Quantity.from_data(y).norm().affine(-1.0, self.radii)  # (B, R, 1, n + 3)
+        return self._pd(e.data[:, :, 0])
