@@ -25,9 +25,9 @@ The chain is serial and its joints are numbered from the world outwards, so ``P`
 triangular matrix of ones and each row of ``A`` is a prefix: link ``l`` is moved by joints
 ``0 … m_l − 1``. Sums over predecessors are therefore cumulative sums over the joint axis, and
 ``Σ_i a_i x_i`` for a point is the cumulative sum up to ``m_l``, looked up by index. Every per-joint term
-is computed once per state for the whole batch; ``K`` points then cost a gather, one batched product for
-the Jacobian and a few cross products. Nothing here loops over points or joints (forward kinematics
-itself is a product along the chain).
+is computed once per state for the whole batch; ``K`` points then cost a gather and a few cross
+products (the Jacobian's columns ``z_i × (p − o_i)`` for all points and joints at once). Nothing here
+loops over points or joints (forward kinematics itself is a product along the chain).
 
 Tests check ``p``, ``J``, ``J_ω``, ``ω`` and both ``J̇ q̇`` against MuJoCo (``mj_jac``, ``mj_jacSite``,
 ``mj_jacDot``, ``mj_objectVelocity``) and ``J̇ q̇`` against finite differences of ``J`` along ``q̇``.
@@ -112,9 +112,9 @@ class KinematicState:
             wxo = _cross(w, o)
             o_dot = _cross(omega_parent, o) - (torch.cumsum(wxo, dim=1) - wxo)
             alpha = _cross(omega_parent, z) * qd_
-            rest = -_cross(alpha, o) - _cross(w, o_dot)
+            rest = _cross(o, alpha) - _cross(w, o_dot)  # −α × o − w × ȯ
             lin = wxo
-            col_offset = _cross(z, o)
+            z_pris = None
         else:
             z_rev = z * t.revolute
             z_pris = z * t.prismatic
@@ -127,14 +127,11 @@ class KinematicState:
             z_dot_qd = _cross(omega_parent, z) * qd_
             alpha = z_dot_qd * t.revolute
             rest = z_dot_qd * t.prismatic - _cross(alpha, o) - _cross(w, o_dot)
-            col_offset = _cross(z_rev, o) - z_pris
         # Prefix sums with a leading zero row: row m = Σ_{i<m} of [ω | w×o − v | α | rest].
         per_joint = torch.cat([w, lin, alpha, rest], dim=-1)  # (B, n, 12)
         self._prefix = torch.nn.functional.pad(torch.cumsum(per_joint, dim=1), (0, 0, 1, 0))  # (B, n + 1, 12)
-        # [z_rev_i]× stacked over joints: rows (i, component), so J's cross products are one bmm with p.
-        self._skews = (z_rev @ _SKEW_BASIS).reshape(b, 3 * n, 3)  # (B, 3n, 3)
-        self._col_offset = col_offset.transpose(1, 2).unsqueeze(1)  # (B, 1, 3, n): z_rev × o − z_pris
         self._z_rev = z_rev
+        self._z_pris = z_pris  # None when every joint is revolute
         self._data: dict[int, tuple[PointSet, torch.Tensor]] = {}  # id(point set) -> its point_data
         self._prefetched: dict[int, tuple[PointSet, torch.Tensor, slice | torch.Tensor]] = {}
 
@@ -221,10 +218,11 @@ class KinematicState:
         velocity = _cross(omega, p) - lin
         bias = _cross(alpha, p) + _cross(omega, velocity) + rest
 
-        # J[b, k, :, i] = mask[k, i] (z_rev_i × p_k − (z_rev_i × o_i − z_pris_i))
-        b, k = p.shape[:2]
-        zxp = torch.bmm(self._skews, p.transpose(1, 2)).reshape(b, -1, 3, k).permute(0, 3, 2, 1)  # (B, K, 3, n)
-        jac = (zxp - self._col_offset) * ps.mask
+        # J[b, k, :, i] = mask[k, i] (z_rev_i × (p_k − o_i) + z_pris_i)
+        cols = _cross(self._z_rev.unsqueeze(1), p.unsqueeze(2) - self.joint_origins.unsqueeze(1))  # (B, K, n, 3)
+        if self._z_pris is not None:
+            cols = cols + self._z_pris.unsqueeze(1)
+        jac = cols.transpose(-1, -2) * ps.mask  # (B, K, 3, n)
         return PointKinematics(position=p, velocity=velocity, jacobian=jac, bias_acceleration=bias)
 
     def frame(self, link: str | int) -> FrameKinematics:
@@ -243,10 +241,3 @@ class KinematicState:
             angular_jacobian=jac,
             angular_bias_acceleration=agg[..., 6:9],
         )
-
-
-# [z]× = z @ _SKEW_BASIS reshaped to 3 × 3, row-major: [[0, -z2, z1], [z2, 0, -z0], [-z1, z0, 0]].
-_SKEW_BASIS = torch.zeros(3, 9, dtype=torch.float64)
-_SKEW_BASIS[2, 1], _SKEW_BASIS[1, 2] = -1.0, 1.0
-_SKEW_BASIS[2, 3], _SKEW_BASIS[0, 5] = 1.0, -1.0
-_SKEW_BASIS[1, 6], _SKEW_BASIS[0, 7] = -1.0, 1.0

@@ -114,19 +114,23 @@ class SerialFK:
 
     def __call__(self, q: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         b = q.shape[0]
-        theta = q.unsqueeze(-1).unsqueeze(-1)  # (B, n, 1, 1)
+        n = self.n
+        if n == 0:
+            world = [self._eye.expand(b, 4, 4)]
+            for anchor, constant in self._extra:
+                world.append(constant.expand(b, 4, 4))
+            return torch.stack([world[i] for i in self._link_order], dim=1), q.new_zeros(b, 0, 4, 4)
+        theta = q[..., None, None]  # (B, n, 1, 1)
         local = self._local_constant
         if self.has_revolute:
             local = torch.addcmul(torch.addcmul(local, torch.cos(theta), self._local_cos), torch.sin(theta), self._local_sin)
         if self.has_prismatic:
             local = torch.addcmul(local, theta, self._local_slide)
-        local = local.expand(b, self.n, 4, 4).unbind(1)  # n × (B, 4, 4): S_k M_k(θ_k)
-        world = [self._eye.expand(b, 4, 4)]
-        if self.n:
-            world.append(local[0])
-        for k in range(1, self.n):
+        local = local.unbind(1)  # n × (B, 4, 4): S_k M_k(θ_k) (θ broadcasts the constants to (B, n, 4, 4))
+        world = [None, local[0]]  # index 0 = the world frame, used by no link (see __init__)
+        for k in range(1, n):
             world.append(torch.bmm(world[-1], local[k]))
         for anchor, constant in self._extra:
             world.append(constant.expand(b, 4, 4) if anchor == 0 else world[anchor] @ constant)
-        frames = torch.stack(world, dim=1)  # (B, 1 + n + extra, 4, 4); index 0 = world
-        return frames.index_select(1, self._link_index), frames[:, 1 : self.n + 1]
+        links = torch.stack([world[i] for i in self._link_order], dim=1)  # (B, L, 4, 4)
+        return links, torch.stack(world[1 : n + 1], dim=1)
