@@ -83,7 +83,8 @@ class HierarchicalQP:
             satisfies the level's and the frozen rows it is the exact optimum (``w = 0``)
             and PIQP is not called (``iterations`` 0). Typical for a limit level far from
             its limits, or a task the limits do not block. Not tried once a level with
-            equality rows is frozen: its thin band is then almost never met by chance.
+            equality rows is frozen: its thin band is then almost never met by chance. With
+            ``solver="daqp"`` only tried on levels without equality rows (``x = 0``).
         solver_settings: Further settings of the backend by name (override the above): PIQP
             settings, or DAQP settings with ``solver="daqp"``.
         retry_settings: PIQP settings of the one retry after a PIQP failure; ``None`` or ``{}``
@@ -183,7 +184,11 @@ class HierarchicalQP:
                 continue
             normal = normal_equations(level, n, lam) if m_eq else None
             # Once a band is frozen, an unconstrained optimum inside it would be a coincidence.
-            x_p = unconstrained_optimum(level, n, lam, normal) if self.shortcut and not band_frozen else None
+            # With DAQP, a level with equality rows goes straight to the solver: an active-set solve
+            # from the last active set costs less than the linear solve and test of the shortcut,
+            # and gives the same optimum.
+            try_shortcut = self.shortcut and not band_frozen and not (m_eq and self.solver == "daqp")
+            x_p = unconstrained_optimum(level, n, lam, normal) if try_shortcut else None
             if x_p is None or not is_feasible(x_p, level, frozen):
                 ws = self._workspace(p, m_ineq, k, key)
                 ws.load(level, frozen, lam, normal)
