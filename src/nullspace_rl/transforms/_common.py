@@ -9,6 +9,19 @@ import torch
 from tensordict import TensorDictBase
 from tensordict.utils import NestedKey, unravel_key
 from torchrl.data import Binary, Categorical, Composite, TensorSpec, Unbounded
+from torchrl.envs.transforms import Transform
+
+
+class EnvStepTransform(Transform):
+    """Base of the transforms that act only inside an env's ``step``/``reset`` (``_step``, ``_reset``,
+    ``_inv_call``): outside an env — on recorded data in a replay buffer or a module chain — they are
+    identities, since the data already hold what they wrote."""
+
+    def _call(self, next_tensordict: TensorDictBase) -> TensorDictBase:
+        return next_tensordict
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        return tensordict
 
 
 class TransformConfigError(ValueError):

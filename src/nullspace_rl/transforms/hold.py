@@ -18,16 +18,15 @@ from collections.abc import Sequence
 import torch
 from tensordict import TensorDictBase
 from tensordict.utils import NestedKey, unravel_key
-from torchrl.envs.transforms import Transform
 
-from nullspace_rl.transforms._common import TransformConfigError
+from nullspace_rl.transforms._common import EnvStepTransform, TransformConfigError
 
 _STASH = "_hold_command_action"
 
 REWARD_MODES = ("last", "sum")
 
 
-class HoldCommand(Transform):
+class HoldCommand(EnvStepTransform):
     """Repeat each policy action for ``num_steps`` inner steps on fresh observations.
 
     Args:
@@ -146,11 +145,6 @@ class HoldCommand(Transform):
             cur.set(k, v)
         return cur
 
-    def _call(self, next_tensordict: TensorDictBase) -> TensorDictBase:
-        return next_tensordict
-
-    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
-        return tensordict
 
     def __repr__(self) -> str:
         return f"{type(self).__name__}(num_steps={self.num_steps}, reward={self.reward!r})"

@@ -20,12 +20,12 @@ from typing import Union
 import torch
 from tensordict import TensorDict, TensorDictBase
 from tensordict.utils import NestedKey, unravel_key
-from torchrl.envs.transforms import Transform
 
 from nullspace_rl.control import HierarchicalController, build_levels
 from nullspace_rl.robot import Robot
 from nullspace_rl.tasks import Task
 from nullspace_rl.transforms._common import (
+    EnvStepTransform,
     TransformConfigError,
     by_phase,
     flag_spec,
@@ -56,7 +56,7 @@ def monitored_error(task: Task, state) -> torch.Tensor:
     return e
 
 
-class ConstraintMonitor(Transform):
+class ConstraintMonitor(EnvStepTransform):
     r"""Constraint errors, violation, penalty and termination at every step's new state.
 
     Args:
@@ -312,12 +312,6 @@ class ConstraintMonitor(Transform):
         tensordict_reset.update(self._measure(tensordict_reset, phase)[0])
         return tensordict_reset
 
-    def _call(self, next_tensordict: TensorDictBase) -> TensorDictBase:
-        return next_tensordict
-
-    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
-        """Identity: recorded data already hold the measurements."""
-        return tensordict
 
     def __repr__(self) -> str:
         return (

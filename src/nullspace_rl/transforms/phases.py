@@ -35,12 +35,12 @@ import torch
 from tensordict import TensorDict, TensorDictBase
 from tensordict.utils import NestedKey, unravel_key
 from torchrl.data import Categorical
-from torchrl.envs.transforms import Transform
 
 from nullspace_rl.control import StackSpecError, resolve_points
 from nullspace_rl.robot import Robot
 from nullspace_rl.tasks import PDTask, Task
 from nullspace_rl.transforms._common import (
+    EnvStepTransform,
     TransformConfigError,
     flag_spec,
     mask_spec,
@@ -245,7 +245,7 @@ class Switch:
     name: str
 
 
-class ConstraintPhases(Transform):
+class ConstraintPhases(EnvStepTransform):
     """Track the active constraint phase and switch it when a switch's condition holds.
 
     Args:
@@ -397,11 +397,6 @@ class ConstraintPhases(Transform):
         tensordict_reset.update(out.to(tensordict_reset.device) if tensordict_reset.device else out)
         return tensordict_reset
 
-    def _call(self, next_tensordict: TensorDictBase) -> TensorDictBase:
-        return next_tensordict
-
-    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
-        return tensordict
 
     def __repr__(self) -> str:
         switches = [f"{self.phase_names[s.source]}->{self.phase_names[s.target]}" for s in self.switches]

@@ -23,10 +23,10 @@ import torch
 from tensordict import TensorDict, TensorDictBase
 from tensordict.utils import NestedKey, unravel_key
 from torchrl.data import Bounded, Composite, Unbounded
-from torchrl.envs.transforms import Transform
 
 from nullspace_rl.control import HierarchicalController
 from nullspace_rl.transforms._common import (
+    EnvStepTransform,
     MissingEntryError,
     TransformConfigError,
     by_phase,
@@ -50,7 +50,7 @@ JOINT_COMMANDS = ("velocity", "acceleration")
 _STASH = "_nullspace_projection"
 
 
-class NullSpaceProjection(Transform):
+class NullSpaceProjection(EnvStepTransform):
     r"""Map the policy's task-space command to a joint command through the hierarchical QP.
 
     Args:
@@ -377,12 +377,6 @@ class NullSpaceProjection(Transform):
         tensordict_reset.update(zeros)
         return tensordict_reset
 
-    def _call(self, next_tensordict: TensorDictBase) -> TensorDictBase:
-        return next_tensordict
-
-    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
-        """Identity: recorded data already hold the policy's command and the executed joint command."""
-        return tensordict
 
     def __repr__(self) -> str:
         return (
