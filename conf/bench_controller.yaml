@@ -33,7 +33,7 @@ panda:
 
 control_dt: 0.01
 regularization: 5.0e-5
-qp_solver: piqp         # HierarchicalQP backend: piqp or daqp
+qp_solvers: [piqp, daqp]  # HierarchicalQP backends, each timed on the same states (piqp: the default)
 batch: 64
 repeats: 300          # timed control steps per case at batch 1 (a tenth of that at batch 64)
 physics_repeats: 5000

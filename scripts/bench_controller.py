@@ -1,11 +1,14 @@
 """Time one control step (kinematics of all task points + all levels of the QP) and one physics step.
 
 For the 3-DOF Table I stack and the Panda reaching stack, at batch 1, and per environment at batch
-``batch``; in the same run one MuJoCo physics step of the 3-DOF arm. States are drawn near the start
-pose with random velocities and commands. Prints a table and, as the last line, JSON:
-``{"planar_us_per_step", "panda_us_per_step", "panda_batch64_us_per_env", "physics_us_per_step"}``.
+``batch``, with each QP backend of ``qp_solvers`` (the same states for all); in the same run one
+MuJoCo physics step of the 3-DOF arm. States are drawn near the start pose with random velocities
+and commands. Each figure is the mean wall time of one pass over the states (after a warm-up).
+Prints a table and, as the last line, JSON:
+``{"planar_us_per_step", "panda_us_per_step", "panda_batch64_us_per_env", "physics_us_per_step"}``
+for the first backend, and the same keys with ``_<backend>`` appended for the others.
 
-    python scripts/bench_controller.py [qp_solver=daqp]
+    python scripts/bench_controller.py [qp_solvers=[piqp]]
 """
 
 from __future__ import annotations
@@ -23,10 +26,10 @@ from nullspace_rl.control import HierarchicalController, build_levels
 from nullspace_rl.robot import asset_path, load_robot
 
 
-def _controller(case: DictConfig, cfg: DictConfig) -> HierarchicalController:
+def _controller(case: DictConfig, cfg: DictConfig, solver: str) -> HierarchicalController:
     robot = load_robot(case.robot, limits=case.limits)
     levels = build_levels(robot, case.stack.levels, cfg.control_dt)
-    return HierarchicalController(robot, levels, cfg.control_dt, regularization=cfg.regularization, solver=cfg.qp_solver)
+    return HierarchicalController(robot, levels, cfg.control_dt, regularization=cfg.regularization, solver=solver)
 
 
 def _states(case: DictConfig, batch: int, count: int, rng: np.random.Generator):
@@ -63,26 +66,40 @@ def time_physics_step(robot_name: str, repeats: int) -> float:
 def main(cfg: DictConfig) -> None:
     torch.set_num_threads(cfg.torch_threads)
     rng = np.random.default_rng(cfg.seed)
-    planar, panda = _controller(cfg.planar, cfg), _controller(cfg.panda, cfg)
-    planar_us = time_control_step(planar, _states(cfg.planar, 1, cfg.repeats, rng))
-    panda_us = time_control_step(panda, _states(cfg.panda, 1, cfg.repeats, rng))
+    # The same states for every backend.
+    planar_states = _states(cfg.planar, 1, cfg.repeats, rng)
+    panda_states = _states(cfg.panda, 1, cfg.repeats, rng)
     batch_states = _states(cfg.panda, cfg.batch, max(cfg.repeats // 10, 5), rng)
-    panda_batch_us = time_control_step(panda, batch_states) / cfg.batch
+    results = {}
+    for solver in cfg.qp_solvers:
+        planar, panda = _controller(cfg.planar, cfg, solver), _controller(cfg.panda, cfg, solver)
+        results[solver] = {
+            "planar_us_per_step": time_control_step(planar, planar_states),
+            "panda_us_per_step": time_control_step(panda, panda_states),
+            "panda_batch64_us_per_env": time_control_step(panda, batch_states) / cfg.batch,
+            "failures": sum(c.partial_failure_count + c.brake_count for c in (planar, panda)),
+        }
     physics_us = time_physics_step(cfg.planar.robot, cfg.physics_repeats)
-    failures = planar.partial_failure_count + planar.brake_count + panda.partial_failure_count + panda.brake_count
 
-    print(f"torch threads: {torch.get_num_threads()}; QP backend: {cfg.qp_solver}; QP failures during the run: {failures}")
-    print(f"{'case':<40} {'µs':>10}")
-    print(f"{'planar3 Table I stack, batch 1':<40} {planar_us:>10.1f}")
-    print(f"{'panda reaching stack, batch 1':<40} {panda_us:>10.1f}")
-    print(f"{f'panda reaching stack, batch {cfg.batch}, per env':<40} {panda_batch_us:>10.1f}")
-    print(f"{'MuJoCo physics step (planar3)':<40} {physics_us:>10.1f}")
-    print(json.dumps({
-        "planar_us_per_step": round(planar_us, 1),
-        "panda_us_per_step": round(panda_us, 1),
-        "panda_batch64_us_per_env": round(panda_batch_us, 1),
-        "physics_us_per_step": round(physics_us, 2),
-    }))
+    print(f"torch threads: {torch.get_num_threads()}; QP failures during the run: "
+          + ", ".join(f"{s} {r['failures']}" for s, r in results.items()))
+    print(f"{'case':<40}" + "".join(f"{f'µs ({s})':>14}" for s in results))
+    for key, label in (
+        ("planar_us_per_step", "planar3 Table I stack, batch 1"),
+        ("panda_us_per_step", "panda reaching stack, batch 1"),
+        ("panda_batch64_us_per_env", f"panda reaching stack, batch {cfg.batch}, per env"),
+    ):
+        print(f"{label:<40}" + "".join(f"{r[key]:>14.1f}" for r in results.values()))
+    print(f"{'MuJoCo physics step (planar3)':<40}{physics_us:>14.1f}")
+    # The first backend under the plain keys, the others with their name appended.
+    out = {}
+    for i, (solver, r) in enumerate(results.items()):
+        suffix = "" if i == 0 else f"_{solver}"
+        for key in ("planar_us_per_step", "panda_us_per_step", "panda_batch64_us_per_env"):
+            out[key + suffix] = round(r[key], 1)
+        if i == 0:
+            out["physics_us_per_step"] = round(physics_us, 2)
+    print(json.dumps(out))
 
 
 if __name__ == "__main__":
