@@ -205,7 +205,7 @@ class KinematicState:
         return self._points(ps)
 
     def _points(self, ps: PointSet) -> PointKinematics:
-        if ps.homogeneous.dim() == 4 and ps.homogeneous.shape[0] != self.batch_size:
+        if ps.homogeneous.ndim == 4 and ps.homogeneous.shape[0] != self.batch_size:
             raise ValueError(
                 f"the point set's per-batch offsets are for batch {ps.homogeneous.shape[0]}, "
                 f"the state has batch {self.batch_size}"

@@ -444,7 +444,7 @@ class Robot:
             if qd.shape != q.shape:
                 raise ValueError(f"q and qd must have the same shape, got q {tuple(q.shape)} and qd {tuple(qd.shape)}")
         # One reduction instead of two isfinite passes: any NaN/inf makes the sum non-finite.
-        if not math.isfinite(float(q.sum() + qd.sum())):
+        if not math.isfinite(float((q + qd).sum())):
             for name, x in (("q", q), ("qd", qd)):
                 if not bool(torch.isfinite(x).all()):
                     raise ValueError(f"{name} contains NaN or inf")
@@ -467,9 +467,9 @@ class Robot:
     def _joint_input(self, x, name: str) -> torch.Tensor:
         x = _as_float64(x, name)
         n = self.dof
-        if x.dim() == 1:
+        if x.ndim == 1:
             x = x.unsqueeze(0)
-        if x.dim() != 2 or x.shape[-1] != n:
+        if x.ndim != 2 or x.shape[-1] != n:
             raise ValueError(f"{name} must have shape (B, {n}) or ({n},), got {tuple(x.shape)}")
         return x
 

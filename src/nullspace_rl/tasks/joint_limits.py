@@ -108,7 +108,7 @@ class JointLimits(Task):
     @property
     def n(self) -> int:
         """Number of joints."""
-        return self.q_min.numel()
+        return self.q_min.shape[0]
 
     @property
     def dim(self) -> int:

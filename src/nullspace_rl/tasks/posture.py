@@ -31,7 +31,7 @@ class Posture(PDTask):
 
     @property
     def dim(self) -> int:
-        return self.nominal_q.numel()
+        return self.nominal_q.shape[0]
 
     def _check(self, q: torch.Tensor) -> None:
         n = self.dim
@@ -49,5 +49,8 @@ class Posture(PDTask):
         q, qd = state.q, state.qd
         self._check(q)
         n = self.dim
-        b = -self.kp * (q - self.nominal_q.to(q)) - self.kd * qd  # J̇_e q̇ = 0
-        return Rows(self._eye.to(q).expand(q.shape[0], n, n), b, True)
+        q0, eye = self.nominal_q, self._eye
+        if q0.dtype != q.dtype or q0.device != q.device:
+            q0, eye = q0.to(q), eye.to(q)
+        b = -self.kp * (q - q0) - self.kd * qd  # J̇_e q̇ = 0
+        return Rows(eye.expand(q.shape[0], n, n), b, True)
