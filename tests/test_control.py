@@ -113,6 +113,26 @@ def test_tasks_stay_differentiable_after_solving(controller):
         assert torch.isfinite(q.grad).all() and q.grad.abs().sum() > 0
 
 
+def test_non_finite_rows_are_refused_by_the_qp_levels(model):
+    from nullspace_rl.hqp import HQPConfigError
+    from nullspace_rl.tasks import Rows, Task
+
+    class Broken(Task):
+        dim = 1
+
+        def rows(self, state):
+            return Rows(torch.full((state.q.shape[0], 1, 3), float("nan"), dtype=torch.float64),
+                        torch.zeros(state.q.shape[0], 1, dtype=torch.float64), False)
+
+        def error(self, state):
+            return torch.zeros(state.q.shape[0], 1, dtype=torch.float64)
+
+    robot = Robot.from_model(model)
+    c = HierarchicalController(robot, [[Broken("broken")], [Posture(START)]], DT)
+    with pytest.raises(HQPConfigError, match="A_ineq contains NaN"):
+        c.solve(torch.as_tensor(START), torch.zeros(3, dtype=torch.float64))
+
+
 def test_level0_failure_brakes_within_acceleration_limits(controller, monkeypatch):
     failed = HQPResult(x=None, slacks=[None] * 4, ok=False, failed_level=0, status=("x",) * 4, iterations=(0,) * 4)
     monkeypatch.setattr(controller.qp, "solve", lambda levels: failed)

@@ -121,6 +121,10 @@ class HierarchicalController:
         A task's rows are inequalities or equalities by its ``equality`` flag; within a level, the
         inequality tasks come first, each group in task order.
         """
+        return self._level_rows(state)[0]
+
+    def _level_rows(self, state) -> tuple[list[tuple[np.ndarray | None, ...]], bool]:
+        """:meth:`level_rows`, and whether every entry is finite."""
         # All rows in the order level 0 inequalities, level 0 equalities, level 1 ..., evaluated by
         # one TaskStack and converted to numpy once; each level's blocks are views of the arrays.
         groups = [[t for t in level if t.equality == eq] for level in self.levels for eq in (False, True)]
@@ -129,9 +133,10 @@ class HierarchicalController:
         if stack is None or len(stack.tasks) != len(ordered) or any(a is not b for a, b in zip(stack.tasks, ordered)):
             stack = self._stack = TaskStack(ordered)
         if not ordered:
-            return [(None, None, None, None) for _ in self.levels]
+            return [(None, None, None, None) for _ in self.levels], True
         A, b, counts = stack.rows(state)
         A, b = _numpy(A), _numpy(b)
+        finite = bool(np.isfinite(A).all() and np.isfinite(b).all())
         blocks, start, t = [], 0, 0
         for group in groups:
             if group:
@@ -140,7 +145,7 @@ class HierarchicalController:
                 start, t = stop, t + len(group)
             else:
                 blocks += [None, None]
-        return [tuple(blocks[4 * p : 4 * p + 4]) for p in range(len(self.levels))]
+        return [tuple(blocks[4 * p : 4 * p + 4]) for p in range(len(self.levels))], finite
 
     def solve(self, q, qd, command: torch.Tensor | None = None) -> ControlOutput:
         """Joint accelerations for joint states ``q``, ``qd`` (``(B, n)`` or ``(n,)``).
@@ -157,7 +162,7 @@ class HierarchicalController:
         # Nothing here is differentiated and every result leaves as numpy: no autograd bookkeeping.
         with torch.inference_mode():
             state = self.state(q, qd)
-            rows = self.level_rows(state)
+            rows, finite = self._level_rows(state)
         batch, n = state.q.shape
         qdd = np.zeros((batch, n))
         slacks = [np.zeros((batch, _rows_count(r))) for r in rows]
@@ -166,7 +171,6 @@ class HierarchicalController:
         qd_np = acc_limit = None  # for braking, on the first failure
         # Rows checked once for the whole batch (float64 from torch, shapes by construction): then
         # each element's levels are views, built without copies or further checks.
-        finite = all(a is None or np.isfinite(a).all() for r in rows for a in r)
         empty = (None, None)
         for i in range(batch):
             if finite:
