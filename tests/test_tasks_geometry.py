@@ -358,3 +358,26 @@ def test_task_stack_rows_are_the_tasks_rows_concatenated(robot_name):
     ref2 = torch.cat([t.rows(robot.state(q, qd)).b for t in stacked_tasks], 1)
     torch.testing.assert_close(b2, ref2, atol=1e-13, rtol=0)
     assert not torch.allclose(b2, b)
+
+
+@per_robot
+def test_replaced_parameters_are_used_on_the_next_call(robot_name):
+    """Tasks keep per-robot layouts and constants between calls; parameters assigned anew still count."""
+    robot, q, qd, _ = _setup(robot_name, batch=2, seed=25)
+    ee, other = robot.site("ee"), _second_point(robot)
+    plane = PlaneConstraint(ee, [0.0, 0.0, 1.0], 0.1)
+    posture = Posture(torch.zeros(robot.dof, dtype=F64))
+    sphere = SphereConstraint(ee, [0.3, 0.1, 0.3], 0.1)
+    before = [t.rows(robot.state(q, qd)).b for t in (plane, posture, sphere)]
+    plane.points.offsets = other.offset[None].clone()
+    posture.nominal_q = torch.full((robot.dof,), 0.2, dtype=F64)
+    sphere.centers = torch.tensor([[0.0, 0.2, 0.4]], dtype=F64)
+    fresh = [
+        PlaneConstraint(other, [0.0, 0.0, 1.0], 0.1),
+        Posture(torch.full((robot.dof,), 0.2, dtype=F64)),
+        SphereConstraint(ee, [0.0, 0.2, 0.4], 0.1),
+    ]
+    for task, ref, old in zip((plane, posture, sphere), fresh, before):
+        b = task.rows(robot.state(q, qd)).b
+        torch.testing.assert_close(b, ref.rows(robot.state(q, qd)).b, atol=0, rtol=0)
+        assert not torch.allclose(b, old)

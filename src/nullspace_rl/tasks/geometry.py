@@ -246,7 +246,7 @@ class PointSet:
             offsets.append(as_vector(f"{param}[{i}].offset", ref.offset, 3))
         self.links: list[str] = [r.link for r in refs]
         self.offsets: torch.Tensor = torch.stack(offsets)  # (K, 3)
-        self._robot_set = None  # the robot's PointSet of these points, built on first use
+        self._robot_set = None  # (links, offsets, the robot's PointSet of them), built on first use
 
     def __len__(self) -> int:
         return len(self.links)
@@ -255,18 +255,19 @@ class PointSet:
         """The points as ``robot.point_set(...)``: validated and laid out once, then reused.
 
         Point sets with the same links and offsets share one robot PointSet, so a state evaluates
-        them once (``state.point_data`` is memoized per PointSet).
+        them once (``state.point_data`` is memoized per PointSet). Assigning new ``links`` or
+        ``offsets`` is picked up; modifying the offsets tensor in place is not.
         """
         cached = self._robot_set
-        if cached is None or cached.robot is not robot:
+        if cached is None or cached[2].robot is not robot or cached[0] is not self.links or cached[1] is not self.offsets:
             shared = _SHARED_POINT_SETS.setdefault(robot, {})
             key = (tuple(self.links), self.offsets.numpy().tobytes())
-            cached = shared.get(key)
-            if cached is None:
+            ps = shared.get(key)
+            if ps is None:
                 with torch.inference_mode(False):  # kept across calls: never an inference tensor
-                    cached = shared[key] = robot.point_set(self.links, self.offsets)
-            self._robot_set = cached
-        return cached
+                    ps = shared[key] = robot.point_set(self.links, self.offsets)
+            cached = self._robot_set = (self.links, self.offsets, ps)
+        return cached[2]
 
     def quantity(self, state) -> Quantity:
         """World positions of the points and their derivatives (``d = 3``).

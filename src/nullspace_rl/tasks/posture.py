@@ -42,7 +42,7 @@ class Posture(PDTask):
         q, qd = state.q, state.qd
         self._check(q)
         n = self.dim
-        eye = self._eye.to(q).expand(q.shape[0], n, n)
+        eye = torch.eye(n, dtype=q.dtype, device=q.device).expand(q.shape[0], n, n)
         return TaskKinematics(q - self.nominal_q.to(q), qd, eye, torch.zeros_like(q))
 
     def rows(self, state) -> Rows:
@@ -50,6 +50,9 @@ class Posture(PDTask):
         self._check(q)
         n = self.dim
         q0, eye = self.nominal_q, self._eye
+        if eye.shape[0] != n:  # nominal_q was replaced by one of another size
+            with torch.inference_mode(False):  # kept across calls: never an inference tensor
+                eye = self._eye = torch.eye(n, dtype=torch.float64)
         if q0.dtype != q.dtype or q0.device != q.device:
             q0, eye = q0.to(q), eye.to(q)
         b = -self.kp * (q - q0) - self.kd * qd  # J̇_e q̇ = 0
