@@ -105,3 +105,16 @@ def test_render_script_writes_pictures(tmp_path):
     assert picture.shape[:2] == (120, 160)
     assert picture[..., :3].std() > 0.01  # not a blank frame
     assert files[2].stat().st_size > 1000
+
+
+def test_the_qp_solver_is_chosen_in_the_safety_config():
+    torch.manual_seed(1)
+    c = cfg("planar_reach", "nullspace", "safety.qp_solver=daqp")
+    env = make_experiment_env(c.env, c.safety, policy_rate_hz=10, max_policy_steps=20)
+    projection = next(t for t in env.transform if type(t).__name__ == "NullSpaceProjection")
+    assert {ctrl.qp.solver for ctrl in projection.controllers} == {"daqp"}
+    _, stats = run_episode(env, RandomPolicy(env.action_spec), 20)
+    assert not stats.violated
+    c.safety.qp_solver = "gurobi"
+    with pytest.raises(ValueError, match="gurobi"):
+        make_experiment_env(c.env, c.safety, policy_rate_hz=10, max_policy_steps=20)

@@ -70,6 +70,7 @@ def make_experiment_env(env_cfg: Mapping, safety_cfg: Mapping, *, policy_rate_hz
         penalty_weight=safety_cfg["penalty_weight"],
         terminate=safety_cfg["terminate"],
         regularization=safety_cfg["regularization"],
+        qp_solver=safety_cfg["qp_solver"],
         command_bound=safety_cfg["command_bound"],
     )
     env.append_transform(StepCounter(max_steps=int(max_policy_steps)))

@@ -32,6 +32,7 @@ def make_safe_env(
     penalty_weight: float = 1.0,
     terminate: bool = True,
     regularization: float = 5e-5,
+    qp_solver: str = "piqp",
     joint_position_key="joint_position",
     joint_velocity_key="joint_velocity",
     action_key="action",
@@ -60,6 +61,7 @@ def make_safe_env(
             policy over a 100 Hz controller.
         switches: phase switches (see :class:`ConstraintPhases`), when ``stacks`` is a mapping.
         double_to_float: append ``DoubleToFloat`` (float32 networks over a float64 env).
+        qp_solver: the hierarchical QP's solver, ``"piqp"`` or ``"daqp"`` (see ``docs/performance.md``).
 
     The remaining keywords are passed to the transforms of the same name.
     """
@@ -67,7 +69,7 @@ def make_safe_env(
         raise TransformConfigError(f"safety must be one of {SAFETY_MODES}, got {safety!r}")
     phased = isinstance(stacks, Mapping) and "levels" not in stacks
     items = dict(stacks) if phased else {"default": stacks}
-    full = {name: _controller(robot, s, dt, regularization, f"stacks[{name!r}]") for name, s in items.items()}
+    full = {name: _controller(robot, s, dt, regularization, qp_solver, f"stacks[{name!r}]") for name, s in items.items()}
     if switches and not phased:
         raise TransformConfigError("switches need several phases: pass stacks as a mapping phase name -> stack")
     used = {n: (c if safety == "nullspace" else baseline_controller(c)) for n, c in full.items()}
@@ -92,11 +94,13 @@ def make_safe_env(
     return TransformedEnv(base_env, Compose(*transforms))
 
 
-def _controller(robot: Robot, stack: Any, dt: float, regularization: float, path: str) -> HierarchicalController:
+def _controller(robot: Robot, stack: Any, dt: float, regularization: float, qp_solver: str,
+                path: str) -> HierarchicalController:
     if isinstance(stack, HierarchicalController):
         return stack
     if isinstance(stack, Mapping):
         if "levels" not in stack:
             raise TransformConfigError(f"{path}: a stack spec is a list of levels or {{levels: [...]}}")
         stack = stack["levels"]
-    return HierarchicalController(robot, build_levels(robot, stack, dt, f"{path}.levels"), dt, regularization=regularization)
+    levels = build_levels(robot, stack, dt, f"{path}.levels")
+    return HierarchicalController(robot, levels, dt, regularization=regularization, solver=qp_solver)
