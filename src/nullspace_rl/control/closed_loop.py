@@ -75,7 +75,7 @@ def run_closed_loop(
         qd = torch.from_numpy(data.qvel[robot.qvel_indices].copy())
         state = controller.state(q, qd)
         for t in tasks:
-            e = t.error(state)
+            e = t.state_error(state)
             if e.numel():
                 log.max_error[t.name] = max(log.max_error[t.name], float(e.max()))
         a = None if command is None else torch.as_tensor(command(step), dtype=torch.float64)

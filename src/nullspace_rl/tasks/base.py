@@ -86,6 +86,11 @@ class Task(ABC):
         """
         return ()
 
+    def state_error(self, state) -> torch.Tensor:
+        """The rows of :meth:`error` that measure the state, for monitoring constraints: all of them
+        unless a task has rows on ``q̈`` itself (see :class:`~nullspace_rl.tasks.JointLimits`)."""
+        return self.error(state)
+
     def __repr__(self) -> str:
         return f"{type(self).__name__}(name={self.name!r}, dim={self.dim})"
 

@@ -170,6 +170,11 @@ class JointLimits(Task):
         zero = torch.zeros_like(q)
         return torch.cat([q - q_max, q_min - q, qd - v, -qd - v, zero, zero], dim=-1)
 
+    def state_error(self, state) -> torch.Tensor:
+        """The position and velocity rows of :meth:`error` (the acceleration rows bound ``q̈``, the
+        QP's decision variable, and always read 0)."""
+        return self.error(state)[:, : 4 * self.n]
+
 
 #: Alias for code that also imports the :class:`~nullspace_rl.robot.types.JointLimits` record.
 JointLimitConstraint = JointLimits

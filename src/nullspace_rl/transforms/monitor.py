@@ -40,20 +40,9 @@ from nullspace_rl.transforms._common import (
 
 
 def monitored_error(task: Task, state) -> torch.Tensor:
-    """The task's error rows that describe the state, ``(B, rows)``.
-
-    Joint-limit tasks report their acceleration rows as a constant 0 (``q̈`` is the QP's decision
-    variable, not a state): those rows are left out, so that a joint far from its limits does not
-    show an error of 0.
-    """
-    e = task.error(state)
-    kinds = getattr(task, "row_kinds", None)
-    if kinds is not None and e.shape[-1] % len(kinds) == 0:
-        per_kind = e.shape[-1] // len(kinds)
-        keep = [i for i, kind in enumerate(kinds) if not str(kind).startswith("acceleration")]
-        if len(keep) < len(kinds):
-            e = torch.cat([e[:, i * per_kind : (i + 1) * per_kind] for i in keep], dim=-1)
-    return e
+    """The task's error rows that describe the state, ``(B, rows)``: :meth:`Task.state_error`
+    (joint-limit tasks leave out their rows on ``q̈``, which always read 0)."""
+    return task.state_error(state)
 
 
 class ConstraintMonitor(EnvStepTransform):
