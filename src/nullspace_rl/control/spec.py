@@ -17,6 +17,7 @@ from collections.abc import Mapping, Sequence
 from typing import Any, Callable
 
 import torch
+from omegaconf import DictConfig, ListConfig, OmegaConf
 
 from nullspace_rl.robot import PointRef, Robot
 from nullspace_rl.tasks import (
@@ -116,7 +117,7 @@ def build_task(robot: Robot, spec: Mapping, dt: float, path: str = "task") -> Ta
     """One task from its spec (see the module docstring)."""
     if not isinstance(spec, Mapping):
         raise StackSpecError(f"{path}: a task spec is a mapping with a 'type', got {spec!r}")
-    args = {str(k): _plain(v) for k, v in spec.items()}
+    args = {str(k): plain(v) for k, v in spec.items()}
     kind = args.pop("type", None)
     if kind not in TASK_TYPES:
         raise StackSpecError(f"{path}.type: unknown task type {kind!r}; known: {sorted(TASK_TYPES)}")
@@ -148,12 +149,10 @@ def build_levels(robot: Robot, levels: Sequence[Sequence[Mapping]], dt: float, p
     return out
 
 
-def _plain(value: Any) -> Any:
-    """OmegaConf containers to plain Python (so a Hydra config can be passed as is)."""
-    try:
-        from omegaconf import DictConfig, ListConfig, OmegaConf
-    except ImportError:  # pragma: no cover - hydra-core is a dependency
-        return value
+def plain(value: Any) -> Any:
+    """OmegaConf containers (also inside a list) as plain Python, so a Hydra config can be passed as is."""
     if isinstance(value, (DictConfig, ListConfig)):
         return OmegaConf.to_container(value, resolve=True)
+    if isinstance(value, list):
+        return [plain(v) for v in value]
     return value

@@ -37,6 +37,7 @@ from tensordict.utils import NestedKey, unravel_key
 from torchrl.data import Categorical
 
 from nullspace_rl.control import StackSpecError, resolve_points
+from nullspace_rl.control.spec import plain
 from nullspace_rl.robot import Robot
 from nullspace_rl.tasks import PDTask, Task
 from nullspace_rl.transforms._common import (
@@ -208,7 +209,7 @@ def build_condition(robot: Robot | None, spec: Any, path: str = "condition", tar
         return spec
     if not isinstance(spec, Mapping):
         raise PhaseSpecError(f"{path}: a condition is a mapping with a 'type' or a callable, got {spec!r}")
-    spec = _plain(spec)
+    spec = plain(spec)
     kind = spec.get("type")
     if kind == "all":
         _check_keys(spec, {"of"}, path)
@@ -289,7 +290,7 @@ class ConstraintPhases(EnvStepTransform):
         self.robot = robot
         phase_tasks = {n: c.tasks for n, c in phases.items() if hasattr(c, "tasks")} if isinstance(phases, Mapping) else {}
         built = []
-        for i, s in enumerate(_plain(list(switches))):
+        for i, s in enumerate(plain(list(switches))):
             path = f"switches[{i}]"
             if isinstance(s, Switch):
                 built.append(s)
@@ -397,20 +398,6 @@ class ConstraintPhases(EnvStepTransform):
         tensordict_reset.update(out.to(tensordict_reset.device) if tensordict_reset.device else out)
         return tensordict_reset
 
-
     def __repr__(self) -> str:
         switches = [f"{self.phase_names[s.source]}->{self.phase_names[s.target]}" for s in self.switches]
         return f"{type(self).__name__}(phases={self.phase_names}, switches={switches}, phase_key={self.phase_key})"
-
-
-def _plain(value: Any) -> Any:
-    """OmegaConf containers to plain Python (so a Hydra config can be passed as is)."""
-    try:
-        from omegaconf import DictConfig, ListConfig, OmegaConf
-    except ImportError:  # pragma: no cover - hydra-core is a dependency
-        return value
-    if isinstance(value, (DictConfig, ListConfig)):
-        return OmegaConf.to_container(value, resolve=True)
-    if isinstance(value, list):
-        return [_plain(v) for v in value]
-    return value
