@@ -256,26 +256,29 @@ def _joint_range(model: mujoco.MjModel, joint_id: int) -> tuple[float, float] | 
     return float(lo), float(hi)
 
 
+def _object_id(model: mujoco.MjModel, kind: str, ref: int | str) -> int:
+    """Id of the body or joint (``kind``) named or numbered ``ref``; an unknown one lists the names."""
+    obj, count, name_of = {
+        "body": (mujoco.mjtObj.mjOBJ_BODY, model.nbody, body_name),
+        "joint": (mujoco.mjtObj.mjOBJ_JOINT, model.njnt, joint_name),
+    }[kind]
+    if isinstance(ref, str):
+        i = mujoco.mj_name2id(model, obj, ref)
+        if i < 0:
+            raise RobotModelError(f"no {kind} named {ref!r}; {kind}s: {[name_of(model, j) for j in range(count)]}")
+        return i
+    i = int(ref)
+    if not 0 <= i < count:
+        raise RobotModelError(f"{kind} id {i} out of range [0, {count})")
+    return i
+
+
 def _body_id(model: mujoco.MjModel, body: int | str) -> int:
-    if isinstance(body, str):
-        bid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, body)
-        if bid < 0:
-            names = [body_name(model, i) for i in range(model.nbody)]
-            raise RobotModelError(f"no body named {body!r}; bodies: {names}")
-        return bid
-    bid = int(body)
-    if not 0 <= bid < model.nbody:
-        raise RobotModelError(f"body id {bid} out of range [0, {model.nbody})")
-    return bid
+    return _object_id(model, "body", body)
 
 
 def _joint_id(model: mujoco.MjModel, joint: int | str) -> int:
-    if isinstance(joint, str):
-        jid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, joint)
-        if jid < 0:
-            names = [joint_name(model, i) for i in range(model.njnt)]
-            raise RobotModelError(f"no joint named {joint!r}; joints: {names}")
-        return jid
+    return _object_id(model, "joint", joint)
     jid = int(joint)
     if not 0 <= jid < model.njnt:
         raise RobotModelError(f"joint id {jid} out of range [0, {model.njnt})")
