@@ -8,7 +8,7 @@ defaults:
   - override /safety: nullspace
 
 train:
-  episodes: 30
+  episodes: 20
 
 hydra:
   run:
