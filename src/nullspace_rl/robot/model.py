@@ -444,7 +444,7 @@ class Robot:
             if qd.shape != q.shape:
                 raise ValueError(f"q and qd must have the same shape, got q {tuple(q.shape)} and qd {tuple(qd.shape)}")
         # One reduction instead of two isfinite passes: any NaN/inf makes the sum non-finite.
-        if not math.isfinite(float((q + qd).sum())):
+        if not math.isfinite(float((q + qd).sum().detach())):
             for name, x in (("q", q), ("qd", qd)):
                 if not bool(torch.isfinite(x).all()):
                     raise ValueError(f"{name} contains NaN or inf")
