@@ -111,3 +111,21 @@ def scale_output_layer_(layer: nn.Linear, scale: float) -> nn.Linear:
         layer.weight.mul_(scale)
         layer.bias.mul_(scale)
     return layer
+
+
+class LazyInKeys:
+    """Mixin for loss modules: ``in_keys`` built by the loss's ``_set_in_keys`` on first use (and
+    again when ``_set_in_keys`` runs after ``set_keys``), as TorchRL's own losses do."""
+
+    _in_keys = None
+
+    @property
+    def in_keys(self):
+        if self._in_keys is None:
+            self._set_in_keys()
+        return self._in_keys
+
+    @in_keys.setter
+    def in_keys(self, values):
+        self._in_keys = values
+

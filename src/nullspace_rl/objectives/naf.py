@@ -45,6 +45,7 @@ from torchrl.objectives import LossModule
 from torchrl.objectives.utils import ValueEstimators, dispatch_value_estimator, distance_loss
 
 from ._common import (
+    LazyInKeys,
     Bound,
     ScaleToBounds,
     as_bounds,
@@ -282,7 +283,7 @@ def make_naf_network(
     return NAFQValueNetwork(heads, observation_key=observation_key, action_key=action_key)
 
 
-class NAFLoss(LossModule):
+class NAFLoss(LazyInKeys, LossModule):
     r"""NAF loss: regression of :math:`Q(s, a)` on the one-step target
     :math:`y = r + \gamma (1 - \text{terminated}) V_{target}(s')`.
 
@@ -412,16 +413,6 @@ class NAFLoss(LossModule):
         if self.use_prioritized_weights:
             keys.add(unravel_key(self.tensor_keys.priority_weight))
         self._in_keys = sorted(keys, key=str)
-
-    @property
-    def in_keys(self):
-        if self._in_keys is None:
-            self._set_in_keys()
-        return self._in_keys
-
-    @in_keys.setter
-    def in_keys(self, values):
-        self._in_keys = values
 
     # -- value estimator ------------------------------------------------------------------
     def make_value_estimator(self, value_type: ValueEstimators | None = None, **hyperparams):

@@ -49,6 +49,7 @@ from torchrl.modules import IndependentNormal, ProbabilisticActor
 from torchrl.objectives import LossModule
 
 from ._common import (
+    LazyInKeys,
     Bound,
     as_bounds,
     bounded_spec,
@@ -148,7 +149,7 @@ def make_reinforce_policy(
     )
 
 
-class EpisodicReinforceLoss(LossModule):
+class EpisodicReinforceLoss(LazyInKeys, LossModule):
     r"""REINFORCE on whole episodes with Monte-Carlo returns and an entropy bonus (see module docstring).
 
     Args:
@@ -229,16 +230,6 @@ class EpisodicReinforceLoss(LossModule):
             unravel_key(("next", self.tensor_keys.done)),
         }
         self._in_keys = sorted(keys, key=str)
-
-    @property
-    def in_keys(self):
-        if self._in_keys is None:
-            self._set_in_keys()
-        return self._in_keys
-
-    @in_keys.setter
-    def in_keys(self, values):
-        self._in_keys = values
 
     def make_value_estimator(self, value_type=None, **hyperparams):
         raise NotImplementedError(
