@@ -17,15 +17,6 @@ from nullspace_rl.objectives import (
 pytestmark = pytest.mark.filterwarnings("ignore:No target network updater")
 
 
-@pytest.fixture(autouse=True)
-def single_thread():
-    """Tiny networks: one intra-op thread is faster, and timings do not depend on the machine's load."""
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
-
-
 def one_step_batch(g, n=128):
     """Reward -(a + s)^2 for random s in [-0.8, 0.8] and random a in [-1, 1]; every step terminates."""
     s = torch.rand(n, 1, generator=g) * 1.6 - 0.8

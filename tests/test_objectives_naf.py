@@ -19,15 +19,6 @@ pytestmark = pytest.mark.filterwarnings("ignore:No target network updater")
 OBS, ACT = 4, 3
 
 
-@pytest.fixture(autouse=True)
-def single_thread():
-    """Tiny networks: one intra-op thread is faster, and timings do not depend on the machine's load."""
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
-
-
 def batch(n, *, obs_dim=OBS, action_dim=ACT, seed=0, obs="observation", act="action",
           reward="reward", done="done", terminated="terminated"):
     g = torch.Generator().manual_seed(seed)

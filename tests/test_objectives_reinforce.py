@@ -20,15 +20,6 @@ from nullspace_rl.objectives import (
 )
 
 
-@pytest.fixture(autouse=True)
-def single_thread():
-    """Tiny networks: one intra-op thread is faster, and timings do not depend on the machine's load."""
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
-
-
 def naive_returns(rewards, gamma):
     out, g = [], 0.0
     for r in reversed(rewards):

@@ -11,19 +11,30 @@ the action received.
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import mujoco
 import numpy as np
 import torch
+import yaml
 from tensordict import TensorDict
 from torchrl.data import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 from torchrl.envs.utils import check_env_specs
 
+from nullspace_rl.control import HierarchicalController, build_levels
 from nullspace_rl.robot import asset_path
 
 START_Q = (0.3, -0.8, -1.3)
 GOAL = (-0.2, -0.5)
+#: The 3-DOF arm's Table I stack as a plain spec, and the controller period of the test env.
+STACK = yaml.safe_load((Path(__file__).parents[1] / "conf" / "stack" / "planar3_table1.yaml").read_text())["levels"]
+DT = 0.01
+
+
+def table1(robot, dt=DT):
+    """The Table I stack's controller for ``robot``."""
+    return HierarchicalController(robot, build_levels(robot, STACK, dt), dt)
 
 
 class Planar3Env(EnvBase):

@@ -1,14 +1,12 @@
 """make_safe_env and baseline_controller: order of the transforms, baseline stack, phases, dtypes."""
 
-from pathlib import Path
 
 import pytest
 import torch
-import yaml
 from torchrl.envs import DoubleToFloat
 from torchrl.envs.utils import check_env_specs
 
-from test_transforms_env import Planar3Env
+from test_transforms_env import DT, Planar3Env, STACK
 from nullspace_rl.control import HierarchicalController, build_levels
 from nullspace_rl.robot import Robot
 from nullspace_rl.tasks import AccelerationCommand
@@ -22,8 +20,6 @@ from nullspace_rl.transforms import (
     make_safe_env,
 )
 
-STACK = yaml.safe_load((Path(__file__).parents[1] / "conf" / "stack" / "planar3_table1.yaml").read_text())["levels"]
-DT = 0.01
 
 
 @pytest.fixture(scope="module")

@@ -1,32 +1,24 @@
 """HoldCommand: each repeat is projected at the fresh joint state; aggregation; early stop on done."""
 
-from pathlib import Path
 
 import pytest
 import torch
-import yaml
 from tensordict import TensorDict
 from torchrl.data import Categorical, Composite, Unbounded
 from torchrl.envs import Compose, EnvBase, TransformedEnv
 from torchrl.envs.utils import check_env_specs
 
-from test_transforms_env import Planar3Env
+from test_transforms_env import DT, Planar3Env, STACK, table1
 from nullspace_rl.control import HierarchicalController, build_levels
 from nullspace_rl.robot import Robot
 from nullspace_rl.transforms import ConstraintMonitor, HoldCommand, NullSpaceProjection, TransformConfigError, baseline_controller
 
-STACK = yaml.safe_load((Path(__file__).parents[1] / "conf" / "stack" / "planar3_table1.yaml").read_text())["levels"]
-DT = 0.01
 PUSH_RIGHT = torch.tensor([1.0, 0.0], dtype=torch.float64)
 
 
 @pytest.fixture(scope="module")
 def robot():
     return Robot.from_model(Planar3Env().model)
-
-
-def table1(robot):
-    return HierarchicalController(robot, build_levels(robot, STACK, DT), DT)
 
 
 def spy(controller):

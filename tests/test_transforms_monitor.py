@@ -1,15 +1,13 @@
 """ConstraintMonitor: errors from the simulator's state, violation, penalty α1·e, termination."""
 
-from pathlib import Path
 
 import pytest
 import torch
-import yaml
 from tensordict import TensorDict
 from torchrl.envs import Compose, TransformedEnv
 from torchrl.envs.utils import check_env_specs
 
-from test_transforms_env import GOAL, Planar3Env
+from test_transforms_env import DT, GOAL, Planar3Env, STACK, table1
 from nullspace_rl.control import HierarchicalController, build_levels
 from nullspace_rl.robot import Robot
 from nullspace_rl.tasks import JointLimits, PlaneConstraint
@@ -21,8 +19,6 @@ from nullspace_rl.transforms import (
     monitored_error,
 )
 
-STACK = yaml.safe_load((Path(__file__).parents[1] / "conf" / "stack" / "planar3_table1.yaml").read_text())["levels"]
-DT = 0.01
 NAMES = ["joint_limits", "self_collision", "back_plane", "front_plane", "left_plane", "right_plane",
          "obstacle_1", "obstacle_2", "obstacle_3"]
 RIGHT = NAMES.index("right_plane")
@@ -32,10 +28,6 @@ PUSH_RIGHT = torch.tensor([1.0, 0.0], dtype=torch.float64)  # the end effector s
 @pytest.fixture(scope="module")
 def robot():
     return Robot.from_model(Planar3Env().model)
-
-
-def table1(robot):
-    return HierarchicalController(robot, build_levels(robot, STACK, DT), DT)
 
 
 def constant(cmd):

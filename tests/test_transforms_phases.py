@@ -1,14 +1,12 @@
 """ConstraintPhases: the switch fires exactly when its condition first holds, once per episode."""
 
-from pathlib import Path
 
 import pytest
 import torch
-import yaml
 from torchrl.envs import Compose, TransformedEnv
 from torchrl.envs.utils import check_env_specs
 
-from test_transforms_env import Planar3Env
+from test_transforms_env import DT, Planar3Env, STACK
 from nullspace_rl.control import HierarchicalController, build_levels
 from nullspace_rl.robot import Robot
 from nullspace_rl.transforms import (
@@ -22,8 +20,6 @@ from nullspace_rl.transforms import (
     register_condition,
 )
 
-STACK = yaml.safe_load((Path(__file__).parents[1] / "conf" / "stack" / "planar3_table1.yaml").read_text())["levels"]
-DT = 0.01
 RIGHT_OF_055 = {"type": "points_above", "points": "ee", "axis": [1.0, 0.0, 0.0], "height": 0.55}
 
 

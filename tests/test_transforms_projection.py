@@ -1,26 +1,18 @@
 """NullSpaceProjection: specs, the recorded raw action and joint command, batching, phases, bad input."""
 
-from pathlib import Path
 
 import pytest
 import torch
-import yaml
 from tensordict import TensorDict
 from torchrl.data import Bounded
 from torchrl.envs import TransformedEnv
 from torchrl.envs.utils import check_env_specs
 
-from test_transforms_env import Planar3Env
+from test_transforms_env import DT, Planar3Env, STACK, table1
 from nullspace_rl.control import HierarchicalController, build_levels
 from nullspace_rl.robot import Robot
 from nullspace_rl.transforms import NullSpaceProjection, TransformConfigError, baseline_controller
 
-STACK = yaml.safe_load((Path(__file__).parents[1] / "conf" / "stack" / "planar3_table1.yaml").read_text())["levels"]
-DT = 0.01
-
-
-def table1(robot, dt=DT):
-    return HierarchicalController(robot, build_levels(robot, STACK, dt), dt)
 
 
 @pytest.fixture(scope="module")
