@@ -135,3 +135,8 @@ def test_multirun_with_submitit_local_keeps_each_run_in_its_own_directory(tmp_pa
     algos = sorted(json.loads(p.read_text())["algo"] for p in summaries)
     assert algos == ["naf", "reinforce"]
     assert len({p.parent for p in summaries}) == 2
+
+
+def test_no_episodes_is_refused(tmp_path):
+    with pytest.raises(TrainingError, match="train.episodes"):
+        train(config("train.episodes=0"), tmp_path)
