@@ -184,6 +184,8 @@ def test_self_collision(robot_name):
     pos = robot.state(q, qd).points(links, offsets).position
     dist = (pos[:, :1] - pos[:, 1:]).norm(dim=-1)
     torch.testing.assert_close(task.error(robot.state(q, qd)), 0.05 - dist)
+    # the position-only error is the rows' own e
+    torch.testing.assert_close(task.error(robot.state(q, qd)), task.kinematics(robot.state(q, qd)).error, atol=1e-14, rtol=0)
     keep = dist.min(dim=1).values > 0.03  # away from the singular point p = c
     assert keep.sum() >= 3
     check_task_kinematics(task, robot, q[keep], qd[keep])
@@ -347,6 +349,10 @@ def test_task_stack_rows_are_the_tasks_rows_concatenated(robot_name):
     ref = [t.rows(robot.state(q, qd)) for t in stacked_tasks]
     torch.testing.assert_close(A, torch.cat([r.A for r in ref], 1), atol=1e-14, rtol=0)
     torch.testing.assert_close(b, torch.cat([r.b for r in ref], 1), atol=1e-13, rtol=0)
+    errors, error_counts = stack.state_errors(state)
+    ref_errors = [t.state_error(robot.state(q, qd)) for t in stacked_tasks]
+    assert error_counts == [e.shape[1] for e in ref_errors]
+    torch.testing.assert_close(errors, torch.cat(ref_errors, 1), atol=1e-14, rtol=0)
     kinds = [(type(run).__name__, len(run.counts)) for run in stack._plan[1] if hasattr(run, "counts")]
     assert ("_LinearRun", 3) in kinds and ("_DistanceRun", 3) in kinds  # the planes, the cylinders
     assert ("_DistanceRun", 2) in kinds  # a sphere and an infinite cylinder on two points
@@ -358,6 +364,9 @@ def test_task_stack_rows_are_the_tasks_rows_concatenated(robot_name):
     ref2 = torch.cat([t.rows(robot.state(q, qd)).b for t in stacked_tasks], 1)
     torch.testing.assert_close(b2, ref2, atol=1e-13, rtol=0)
     assert not torch.allclose(b2, b)
+    errors2, _ = stack.state_errors(robot.state(q, qd))
+    torch.testing.assert_close(errors2, torch.cat([t.state_error(robot.state(q, qd)) for t in stacked_tasks], 1), atol=1e-14, rtol=0)
+    assert not torch.allclose(errors2, errors)
 
 
 @per_robot

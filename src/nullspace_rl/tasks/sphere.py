@@ -169,9 +169,21 @@ class SelfCollisionConstraint(QuantityTask):
     def point_sets(self, robot) -> tuple:
         return (self._all_points.for_robot(robot),)
 
-    def quantity(self, state) -> Quantity:
-        allq = self._all_points.quantity(state)
+    def _row_radii(self) -> torch.Tensor:
+        """The radius of each row (rebuilt when ``radii`` is assigned anew)."""
         if self._pair_radii[0] is not self.radii:
             with torch.inference_mode(False):  # kept across calls: never an inference tensor
                 self._pair_radii = (self.radii, self.radii[self._si])
-        return _outside(allq.take(self._pi) - allq.take(self._ci), self._pair_radii[1])
+        return self._pair_radii[1]
+
+    def quantity(self, state) -> Quantity:
+        allq = self._all_points.quantity(state)
+        return _outside(allq.take(self._pi) - allq.take(self._ci), self._row_radii())
+
+    def error(self, state) -> torch.Tensor:
+        """``e = r_j − ‖p − c_j‖`` of every row, from the positions alone."""
+        robot = getattr(state, "robot", None)
+        if robot is None or not hasattr(state, "point_data"):
+            return super().error(state)
+        p = state.point_data(self._all_points.for_robot(robot))[..., -3]  # (B, K, 3)
+        return self._row_radii() - torch.linalg.vector_norm(p[:, self._pi] - p[:, self._ci], dim=-1)

@@ -53,6 +53,29 @@ class TaskStack:
             return pieces_A[0], pieces_b[0], counts
         return torch.cat(pieces_A, dim=1), torch.cat(pieces_b, dim=1), counts
 
+    def state_errors(self, state) -> tuple[torch.Tensor, list[int]]:
+        """Every task's :meth:`~nullspace_rl.tasks.Task.state_error` at ``state``, ``(B, m)``, and
+        each task's number of error rows.
+
+        Equals ``cat([t.state_error(state) ...], 1)``, rounding aside; a run of point tasks costs one
+        matrix product of the points' positions only (no Jacobian terms are formed).
+        """
+        robot = getattr(state, "robot", None)
+        pieces, counts = [], []
+        for run in self._runs(robot, state):
+            if isinstance(run, _Run):
+                pieces.append(run.errors(state))
+                counts += run.counts
+            else:
+                e = run.state_error(state)
+                pieces.append(e)
+                counts.append(e.shape[1])
+        if len(pieces) == 1:
+            return pieces[0], counts
+        if not pieces:
+            return torch.zeros(state.q.shape[0], 0, dtype=torch.float64), counts
+        return torch.cat(pieces, dim=1), counts
+
     def _runs(self, robot, state) -> list:
         """The tasks grouped into runs, rebuilt when a task's map, gains or points change."""
         fusable = robot is not None and hasattr(state, "point_data")
@@ -129,6 +152,12 @@ class _Run:
     def _by_task(self, rows: torch.Tensor) -> torch.Tensor:
         return rows if self.order is None else rows[:, self.order]
 
+    @staticmethod
+    def _positions(state, point_set) -> torch.Tensor:
+        """The points' world positions ``(B, K, 3)`` (the ``p`` column of the point data)."""
+        data = state.point_data(point_set)
+        return data[..., -3]
+
     def _pd(self, data: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """``A``, ``b`` from ``[J_e | e | ė | J̇_e q̇]`` rows ``(B, R, n + 3)``."""
         return data[..., :-3], torch.linalg.vecdot(data[..., -3:], self.gains)
@@ -149,8 +178,9 @@ class _LinearRun(_Run):
         constants = []
         for (matrix, offset, kp, kd), width in zip(maps, widths):
             c = torch.as_tensor(offset, dtype=torch.float64).expand(k, width)
-            constants += [-kp * c[point] for point in range(k)]
-        self.constants = torch.cat(constants)  # (R,), in task order
+            constants += [c[point] for point in range(k)]
+        self.offsets = torch.cat(constants)  # (R,) the c of every row, in task order
+        self.constants = self.offsets * self.gains[:, 0]  # (R,) −Kp c
 
     def rows(self, state) -> tuple[torch.Tensor, torch.Tensor]:
         data = state.point_data(self.point_set)  # (B, K, 3, n + 3)
@@ -158,6 +188,11 @@ class _LinearRun(_Run):
         y = self._by_task((self.matrix @ data).reshape(b, -1, c))  # (B, R, n + 3)
         A, b = self._pd(y)
         return A, b + self.constants
+
+    def errors(self, state) -> torch.Tensor:
+        """``e = M p + c`` of every row, ``(B, R)``."""
+        p = self._positions(state, self.point_set)  # (B, K, 3)
+        return self._by_task((p @ self.matrix.T).reshape(p.shape[0], -1)) + self.offsets
 
 
 class _DistanceRun(_Run):
@@ -186,3 +221,9 @@ class _DistanceRun(_Run):
         y[..., -3] += self.offsets
         e = Quantity.from_data(y).norm().affine(-1.0, self.radii)  # (B, R, 1, n + 3)
         return self._pd(e.data[:, :, 0])
+
+    def errors(self, state) -> torch.Tensor:
+        """``e = r − ‖M p + c‖`` of every row, ``(B, R)``."""
+        p = self._positions(state, self.point_set)  # (B, K, 3)
+        v = self._by_task((p @ self.matrix.T).reshape(p.shape[0], -1, 3)) + self.offsets  # (B, R, 3)
+        return self.radii[:, 0] - torch.linalg.vector_norm(v, dim=-1)
