@@ -143,6 +143,7 @@ class Robot:
         self._serial_fk = SerialFK(self.chain, list(self.link_names)) if fk == "fast" else None
         self.end_effector = PointRef(body_name(model, ee_body), torch.as_tensor(ee_offset, dtype=_DTYPE))
         self.limits = self._read_limits(limits)
+        self._last_state = None  # (q copy, qd copy, KinematicState) of the last state() call
 
     # ----------------------------------------------------------------------------------------- building
     @classmethod
@@ -435,6 +436,11 @@ class Robot:
 
         Returns:
             A :class:`KinematicState`; one batched forward-kinematics call for all links.
+
+        The last state is kept: a call at equal ``q`` and ``q̇`` (same shape and values, no autograd)
+        returns that same object with the kinematics it has computed so far. In an environment step
+        the constraint monitor measures the new state and the next control step starts from it; they
+        share one evaluation this way.
         """
         q = self._joint_input(q, "q")
         if qd is None:
@@ -449,7 +455,14 @@ class Robot:
                 if not bool(torch.isfinite(x).all()):
                     raise ValueError(f"{name} contains NaN or inf")
             raise ValueError("q or qd is too large (its sum overflows)")
-        return KinematicState(self, q, qd, *self.transforms(q))
+        tracked = q.requires_grad or qd.requires_grad
+        last = self._last_state
+        if (not tracked and last is not None and last[0].shape == q.shape
+                and torch.equal(last[0], q) and torch.equal(last[1], qd)):
+            return last[2]
+        state = KinematicState(self, q, qd, *self.transforms(q))
+        self._last_state = None if tracked else (q.detach().clone(), qd.detach().clone(), state)
+        return state
 
     def transforms(self, q: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """World transforms ``(links (B, L, 4, 4), joint frames (B, n, 4, 4))`` at validated ``q`` (B, n).
