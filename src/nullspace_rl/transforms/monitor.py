@@ -23,7 +23,7 @@ from tensordict.utils import NestedKey, unravel_key
 
 from nullspace_rl.control import HierarchicalController, build_levels
 from nullspace_rl.robot import Robot
-from nullspace_rl.tasks import Task
+from nullspace_rl.tasks import Task, TaskStack
 from nullspace_rl.transforms._common import (
     EnvStepTransform,
     TransformConfigError,
@@ -161,6 +161,8 @@ class ConstraintMonitor(EnvStepTransform):
         for p, cols in enumerate(self._columns):
             active[p, cols] = True
         self._active = active
+        self._stacks = [TaskStack(tasks) for tasks in phase_tasks]
+        self._reductions: list = [None] * len(phase_tasks)  # per phase: (counts, row -> column, has rows)
         outputs = [self.errors_key, self.active_key, self.max_error_key, self.violation_key]
         if self.penalty_key is not None:
             outputs.append(self.penalty_key)
@@ -249,12 +251,10 @@ class ConstraintMonitor(EnvStepTransform):
         active = self._active.index_select(0, phase)
         with torch.no_grad():
             state = self.robot.state(q, qd) if c else None
-            for p in torch.unique(phase).tolist():
-                rows = phase == p
-                for task, col in zip(self.phase_tasks[p], self._columns[p]):
-                    e = monitored_error(task, state)
-                    if e.shape[-1]:
-                        errors[rows, col] = e.amax(dim=-1).to(torch.float64)[rows]
+            phases = torch.unique(phase).tolist() if len(self.phase_names) > 1 else [0]
+            for p in phases:
+                e = self._phase_errors(p, state)
+                errors = e if len(phases) == 1 else torch.where((phase == p)[:, None], e, errors)
         errors = torch.where(active, errors, torch.zeros_like(errors))
         violated = active & (errors > self.thresholds)
         if c:
@@ -271,6 +271,24 @@ class ConstraintMonitor(EnvStepTransform):
         if self.penalty_key is not None:
             out.set(self.penalty_key, penalty.reshape(*batch, 1).to(dtype))
         return out, penalty
+
+    def _phase_errors(self, p: int, state) -> torch.Tensor:
+        """``(N, C)``: each constraint of phase ``p``, the largest of its error rows at ``state``
+        (0 for constraints without rows or outside the phase)."""
+        n, c = state.q.shape[0], len(self.constraint_names)
+        if not self.phase_tasks[p]:
+            return torch.zeros(n, c, dtype=torch.float64)
+        e, counts = self._stacks[p].state_errors(state)
+        reduction = self._reductions[p]
+        if reduction is None or reduction[0] != counts:
+            column = [col for col, k in zip(self._columns[p], counts) for _ in range(k)]
+            has_rows = torch.zeros(c, dtype=torch.bool)
+            has_rows[[col for col, k in zip(self._columns[p], counts) if k]] = True
+            reduction = self._reductions[p] = (counts, torch.tensor(column, dtype=torch.long), has_rows)
+        _, column, has_rows = reduction
+        largest = torch.full((n, c), -torch.inf, dtype=torch.float64)
+        largest.scatter_reduce_(1, column.expand(n, -1), e.to(torch.float64), "amax")
+        return torch.where(has_rows, largest, torch.zeros_like(largest))
 
     def _step(self, tensordict: TensorDictBase, next_tensordict: TensorDictBase) -> TensorDictBase:
         # The phase under which the action was taken (the step's input), else the new one.
