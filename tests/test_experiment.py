@@ -54,6 +54,29 @@ def test_baseline_is_measured_by_the_same_monitor():
     assert set(stats.constraint_max_error) >= {"back_plane", "front_plane", "left_plane", "right_plane"}
 
 
+def test_a_batch_of_envs_steps_each_like_a_single_env():
+    """``num_envs=3``: one safety layer over a SerialEnv; every element follows the trajectory a
+    single env takes under the same commands (the batched QP solves each element's problem)."""
+    c = cfg("panda_book", "nullspace")
+    kwargs = dict(policy_rate_hz=c.episode.policy_rate_hz, max_policy_steps=20)
+    batched = make_experiment_env(c.env, c.safety, num_envs=3, **kwargs)
+    single = make_experiment_env(c.env, c.safety, **kwargs)
+    assert batched.batch_size == (3,) and batched.action_spec.shape == (3, single.action_spec.shape[-1])
+    commands = torch.rand(6, 3, single.action_spec.shape[-1], generator=torch.Generator().manual_seed(3)) * 2 - 1
+    td = batched.reset()
+    for a in commands:
+        td = batched.step(td.set("action", a))["next"]
+    for i in range(3):
+        one = single.reset()
+        for a in commands:
+            one = single.step(one.set("action", a[i]))["next"]
+        for key in ("joint_position", "joint_velocity", "constraint_errors", "phase"):
+            torch.testing.assert_close(td[key][i], one[key], atol=1e-7, rtol=0)
+    assert not td["violation"].any()
+    with pytest.raises(ExperimentConfigError, match="num_envs"):
+        make_experiment_env(c.env, c.safety, num_envs=0, **kwargs)
+
+
 def test_policy_rate_must_divide_into_controller_steps():
     assert policy_steps_per_decision(0.01, 10) == 10
     with pytest.raises(ExperimentConfigError, match="policy_rate_hz=30"):

@@ -10,14 +10,18 @@
 3. ``StepCounter`` (at most ``max_policy_steps`` policy steps: truncation), the policy's
    observation ``observation`` (the env's float observations concatenated, float32) and
    ``DoubleToFloat`` for the action.
+
+With ``num_envs > 1`` the task envs are a TorchRL ``SerialEnv`` of that many copies under one
+safety layer: every controller step solves the QPs of the whole batch in one call.
 """
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Mapping
 
 import torch
-from torchrl.envs import CatTensors, DoubleToFloat, StepCounter, TransformedEnv
+from torchrl.envs import CatTensors, DoubleToFloat, SerialEnv, StepCounter, TransformedEnv
 
 from nullspace_rl.envs import make_env
 from nullspace_rl.transforms import make_safe_env
@@ -51,16 +55,21 @@ def policy_observation_keys(base_env) -> list[str]:
     return [k for k in spec.keys(True, True) if spec[k].dtype.is_floating_point]
 
 
-def make_experiment_env(env_cfg: Mapping, safety_cfg: Mapping, *, policy_rate_hz: float, max_policy_steps: int) -> TransformedEnv:
-    """The env an agent trains and is evaluated on (see the module docstring)."""
+def make_experiment_env(env_cfg: Mapping, safety_cfg: Mapping, *, policy_rate_hz: float, max_policy_steps: int,
+                        num_envs: int = 1) -> TransformedEnv:
+    """The env an agent trains and is evaluated on (see the module docstring); batch size
+    ``[num_envs]`` when ``num_envs > 1``, else ``[]``."""
     if int(max_policy_steps) < 1:
         raise ExperimentConfigError(f"max_policy_steps must be >= 1, got {max_policy_steps!r}")
-    base = make_env(cfg=env_cfg)
-    dt = float(base.config["control_timestep"])
-    safety = base.safety_config
+    if isinstance(num_envs, bool) or not isinstance(num_envs, int) or num_envs < 1:
+        raise ExperimentConfigError(f"num_envs must be an integer >= 1, got {num_envs!r}")
+    task = make_env(cfg=env_cfg)
+    base = task if num_envs == 1 else SerialEnv(num_envs, functools.partial(make_env, cfg=env_cfg))
+    dt = float(task.config["control_timestep"])
+    safety = task.safety_config
     env = make_safe_env(
         base,
-        base.robot,
+        task.robot,
         safety["phases"],
         switches=safety.get("switches", ()) or (),
         safety=safety_cfg["mode"],
@@ -74,7 +83,7 @@ def make_experiment_env(env_cfg: Mapping, safety_cfg: Mapping, *, policy_rate_hz
         command_bound=safety_cfg["command_bound"],
     )
     env.append_transform(StepCounter(max_steps=int(max_policy_steps)))
-    obs_keys = policy_observation_keys(base)
+    obs_keys = policy_observation_keys(task)
     env.append_transform(CatTensors(in_keys=obs_keys, out_key=OBSERVATION_KEY, del_keys=False))
     env.append_transform(DoubleToFloat(in_keys=[OBSERVATION_KEY], in_keys_inv=["action"]))
     return env
