@@ -1,0 +1,225 @@
+"""Where the time of a training run goes: physics, controller, the env step, training, batches.
+
+In one run on the same machine (configuration ``conf/bench.yaml``):
+
+1. **physics**: one MuJoCo step of each env's scene (µs), and the physics of one control period
+   (``control_timestep / timestep`` steps);
+2. **controller**: one ``HierarchicalController.solve`` (kinematics of every task point, every QP
+   level) for each phase's stack of each env, at batch 1, with each QP backend of ``qp_solvers``;
+   and the ``batch_env`` stack at batch ``max(batch_sizes)``, per env;
+3. **env step**: one policy step of the experiment env (``make_experiment_env``: projection,
+   monitor, phases, command hold, dm_control underneath) under random commands, null space and
+   baseline; also given per controller step;
+4. **training**: ``scripts/train.py`` for ``train_episodes`` episodes of each of ``train_algos``:
+   policy steps per second including the updates after each episode;
+5. **batches**: a TorchRL ``ParallelEnv`` of 1 and 2 workers and ``make_experiment_env(num_envs=B)``
+   for each of ``batch_sizes`` (one safety layer solving all B QPs of a controller step together).
+
+Prints a table and, as the last line, JSON with every figure and the ratios
+``controller_over_physics`` (the ``batch_env`` controller step at batch 1 over the physics of one
+control period) and ``batch64_speedup_per_env`` (ms per env per controller step of one env over
+that of the batch of 64).
+
+    python scripts/bench.py [qp_solvers=[piqp]] [train_episodes=3]
+"""
+
+from __future__ import annotations
+
+import functools
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import hydra
+import numpy as np
+import torch
+from omegaconf import DictConfig, OmegaConf
+from torchrl.envs import ParallelEnv
+
+from nullspace_rl.control import HierarchicalController, build_levels
+from nullspace_rl.envs import load_env_config, make_env
+from nullspace_rl.envs.safety import phases as safety_phases
+from nullspace_rl.experiment import make_experiment_env, policy_steps_per_decision
+
+TRAIN_SCRIPT = Path(__file__).resolve().parent / "train.py"
+
+
+def time_physics_step(task_env, steps: int) -> float:
+    """Mean µs of one ``mj_step`` of the env's physics (after a warm-up)."""
+    physics = task_env.physics
+    physics.reset()
+    physics.data.ctrl[:] = 0.0
+    for _ in range(100):
+        physics.step()
+    start = time.perf_counter()
+    for _ in range(steps):
+        physics.step()
+    return (time.perf_counter() - start) / steps * 1e6
+
+
+def controller_states(task_env, batch: int, count: int, spread, rng: np.random.Generator):
+    """``q``, ``q̇`` arrays ``(count, batch, n)``: uniform around the env's start pose (at rest)."""
+    q0 = np.asarray(task_env.config["start_q"], dtype=float)
+    q = q0 + rng.uniform(-spread.q, spread.q, (count, batch, q0.size))
+    qd = rng.uniform(-spread.qd, spread.qd, (count, batch, q0.size))
+    return q, qd
+
+
+def time_controller(controller: HierarchicalController, q, qd, commands) -> float:
+    """Mean µs of ``controller.solve`` over the states (after a warm-up of 10)."""
+    states = [tuple(torch.from_numpy(x[i]) for x in (q, qd, commands)) for i in range(len(q))]
+    for s in states[:10]:
+        controller.solve(*s)
+    start = time.perf_counter()
+    for s in states:
+        controller.solve(*s)
+    return (time.perf_counter() - start) / len(states) * 1e6
+
+
+def time_policy_steps(env, steps: int, warmup: int = 3) -> float:
+    """Mean ms of one policy step of ``env`` under random actions (auto-reset on done)."""
+    env.set_seed(0)
+    td = env.reset()
+    env.rollout(warmup, auto_reset=False, tensordict=td, break_when_any_done=False)
+    td = env.reset()
+    start = time.perf_counter()
+    env.rollout(steps, auto_reset=False, tensordict=td, break_when_any_done=False)
+    return (time.perf_counter() - start) / steps * 1e3
+
+
+def _experiment_env(env_cfg, safety_cfg, episode, num_envs: int = 1, threads: int | None = None):
+    if threads is not None:  # a ParallelEnv worker
+        torch.set_num_threads(threads)
+    return make_experiment_env(env_cfg, safety_cfg, policy_rate_hz=episode.policy_rate_hz,
+                               max_policy_steps=episode.max_policy_steps, num_envs=num_envs)
+
+
+def training_throughput(cfg: DictConfig, algo: str, workdir: Path) -> dict:
+    """Run ``scripts/train.py`` and read back its episodes: policy steps per second (rollouts and
+    updates, from the episodes' own wall times) and the process's whole wall time."""
+    run_dir = workdir / algo
+    command = [sys.executable, str(TRAIN_SCRIPT), f"env={cfg.train_env}", f"algo={algo}", "safety=nullspace",
+               f"seed={cfg.seed}", f"train.episodes={cfg.train_episodes}", "progress_bar=false",
+               f"torch_threads={cfg.torch_threads}", f"hydra.run.dir={run_dir}", *cfg.train_overrides]
+    start = time.perf_counter()
+    done = subprocess.run(command, capture_output=True, text=True)
+    if done.returncode != 0:
+        raise RuntimeError(f"{' '.join(command)} failed ({done.returncode}):\n{done.stderr[-3000:]}")
+    process_s = time.perf_counter() - start
+    episodes = [json.loads(line) for line in (run_dir / "episodes.jsonl").read_text().splitlines()]
+    steps = sum(e["steps"] for e in episodes)
+    wall = sum(e["wall_s"] for e in episodes)
+    return {"policy_steps": steps, "episode_wall_s": wall, "process_wall_s": process_s,
+            "policy_steps_per_s": steps / wall}
+
+
+@hydra.main(config_path="../conf", config_name="bench", version_base="1.3")
+def main(cfg: DictConfig) -> None:
+    torch.set_num_threads(cfg.torch_threads)
+    rng = np.random.default_rng(cfg.seed)
+    safety = OmegaConf.to_container(cfg.safety, resolve=True)
+    baseline = {**safety, "mode": "baseline"}
+    out: dict = {"torch_threads": torch.get_num_threads(), "load_average": os.getloadavg()[0]}
+    rows: list[tuple[str, str, float]] = []  # (section, label, value) for the table
+
+    env_cfgs = {name: load_env_config(name) for name in cfg.envs}
+    tasks = {name: make_env(cfg=c) for name, c in env_cfgs.items()}
+    sub_steps = {}
+    for name, task in tasks.items():
+        dt = float(task.config["control_timestep"])
+        physics_per_control = round(dt / task.physics.model.opt.timestep)
+        us = time_physics_step(task, cfg.physics_steps)
+        out[f"physics_us_{name}"] = round(us, 2)
+        out[f"physics_us_per_control_step_{name}"] = round(us * physics_per_control, 2)
+        rows.append(("physics", f"{name}: one mj_step (µs)", us))
+        rows.append(("physics", f"{name}: one control period, {physics_per_control} mj_steps (µs)",
+                     us * physics_per_control))
+        sub_steps[name] = policy_steps_per_decision(dt, cfg.episode.policy_rate_hz)
+
+    def controller(task, levels, solver):
+        dt = float(task.config["control_timestep"])
+        built = build_levels(task.robot, levels, dt)
+        return HierarchicalController(task.robot, built, dt, regularization=safety["regularization"], solver=solver)
+
+    for name, task in tasks.items():
+        for phase, levels in safety_phases(task.safety_config).items():
+            q, qd = controller_states(task, 1, cfg.controller_states, cfg.state_spread, rng)
+            dim = controller(task, levels, "piqp").command_task.dim
+            commands = rng.uniform(-1.0, 1.0, (len(q), 1, dim))
+            for solver in cfg.qp_solvers:
+                us = time_controller(controller(task, levels, solver), q, qd, commands)
+                out[f"controller_us_{name}_{phase}_{solver}"] = round(us, 1)
+                rows.append(("controller", f"{name} {phase}, batch 1, {solver} (µs)", us))
+    big = max(cfg.batch_sizes)
+    task = tasks[cfg.batch_env]
+    levels = next(iter(safety_phases(task.safety_config).values()))
+    q, qd = controller_states(task, big, max(cfg.controller_states // 10, 5), cfg.state_spread, rng)
+    dim = controller(task, levels, "piqp").command_task.dim
+    commands = rng.uniform(-1.0, 1.0, (len(q), big, dim))
+    for solver in cfg.qp_solvers:
+        us = time_controller(controller(task, levels, solver), q, qd, commands) / big
+        out[f"controller_us_per_env_{cfg.batch_env}_batch{big}_{solver}"] = round(us, 1)
+        rows.append(("controller", f"{cfg.batch_env}, batch {big}, {solver}, per env (µs)", us))
+
+    for name in cfg.envs:
+        for mode, safety_cfg in (("nullspace", safety), ("baseline", baseline)):
+            env = _experiment_env(env_cfgs[name], safety_cfg, cfg.episode)
+            ms = time_policy_steps(env, cfg.env_policy_steps)
+            env.close()
+            out[f"env_ms_per_policy_step_{name}_{mode}"] = round(ms, 2)
+            out[f"env_ms_per_control_step_{name}_{mode}"] = round(ms / sub_steps[name], 3)
+            rows.append(("env step", f"{name} {mode}: one policy step (ms)", ms))
+            rows.append(("env step", f"{name} {mode}: per control step (ms)", ms / sub_steps[name]))
+
+    with tempfile.TemporaryDirectory() as tmp:
+        for algo in cfg.train_algos:
+            r = training_throughput(cfg, algo, Path(tmp))
+            out[f"train_policy_steps_per_s_{algo}"] = round(r["policy_steps_per_s"], 2)
+            out[f"train_process_wall_s_{algo}"] = round(r["process_wall_s"], 1)
+            rows.append(("training", f"{cfg.train_env} {algo}: policy steps/s incl. updates", r["policy_steps_per_s"]))
+            rows.append(("training", f"{cfg.train_env} {algo}: {r['policy_steps']} policy steps, process wall (s)",
+                         r["process_wall_s"]))
+
+    name = cfg.batch_env
+    n = sub_steps[name]
+    single = out[f"env_ms_per_control_step_{name}_nullspace"]
+    for workers in cfg.parallel_workers:
+        env = ParallelEnv(workers, functools.partial(_experiment_env, env_cfgs[name], safety, cfg.episode,
+                                                     threads=cfg.torch_threads))
+        ms = time_policy_steps(env, cfg.batch_policy_steps) / workers / n
+        env.close()
+        out[f"parallel{workers}_ms_per_env_control_step"] = round(ms, 3)
+        rows.append(("batches", f"{name} ParallelEnv, {workers} worker(s): per env per control step (ms)", ms))
+    for b in cfg.batch_sizes:
+        env = _experiment_env(env_cfgs[name], safety, cfg.episode, num_envs=b)
+        ms = time_policy_steps(env, cfg.batch_policy_steps) / b / n
+        env.close()
+        out[f"batch{b}_ms_per_env_control_step"] = round(ms, 3)
+        rows.append(("batches", f"{name} batch of {b}: per env per control step (ms)", ms))
+
+    first = cfg.qp_solvers[0]
+    base_phase = next(iter(safety_phases(tasks[name].safety_config)))
+    out["controller_over_physics"] = round(
+        out[f"controller_us_{name}_{base_phase}_{first}"] / out[f"physics_us_per_control_step_{name}"], 1)
+    if 64 in cfg.batch_sizes:
+        out["batch64_speedup_per_env"] = round(single / out["batch64_ms_per_env_control_step"], 2)
+
+    print(f"torch threads {out['torch_threads']}, load average at start {out['load_average']:.2f}")
+    section = None
+    for sec, label, value in rows:
+        if sec != section:
+            print(f"-- {sec}")
+            section = sec
+        print(f"  {label:<72}{value:>12.3f}")
+    print(f"  {'controller_over_physics':<72}{out['controller_over_physics']:>12.1f}")
+    if "batch64_speedup_per_env" in out:
+        print(f"  {'batch64_speedup_per_env':<72}{out['batch64_speedup_per_env']:>12.2f}")
+    print(json.dumps(out))
+
+
+if __name__ == "__main__":
+    main()

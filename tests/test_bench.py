@@ -1,0 +1,36 @@
+"""scripts/bench.py end to end at tiny sizes: every section runs and its figures reach the JSON line."""
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def test_bench_reports_every_figure(tmp_path):
+    overrides = [
+        "envs=[planar_reach,panda_book]", "physics_steps=50", "controller_states=12", "env_policy_steps=1",
+        "batch_policy_steps=1", "batch_env=planar_reach", "batch_sizes=[2,64]", "parallel_workers=[1]",
+        "train_algos=[naf]", "train_episodes=1", "episode.max_policy_steps=2",
+        "train_overrides=['episode.max_policy_steps=3','algo.batch_size=4','algo.updates_per_episode=1']",
+        f"hydra.run.dir={tmp_path}",
+    ]
+    env = {**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "osmesa")}
+    done = subprocess.run([sys.executable, str(ROOT / "scripts" / "bench.py"), *overrides],
+                          capture_output=True, text=True, env=env, cwd=tmp_path, timeout=600)
+    assert done.returncode == 0, done.stderr[-3000:]
+    figures = json.loads(done.stdout.strip().splitlines()[-1])
+    expected = {"physics_us_planar_reach", "physics_us_per_control_step_panda_book",
+                "controller_us_planar_reach_C0_piqp", "controller_us_panda_book_C1_daqp",
+                "controller_us_per_env_planar_reach_batch64_piqp", "env_ms_per_control_step_panda_book_baseline",
+                "train_policy_steps_per_s_naf", "parallel1_ms_per_env_control_step",
+                "batch64_ms_per_env_control_step", "controller_over_physics", "batch64_speedup_per_env"}
+    assert expected <= set(figures)
+    assert all(v > 0 for k, v in figures.items() if k not in ("load_average",)), figures
+    # the ratios are the figures they are made of
+    assert abs(figures["controller_over_physics"] - figures["controller_us_planar_reach_C0_piqp"]
+               / figures["physics_us_per_control_step_planar_reach"]) < 0.06
+    assert abs(figures["batch64_speedup_per_env"] - figures["env_ms_per_control_step_planar_reach_nullspace"]
+               / figures["batch64_ms_per_env_control_step"]) < 0.02 * figures["batch64_speedup_per_env"] + 0.01
