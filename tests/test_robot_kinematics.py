@@ -253,6 +253,23 @@ def test_zero_velocity_default():
     assert torch.count_nonzero(pts.velocity) == 0 and torch.count_nonzero(pts.bias_acceleration) == 0
 
 
+def test_state_at_the_same_joint_state_is_kept():
+    """The last state is returned again at equal q, q̇ (values, not identity); anything else, a new one."""
+    robot = load_robot("planar3")
+    q = torch.tensor([[0.3, -0.8, -1.3]], dtype=torch.float64)
+    qd = torch.tensor([[0.1, 0.0, -0.2]], dtype=torch.float64)
+    first = robot.state(q, qd)
+    assert robot.state(q.clone(), qd.clone()) is first
+    q[0, 0] = 0.31  # in place: the kept copy is not the caller's tensor
+    moved = robot.state(q, qd)
+    assert moved is not first and float(first.q[0, 0]) == 0.3
+    torch.testing.assert_close(moved.q, q, atol=0, rtol=0)
+    assert robot.state(q, qd + 1e-12) is not moved
+    assert robot.state(q.expand(2, 3), qd.expand(2, 3)) is not moved  # another batch shape
+    tracked = q.clone().requires_grad_(True)
+    assert robot.state(tracked, qd) is not robot.state(tracked, qd)  # autograd: never shared
+
+
 def _fields_equal(a, b) -> None:
     for field in a._fields:
         torch.testing.assert_close(getattr(a, field), getattr(b, field), atol=0, rtol=0)

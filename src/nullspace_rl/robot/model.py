@@ -460,8 +460,12 @@ class Robot:
         if (not tracked and last is not None and last[0].shape == q.shape
                 and torch.equal(last[0], q) and torch.equal(last[1], qd)):
             return last[2]
+        if tracked:
+            self._last_state = None
+            return KinematicState(self, q, qd, *self.transforms(q))
+        q, qd = q.clone(), qd.clone()  # the kept state owns its joint state: the caller may write to theirs
         state = KinematicState(self, q, qd, *self.transforms(q))
-        self._last_state = None if tracked else (q.detach().clone(), qd.detach().clone(), state)
+        self._last_state = (q, qd, state)
         return state
 
     def transforms(self, q: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
