@@ -94,8 +94,9 @@ def time_policy_steps(env, steps: int, warmup: int = 3) -> float:
 def _experiment_env(env_cfg, safety_cfg, episode, num_envs: int = 1, threads: int | None = None):
     if threads is not None:  # a ParallelEnv worker
         torch.set_num_threads(threads)
+    batch = {"num_envs": num_envs} if num_envs > 1 else {}  # a single env: as on versions before num_envs
     return make_experiment_env(env_cfg, safety_cfg, policy_rate_hz=episode.policy_rate_hz,
-                               max_policy_steps=episode.max_policy_steps, num_envs=num_envs)
+                               max_policy_steps=episode.max_policy_steps, **batch)
 
 
 def training_throughput(cfg: DictConfig, algo: str, workdir: Path) -> dict:
@@ -154,16 +155,16 @@ def main(cfg: DictConfig) -> None:
                 us = time_controller(controller(task, levels, solver), q, qd, commands)
                 out[f"controller_us_{name}_{phase}_{solver}"] = round(us, 1)
                 rows.append(("controller", f"{name} {phase}, batch 1, {solver} (µs)", us))
-    big = max(cfg.batch_sizes)
-    task = tasks[cfg.batch_env]
-    levels = next(iter(safety_phases(task.safety_config).values()))
-    q, qd = controller_states(task, big, max(cfg.controller_states // 10, 5), cfg.state_spread, rng)
-    dim = controller(task, levels, "piqp").command_task.dim
-    commands = rng.uniform(-1.0, 1.0, (len(q), big, dim))
-    for solver in cfg.qp_solvers:
-        us = time_controller(controller(task, levels, solver), q, qd, commands) / big
-        out[f"controller_us_per_env_{cfg.batch_env}_batch{big}_{solver}"] = round(us, 1)
-        rows.append(("controller", f"{cfg.batch_env}, batch {big}, {solver}, per env (µs)", us))
+    for big in sorted(cfg.batch_sizes)[-1:]:  # the largest batch, if any
+        task = tasks[cfg.batch_env]
+        levels = next(iter(safety_phases(task.safety_config).values()))
+        q, qd = controller_states(task, big, max(cfg.controller_states // 10, 5), cfg.state_spread, rng)
+        dim = controller(task, levels, "piqp").command_task.dim
+        commands = rng.uniform(-1.0, 1.0, (len(q), big, dim))
+        for solver in cfg.qp_solvers:
+            us = time_controller(controller(task, levels, solver), q, qd, commands) / big
+            out[f"controller_us_per_env_{cfg.batch_env}_batch{big}_{solver}"] = round(us, 1)
+            rows.append(("controller", f"{cfg.batch_env}, batch {big}, {solver}, per env (µs)", us))
 
     for name in cfg.envs:
         for mode, safety_cfg in (("nullspace", safety), ("baseline", baseline)):
@@ -205,7 +206,7 @@ def main(cfg: DictConfig) -> None:
     base_phase = next(iter(safety_phases(tasks[name].safety_config)))
     out["controller_over_physics"] = round(
         out[f"controller_us_{name}_{base_phase}_{first}"] / out[f"physics_us_per_control_step_{name}"], 1)
-    if 64 in cfg.batch_sizes:
+    if 64 in cfg.batch_sizes:  # the ratio the targets are stated in
         out["batch64_speedup_per_env"] = round(single / out["batch64_ms_per_env_control_step"], 2)
 
     print(f"torch threads {out['torch_threads']}, load average at start {out['load_average']:.2f}")
