@@ -8,17 +8,20 @@ In one run on the same machine (configuration ``conf/bench.yaml``):
    level) for each phase's stack of each env, at batch 1, with each QP backend of ``qp_solvers``;
    and the ``batch_env`` stack at batch ``max(batch_sizes)``, per env;
 3. **env step**: one policy step of the experiment env (``make_experiment_env``: projection,
-   monitor, phases, command hold, dm_control underneath) under random commands, null space and
-   baseline; also given per controller step;
+   monitor, phases, command hold, dm_control underneath) under random commands, null space (with
+   each QP backend) and baseline; also given per controller step;
 4. **training**: ``scripts/train.py`` for ``train_episodes`` episodes of each of ``train_algos``:
    policy steps per second including the updates after each episode;
 5. **batches**: a TorchRL ``ParallelEnv`` of 1 and 2 workers and ``make_experiment_env(num_envs=B)``
-   for each of ``batch_sizes`` (one safety layer solving all B QPs of a controller step together).
+   for each of ``batch_sizes`` and each QP backend (one safety layer solving all B QPs of a
+   controller step together).
 
 Prints a table and, as the last line, JSON with every figure and the ratios
 ``controller_over_physics`` (the ``batch_env`` controller step at batch 1 over the physics of one
-control period) and ``batch64_speedup_per_env`` (ms per env per controller step of one env over
-that of the batch of 64).
+control period) and ``batch64_speedup_per_env`` (ms per controller step of one env over ms per env
+per controller step of the batch of 64). The controller keys name their backend; the env-step,
+batch and ratio keys without one are for the first of ``qp_solvers`` (the default, PIQP), and
+``_<backend>`` marks the others.
 
     python scripts/bench.py [qp_solvers=[piqp]] [train_episodes=3]
 """
@@ -166,8 +169,12 @@ def main(cfg: DictConfig) -> None:
             out[f"controller_us_per_env_{cfg.batch_env}_batch{big}_{solver}"] = round(us, 1)
             rows.append(("controller", f"{cfg.batch_env}, batch {big}, {solver}, per env (µs)", us))
 
+    # The default (first) solver under the plain keys, the others with "_<solver>" appended.
+    suffixes = {solver: "" if i == 0 else f"_{solver}" for i, solver in enumerate(cfg.qp_solvers)}
+    modes = [(f"nullspace{suffixes[solver]}", {**safety, "qp_solver": solver}) for solver in cfg.qp_solvers]
+    modes.append(("baseline", {**baseline, "qp_solver": cfg.qp_solvers[0]}))
     for name in cfg.envs:
-        for mode, safety_cfg in (("nullspace", safety), ("baseline", baseline)):
+        for mode, safety_cfg in modes:
             env = _experiment_env(env_cfgs[name], safety_cfg, cfg.episode)
             ms = time_policy_steps(env, cfg.env_policy_steps)
             env.close()
@@ -187,27 +194,29 @@ def main(cfg: DictConfig) -> None:
 
     name = cfg.batch_env
     n = sub_steps[name]
-    single = out[f"env_ms_per_control_step_{name}_nullspace"]
     for workers in cfg.parallel_workers:
-        env = ParallelEnv(workers, functools.partial(_experiment_env, env_cfgs[name], safety, cfg.episode,
+        env = ParallelEnv(workers, functools.partial(_experiment_env, env_cfgs[name], modes[0][1], cfg.episode,
                                                      threads=cfg.torch_threads))
         ms = time_policy_steps(env, cfg.batch_policy_steps) / workers / n
         env.close()
         out[f"parallel{workers}_ms_per_env_control_step"] = round(ms, 3)
-        rows.append(("batches", f"{name} ParallelEnv, {workers} worker(s): per env per control step (ms)", ms))
-    for b in cfg.batch_sizes:
-        env = _experiment_env(env_cfgs[name], safety, cfg.episode, num_envs=b)
-        ms = time_policy_steps(env, cfg.batch_policy_steps) / b / n
-        env.close()
-        out[f"batch{b}_ms_per_env_control_step"] = round(ms, 3)
-        rows.append(("batches", f"{name} batch of {b}: per env per control step (ms)", ms))
+        rows.append(("batches", f"{name} ParallelEnv, {workers} worker(s), {cfg.qp_solvers[0]}: per env per control step (ms)", ms))
+    for (mode, safety_cfg), solver in zip(modes, cfg.qp_solvers):
+        for b in cfg.batch_sizes:
+            env = _experiment_env(env_cfgs[name], safety_cfg, cfg.episode, num_envs=b)
+            ms = time_policy_steps(env, cfg.batch_policy_steps) / b / n
+            env.close()
+            out[f"batch{b}_ms_per_env_control_step{suffixes[solver]}"] = round(ms, 3)
+            rows.append(("batches", f"{name} batch of {b}, {solver}: per env per control step (ms)", ms))
+        if 64 in cfg.batch_sizes:  # the ratio the targets are stated in
+            single = out[f"env_ms_per_control_step_{name}_{mode}"]
+            out[f"batch64_speedup_per_env{suffixes[solver]}"] = round(
+                single / out[f"batch64_ms_per_env_control_step{suffixes[solver]}"], 2)
 
     first = cfg.qp_solvers[0]
     base_phase = next(iter(safety_phases(tasks[name].safety_config)))
     out["controller_over_physics"] = round(
         out[f"controller_us_{name}_{base_phase}_{first}"] / out[f"physics_us_per_control_step_{name}"], 1)
-    if 64 in cfg.batch_sizes:  # the ratio the targets are stated in
-        out["batch64_speedup_per_env"] = round(single / out["batch64_ms_per_env_control_step"], 2)
 
     print(f"torch threads {out['torch_threads']}, load average at start {out['load_average']:.2f}")
     section = None
@@ -217,8 +226,9 @@ def main(cfg: DictConfig) -> None:
             section = sec
         print(f"  {label:<72}{value:>12.3f}")
     print(f"  {'controller_over_physics':<72}{out['controller_over_physics']:>12.1f}")
-    if "batch64_speedup_per_env" in out:
-        print(f"  {'batch64_speedup_per_env':<72}{out['batch64_speedup_per_env']:>12.2f}")
+    for solver, suffix in suffixes.items():
+        if f"batch64_speedup_per_env{suffix}" in out:
+            print(f"  {f'batch64_speedup_per_env ({solver})':<72}{out[f'batch64_speedup_per_env{suffix}']:>12.2f}")
     print(json.dumps(out))
 
 
