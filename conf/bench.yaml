@@ -8,6 +8,7 @@ defaults:
 envs: [planar_reach, panda_reach, panda_book]   # conf/env/<name>.yaml; every phase's stack is timed
 qp_solvers: [piqp, daqp]   # the controller is timed with each (piqp: the default of the stack)
 
+repeats: 3                 # every timed figure below is the best of this many passes (a shared machine's noise)
 physics_steps: 5000        # timed MuJoCo steps per env
 controller_states: 300     # timed controller steps per stack at batch 1
 state_spread: {q: 0.05, qd: 0.2}   # rad, rad/s: uniform around the env's start pose, at random commands

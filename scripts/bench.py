@@ -51,17 +51,20 @@ from nullspace_rl.experiment import make_experiment_env, policy_steps_per_decisi
 TRAIN_SCRIPT = Path(__file__).resolve().parent / "train.py"
 
 
-def time_physics_step(task_env, steps: int) -> float:
-    """Mean µs of one ``mj_step`` of the env's physics (after a warm-up)."""
+def time_physics_step(task_env, steps: int, repeats: int) -> float:
+    """µs of one ``mj_step`` of the env's physics: the mean over ``steps``, best of ``repeats``."""
     physics = task_env.physics
     physics.reset()
     physics.data.ctrl[:] = 0.0
     for _ in range(100):
         physics.step()
-    start = time.perf_counter()
-    for _ in range(steps):
-        physics.step()
-    return (time.perf_counter() - start) / steps * 1e6
+    best = float("inf")
+    for _ in range(repeats):
+        start = time.perf_counter()
+        for _ in range(steps):
+            physics.step()
+        best = min(best, (time.perf_counter() - start) / steps * 1e6)
+    return best
 
 
 def controller_states(task_env, batch: int, count: int, spread, rng: np.random.Generator):
@@ -72,26 +75,34 @@ def controller_states(task_env, batch: int, count: int, spread, rng: np.random.G
     return q, qd
 
 
-def time_controller(controller: HierarchicalController, q, qd, commands) -> float:
-    """Mean µs of ``controller.solve`` over the states (after a warm-up of 10)."""
+def time_controller(controller: HierarchicalController, q, qd, commands, repeats: int) -> float:
+    """µs of one ``controller.solve``: the mean over the states, best of ``repeats`` passes (after a
+    warm-up of 10)."""
     states = [tuple(torch.from_numpy(x[i]) for x in (q, qd, commands)) for i in range(len(q))]
     for s in states[:10]:
         controller.solve(*s)
-    start = time.perf_counter()
-    for s in states:
-        controller.solve(*s)
-    return (time.perf_counter() - start) / len(states) * 1e6
+    best = float("inf")
+    for _ in range(repeats):
+        start = time.perf_counter()
+        for s in states:
+            controller.solve(*s)
+        best = min(best, (time.perf_counter() - start) / len(states) * 1e6)
+    return best
 
 
-def time_policy_steps(env, steps: int, warmup: int = 3) -> float:
-    """Mean ms of one policy step of ``env`` under random actions (auto-reset on done)."""
+def time_policy_steps(env, steps: int, repeats: int, warmup: int = 3) -> float:
+    """ms of one policy step of ``env`` under random actions (auto-reset on done): the mean over
+    ``steps`` steps from a reset, best of ``repeats`` passes."""
     env.set_seed(0)
     td = env.reset()
     env.rollout(warmup, auto_reset=False, tensordict=td, break_when_any_done=False)
-    td = env.reset()
-    start = time.perf_counter()
-    env.rollout(steps, auto_reset=False, tensordict=td, break_when_any_done=False)
-    return (time.perf_counter() - start) / steps * 1e3
+    best = float("inf")
+    for _ in range(repeats):
+        td = env.reset()
+        start = time.perf_counter()
+        env.rollout(steps, auto_reset=False, tensordict=td, break_when_any_done=False)
+        best = min(best, (time.perf_counter() - start) / steps * 1e3)
+    return best
 
 
 def _experiment_env(env_cfg, safety_cfg, episode, num_envs: int = 1, threads: int | None = None):
@@ -136,7 +147,7 @@ def main(cfg: DictConfig) -> None:
     for name, task in tasks.items():
         dt = float(task.config["control_timestep"])
         physics_per_control = round(dt / task.physics.model.opt.timestep)
-        us = time_physics_step(task, cfg.physics_steps)
+        us = time_physics_step(task, cfg.physics_steps, cfg.repeats)
         out[f"physics_us_{name}"] = round(us, 2)
         out[f"physics_us_per_control_step_{name}"] = round(us * physics_per_control, 2)
         rows.append(("physics", f"{name}: one mj_step (µs)", us))
@@ -155,7 +166,7 @@ def main(cfg: DictConfig) -> None:
             dim = controller(task, levels, "piqp").command_task.dim
             commands = rng.uniform(-1.0, 1.0, (len(q), 1, dim))
             for solver in cfg.qp_solvers:
-                us = time_controller(controller(task, levels, solver), q, qd, commands)
+                us = time_controller(controller(task, levels, solver), q, qd, commands, cfg.repeats)
                 out[f"controller_us_{name}_{phase}_{solver}"] = round(us, 1)
                 rows.append(("controller", f"{name} {phase}, batch 1, {solver} (µs)", us))
     for big in sorted(cfg.batch_sizes)[-1:]:  # the largest batch, if any
@@ -165,7 +176,7 @@ def main(cfg: DictConfig) -> None:
         dim = controller(task, levels, "piqp").command_task.dim
         commands = rng.uniform(-1.0, 1.0, (len(q), big, dim))
         for solver in cfg.qp_solvers:
-            us = time_controller(controller(task, levels, solver), q, qd, commands) / big
+            us = time_controller(controller(task, levels, solver), q, qd, commands, cfg.repeats) / big
             out[f"controller_us_per_env_{cfg.batch_env}_batch{big}_{solver}"] = round(us, 1)
             rows.append(("controller", f"{cfg.batch_env}, batch {big}, {solver}, per env (µs)", us))
 
@@ -176,7 +187,7 @@ def main(cfg: DictConfig) -> None:
     for name in cfg.envs:
         for mode, safety_cfg in modes:
             env = _experiment_env(env_cfgs[name], safety_cfg, cfg.episode)
-            ms = time_policy_steps(env, cfg.env_policy_steps)
+            ms = time_policy_steps(env, cfg.env_policy_steps, cfg.repeats)
             env.close()
             out[f"env_ms_per_policy_step_{name}_{mode}"] = round(ms, 2)
             out[f"env_ms_per_control_step_{name}_{mode}"] = round(ms / sub_steps[name], 3)
@@ -197,14 +208,14 @@ def main(cfg: DictConfig) -> None:
     for workers in cfg.parallel_workers:
         env = ParallelEnv(workers, functools.partial(_experiment_env, env_cfgs[name], modes[0][1], cfg.episode,
                                                      threads=cfg.torch_threads))
-        ms = time_policy_steps(env, cfg.batch_policy_steps) / workers / n
+        ms = time_policy_steps(env, cfg.batch_policy_steps, cfg.repeats) / workers / n
         env.close()
         out[f"parallel{workers}_ms_per_env_control_step"] = round(ms, 3)
         rows.append(("batches", f"{name} ParallelEnv, {workers} worker(s), {cfg.qp_solvers[0]}: per env per control step (ms)", ms))
     for (mode, safety_cfg), solver in zip(modes, cfg.qp_solvers):
         for b in cfg.batch_sizes:
             env = _experiment_env(env_cfgs[name], safety_cfg, cfg.episode, num_envs=b)
-            ms = time_policy_steps(env, cfg.batch_policy_steps) / b / n
+            ms = time_policy_steps(env, cfg.batch_policy_steps, cfg.repeats) / b / n
             env.close()
             out[f"batch{b}_ms_per_env_control_step{suffixes[solver]}"] = round(ms, 3)
             rows.append(("batches", f"{name} batch of {b}, {solver}: per env per control step (ms)", ms))
