@@ -5,7 +5,9 @@ defaults:
   - episode: default
   - _self_
 
-policy: random     # "random" (uniform commands in the action bounds) or a checkpoint path (.pt)
+policy: random     # "random" (uniform commands in the action bounds), "constant" (the command below),
+                   # "toward_goal" (the full command towards the goal, reaching tasks) or a checkpoint path (.pt)
+command: null      # policy=constant: the command, e.g. [-1.0, -0.5]
 episodes: 20
 seed: 0
 

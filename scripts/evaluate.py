@@ -2,6 +2,8 @@
 
     python scripts/evaluate.py env=panda_reach safety=baseline policy=random episodes=20
     python scripts/evaluate.py env=planar_reach policy=/path/to/policy.pt
+    python scripts/evaluate.py env=planar_reach policy=constant command=[-1.0,-0.5] episodes=1
+    python scripts/evaluate.py env=planar_reach policy=toward_goal episodes=1
 
 Writes ``episodes.jsonl`` (one line per episode) into the Hydra run directory and prints, as its
 last line, JSON ``{"env", "safety", "episodes", "violation_rate", "max_error", "success_rate", ...}``.
@@ -35,7 +37,7 @@ def main(cfg: DictConfig) -> None:
     env = make_experiment_env(cfg.env, cfg.safety, policy_rate_hz=cfg.episode.policy_rate_hz,
                               max_policy_steps=cfg.episode.max_policy_steps)
     env.set_seed(int(cfg.seed))
-    policy = load_policy(cfg.policy, env)
+    policy = load_policy(cfg.policy, env, command=cfg.command)
     out = Path(HydraConfig.get().runtime.output_dir)
     stats = []
     with open(out / "episodes.jsonl", "w") as f:

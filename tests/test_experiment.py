@@ -15,6 +15,7 @@ from torchrl.envs.utils import RandomPolicy, check_env_specs
 
 from nullspace_rl.evaluation import run_episode, summarize
 from nullspace_rl.experiment import ExperimentConfigError, make_experiment_env, policy_steps_per_decision
+from nullspace_rl.policies import load_policy
 from nullspace_rl.transforms import TransformConfigError
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -115,6 +116,28 @@ def test_evaluate_script_refuses_a_missing_checkpoint(tmp_path):
     proc = subprocess.run([sys.executable, str(ROOT / "scripts" / "evaluate.py"), f"policy={tmp_path / 'none.pt'}",
                            f"hydra.run.dir={tmp_path}"], cwd=ROOT, env=env, capture_output=True, text=True, timeout=600)
     assert proc.returncode != 0 and "none.pt" in proc.stderr
+
+
+def test_scripted_policies():
+    env = experiment_env("planar_reach", "nullspace", steps=5)
+    td = env.reset()
+    const = load_policy("constant", env, command=[-1.0, -0.5])
+    assert torch.equal(const(td.clone())["action"], torch.tensor([-1.0, -0.5]))
+    toward = load_policy("toward_goal", env)
+    a = toward(td.clone())["action"]
+    assert a.dtype == env.action_spec.dtype
+    direction = -td["goal_error"] / td["goal_error"].norm()
+    torch.testing.assert_close(a.double(), direction, atol=1e-6, rtol=0)  # action bound 1: the unit vector
+    _, stats = run_episode(env, toward, 5)
+    assert stats.steps == 5 and not stats.violated
+    with pytest.raises(ValueError, match="needs command"):
+        load_policy("constant", env)
+    with pytest.raises(ValueError, match="3 numbers"):
+        load_policy("constant", env, command=[0.0, 0.0, 0.0])
+    with pytest.raises(ValueError, match="outside the action bounds"):
+        load_policy("constant", env, command=[2.0, 0.0])
+    with pytest.raises(ValueError, match="goal_error"):
+        load_policy("toward_goal", experiment_env("panda_book", "nullspace", steps=5))
 
 
 def test_render_script_writes_pictures(tmp_path):
