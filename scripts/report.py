@@ -192,13 +192,18 @@ def main(argv=None) -> None:
     commit = subprocess.run(["git", "rev-parse", "HEAD"], cwd=ROOT, capture_output=True, text=True).stdout.strip()
     dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=ROOT, capture_output=True,
                            text=True).stdout.strip()
-    lines += ["", "## Provenance", "", f"Commit `{commit}`{' (with uncommitted changes)' if dirty else ''}.", "",
+    lines += ["", "## Provenance", "", f"Generated at commit `{commit}`{' (with uncommitted changes)' if dirty else ''}.", "",
               "Commands:", "", "```bash"]
     for d in args.dirs:
         mr = Path(d) / "multirun.yaml"
         if mr.is_file():
             task = OmegaConf.load(mr).hydra.overrides.task
             lines.append("python scripts/train.py -m " + " ".join(task))
+            continue
+        for r in runs:  # single runs: each one's own command line
+            overrides = r["dir"] / ".hydra" / "overrides.yaml"
+            if r["dir"].is_relative_to(Path(d)) and overrides.is_file():
+                lines.append("python scripts/train.py " + " ".join(OmegaConf.load(overrides)))
     lines += ["python scripts/report.py " + " ".join(str(d) for d in args.dirs), "```", ""]
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text("\n".join(lines))
