@@ -3,6 +3,10 @@
     python scripts/report.py multirun/table2 multirun/table3
     python scripts/report.py multirun/quick --out /tmp/results.md --figures /tmp/figures --no-render
 
+The reading of the numbers (where they differ from the paper's and why) is hand-written in
+``docs/results_notes.md`` and put on the page as it is; every number in the page's tables comes
+from the runs read or, for the paper's columns, from ``conf/report.yaml``.
+
 Reads every run under the given directories (``summary.json``, ``episodes.jsonl`` and the run's
 ``.hydra/config.yaml``); writes the page, its figures, and ``results.json`` beside the page with
 every number the page shows. The paper's numbers come from ``conf/report.yaml``.
@@ -122,6 +126,8 @@ def main(argv=None) -> None:
     ap.add_argument("--out", type=Path, default=ROOT / "docs" / "results.md")
     ap.add_argument("--figures", type=Path, default=None, help="default: <out dir>/figures")
     ap.add_argument("--no-render", action="store_true", help="skip the rendered pictures of the tasks")
+    ap.add_argument("--notes", type=Path, default=ROOT / "docs" / "results_notes.md",
+                    help="hand-written reading of the numbers, put on the page as it is (skipped when missing)")
     args = ap.parse_args(argv)
     cfg = OmegaConf.to_container(OmegaConf.load(ROOT / "conf" / "report.yaml"))
     figures = args.figures or args.out.parent / "figures"
@@ -188,6 +194,9 @@ def main(argv=None) -> None:
         lines += ["", "## The tasks (as Fig. 1, 3, 4)", ""]
         for caption, path in render_pictures(runs, figures):
             lines += [f"![{caption}]({Path(path).relative_to(args.out.parent) if Path(path).is_relative_to(args.out.parent) else path})", ""]
+
+    if args.notes.is_file():
+        lines += ["", args.notes.read_text().strip(), ""]
 
     commit = subprocess.run(["git", "rev-parse", "HEAD"], cwd=ROOT, capture_output=True, text=True).stdout.strip()
     dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=ROOT, capture_output=True,
