@@ -130,7 +130,8 @@ def main(argv=None) -> None:
                     help="hand-written reading of the numbers, put on the page as it is (skipped when missing)")
     args = ap.parse_args(argv)
     cfg = OmegaConf.to_container(OmegaConf.load(ROOT / "conf" / "report.yaml"))
-    figures = args.figures or args.out.parent / "figures"
+    args.out = args.out.resolve()
+    figures = (args.figures or args.out.parent / "figures").resolve()
     figures.mkdir(parents=True, exist_ok=True)
     runs = load_runs(args.dirs)
     groups = group(runs)
