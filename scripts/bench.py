@@ -132,8 +132,23 @@ def training_throughput(cfg: DictConfig, algo: str, workdir: Path) -> dict:
             "policy_steps_per_s": steps / wall}
 
 
+def check_config(cfg: DictConfig) -> None:
+    """Refuse settings the run could only fail on later, naming the key."""
+    if not cfg.qp_solvers:
+        raise ValueError("qp_solvers: give at least one QP backend, e.g. [piqp]")
+    for key in ("repeats", "physics_steps", "controller_states", "env_policy_steps", "batch_policy_steps"):
+        if int(cfg[key]) < 1:
+            raise ValueError(f"{key} must be >= 1, got {cfg[key]!r}")
+    if any(int(b) < 2 for b in cfg.batch_sizes) or any(int(w) < 1 for w in cfg.parallel_workers):
+        raise ValueError(f"batch_sizes must be >= 2 and parallel_workers >= 1, got {list(cfg.batch_sizes)}, "
+                         f"{list(cfg.parallel_workers)}")
+    if (cfg.batch_sizes or cfg.parallel_workers) and cfg.batch_env not in cfg.envs:
+        raise ValueError(f"batch_env {cfg.batch_env!r} must be one of envs {list(cfg.envs)}")
+
+
 @hydra.main(config_path="../conf", config_name="bench", version_base="1.3")
 def main(cfg: DictConfig) -> None:
+    check_config(cfg)
     torch.set_num_threads(cfg.torch_threads)
     rng = np.random.default_rng(cfg.seed)
     safety = OmegaConf.to_container(cfg.safety, resolve=True)
@@ -162,21 +177,21 @@ def main(cfg: DictConfig) -> None:
 
     for name, task in tasks.items():
         for phase, levels in safety_phases(task.safety_config).items():
+            controllers = {solver: controller(task, levels, solver) for solver in cfg.qp_solvers}
             q, qd = controller_states(task, 1, cfg.controller_states, cfg.state_spread, rng)
-            dim = controller(task, levels, "piqp").command_task.dim
-            commands = rng.uniform(-1.0, 1.0, (len(q), 1, dim))
-            for solver in cfg.qp_solvers:
-                us = time_controller(controller(task, levels, solver), q, qd, commands, cfg.repeats)
+            commands = rng.uniform(-1.0, 1.0, (len(q), 1, controllers[cfg.qp_solvers[0]].command_task.dim))
+            for solver, ctrl in controllers.items():
+                us = time_controller(ctrl, q, qd, commands, cfg.repeats)
                 out[f"controller_us_{name}_{phase}_{solver}"] = round(us, 1)
                 rows.append(("controller", f"{name} {phase}, batch 1, {solver} (µs)", us))
     for big in sorted(cfg.batch_sizes)[-1:]:  # the largest batch, if any
         task = tasks[cfg.batch_env]
         levels = next(iter(safety_phases(task.safety_config).values()))
+        controllers = {solver: controller(task, levels, solver) for solver in cfg.qp_solvers}
         q, qd = controller_states(task, big, max(cfg.controller_states // 10, 5), cfg.state_spread, rng)
-        dim = controller(task, levels, "piqp").command_task.dim
-        commands = rng.uniform(-1.0, 1.0, (len(q), big, dim))
-        for solver in cfg.qp_solvers:
-            us = time_controller(controller(task, levels, solver), q, qd, commands, cfg.repeats) / big
+        commands = rng.uniform(-1.0, 1.0, (len(q), big, controllers[cfg.qp_solvers[0]].command_task.dim))
+        for solver, ctrl in controllers.items():
+            us = time_controller(ctrl, q, qd, commands, cfg.repeats) / big
             out[f"controller_us_per_env_{cfg.batch_env}_batch{big}_{solver}"] = round(us, 1)
             rows.append(("controller", f"{cfg.batch_env}, batch {big}, {solver}, per env (µs)", us))
 

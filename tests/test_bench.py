@@ -36,3 +36,10 @@ def test_bench_reports_every_figure(tmp_path):
                / figures["physics_us_per_control_step_planar_reach"]) < 0.06
     assert abs(figures["batch64_speedup_per_env"] - figures["env_ms_per_control_step_planar_reach_nullspace"]
                / figures["batch64_ms_per_env_control_step"]) < 0.02 * figures["batch64_speedup_per_env"] + 0.01
+
+
+def test_bench_refuses_a_batch_env_it_does_not_build(tmp_path):
+    done = subprocess.run([sys.executable, str(ROOT / "scripts" / "bench.py"), "envs=[planar_reach]",
+                           "batch_env=panda_reach", f"hydra.run.dir={tmp_path}"],
+                          capture_output=True, text=True, cwd=tmp_path, timeout=300)
+    assert done.returncode != 0 and "batch_env 'panda_reach'" in done.stderr

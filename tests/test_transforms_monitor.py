@@ -137,3 +137,16 @@ def test_missing_joint_state_names_the_key(robot):
     env = TransformedEnv(Planar3Env(), ConstraintMonitor.from_controllers(table1(robot), joint_velocity_key="qvel"))
     with pytest.raises(KeyError, match="'qvel'"):
         env.reset()
+
+
+def test_a_stack_without_constraints_measures_nothing():
+    from nullspace_rl.robot import load_robot
+
+    robot = load_robot("planar3")
+    levels = build_levels(robot, [[{"type": "posture", "name": "posture", "nominal_q": [0.0, 0.0, 0.0],
+                                    "kp": 1.0, "kd": 2.0}]], DT)
+    monitor = ConstraintMonitor([t for level in levels for t in level], robot=robot)
+    zeros = torch.zeros(2, 3, dtype=torch.float64)
+    out = monitor.measure(TensorDict({"joint_position": zeros, "joint_velocity": zeros}, [2]))
+    assert out["constraint_errors"].shape == (2, 0) and not out["violation"].any()
+    assert torch.equal(out["constraint_penalty"], torch.zeros(2, 1, dtype=out["constraint_penalty"].dtype))

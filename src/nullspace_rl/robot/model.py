@@ -455,14 +455,12 @@ class Robot:
                 if not bool(torch.isfinite(x).all()):
                     raise ValueError(f"{name} contains NaN or inf")
             raise ValueError("q or qd is too large (its sum overflows)")
-        tracked = q.requires_grad or qd.requires_grad
-        last = self._last_state
-        if (not tracked and last is not None and last[0].shape == q.shape
-                and torch.equal(last[0], q) and torch.equal(last[1], qd)):
-            return last[2]
-        if tracked:
+        if q.requires_grad or qd.requires_grad:  # a graph to differentiate: never shared
             self._last_state = None
             return KinematicState(self, q, qd, *self.transforms(q))
+        last = self._last_state
+        if last is not None and last[0].shape == q.shape and torch.equal(last[0], q) and torch.equal(last[1], qd):
+            return last[2]
         q, qd = q.clone(), qd.clone()  # the kept state owns its joint state: the caller may write to theirs
         state = KinematicState(self, q, qd, *self.transforms(q))
         self._last_state = (q, qd, state)

@@ -249,12 +249,13 @@ class ConstraintMonitor(EnvStepTransform):
         n_rows, c = q.shape[0], len(self.constraint_names)
         errors = torch.zeros(n_rows, c, dtype=torch.float64)
         active = self._active.index_select(0, phase)
-        with torch.no_grad():
-            state = self.robot.state(q, qd) if c else None
-            phases = torch.unique(phase).tolist() if len(self.phase_names) > 1 else [0]
-            for p in phases:
-                e = self._phase_errors(p, state)
-                errors = e if len(phases) == 1 else torch.where((phase == p)[:, None], e, errors)
+        if c:
+            with torch.no_grad():
+                state = self.robot.state(q, qd)
+                phases = torch.unique(phase).tolist() if len(self.phase_names) > 1 else [0]
+                for p in phases:
+                    e = self._phase_errors(p, state)
+                    errors = e if len(phases) == 1 else torch.where((phase == p)[:, None], e, errors)
         errors = torch.where(active, errors, torch.zeros_like(errors))
         violated = active & (errors > self.thresholds)
         if c:
