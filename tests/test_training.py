@@ -140,3 +140,44 @@ def test_multirun_with_submitit_local_keeps_each_run_in_its_own_directory(tmp_pa
 def test_no_episodes_is_refused(tmp_path):
     with pytest.raises(TrainingError, match="train.episodes"):
         train(config("train.episodes=0"), tmp_path)
+
+
+@pytest.mark.parametrize("algo", ["naf", "ddpg"])
+def test_exploration_noise_is_the_reference_discrete_ou_process(algo):
+    """The configured noise is x ← x − θx + σ·N(0, 1) per policy step (scale 1 here): stationary
+    std σ/√(θ(2 − θ)) ≈ 0.38 and lag-one correlation 1 − θ = 0.85, restarting at 0 each episode."""
+    from omegaconf import OmegaConf
+    from tensordict import TensorDict
+    from torchrl.data import Bounded
+
+    from nullspace_rl.training.agents import make_agent
+
+    cfg = config(f"algo={algo}")
+    spec = Bounded(-100.0, 100.0, shape=(2,))  # bounds far away: no clipping in the statistics
+    schedule = {**OmegaConf.to_container(cfg.train), "noise_scale": 1.0, "noise_scale_end": 1.0}
+    agent = make_agent(OmegaConf.to_container(cfg.algo), 3, spec, schedule)
+    agent.begin_episode(0)
+    torch.manual_seed(0)
+    steps, chains = 400, 50
+    td = TensorDict({"observation": torch.zeros(chains, 3), "is_init": torch.ones(chains, 1, dtype=torch.bool)}, [chains])
+    greedy = agent.greedy(td.clone())["action"]
+    noise = []
+    for t in range(steps):
+        td = agent.explore(td)
+        noise.append(td["action"] - greedy)
+        td["is_init"] = torch.zeros(chains, 1, dtype=torch.bool)
+    x = torch.stack(noise)  # [steps, chains, 2]
+    theta, sigma = cfg.algo.noise.theta, cfg.algo.noise.sigma
+    assert torch.allclose(x[0].std(), torch.tensor(sigma), rtol=0.15)  # first step from 0: σ·N
+    tail = x[100:]
+    assert tail.std().item() == pytest.approx(sigma / (theta * (2 - theta)) ** 0.5, rel=0.1)
+    lag1 = (tail[1:] * tail[:-1]).mean() / (tail * tail).mean()
+    assert lag1.item() == pytest.approx(1 - theta, abs=0.03)
+
+
+def test_exploration_noise_without_dt_is_refused(tmp_path):
+    from nullspace_rl.training import AgentConfigError
+
+    cfg = config("algo=naf", "~algo.noise.dt")
+    with pytest.raises(AgentConfigError, match="dt"):
+        train(cfg, tmp_path)

@@ -9,4 +9,5 @@ batch_size: 512
 buffer_size: 1000000
 updates_per_episode: 300
 grad_clip: 0.0             # the reference does not clip DDPG's gradients
-noise: {theta: 0.15, sigma: 0.2}
+noise: {theta: 0.15, sigma: 0.2, dt: 1.0}   # Ornstein-Uhlenbeck, x += theta*(0 - x)*dt + sigma*sqrt(dt)*N(0, 1) per policy step;
+                                          # dt 1 as in the reference (TorchRL defaults to 0.01); its scale follows train.noise_scale*

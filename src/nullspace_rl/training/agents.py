@@ -47,11 +47,22 @@ def noise_scale(episode: int, start: float, end: float, episodes: int) -> float:
 
 
 class _OUExploration:
-    """OU noise (θ, σ) around a deterministic actor, its scale set at the start of each episode."""
+    """OU noise around a deterministic actor, its scale set at the start of each episode.
+
+    Per policy step the noise follows x ← x + θ(0 − x)·dt + σ·√dt·N(0, I) (TorchRL's
+    ``OrnsteinUhlenbeckProcessModule``), starts at 0 in every episode, and the action is
+    clip(actor + scale·x) to the action bounds. With ``dt = 1`` (the reference's discrete process)
+    x has the stationary standard deviation σ / √(θ(2 − θ)) and lag-one correlation 1 − θ.
+    """
 
     def __init__(self, actor, action_spec, cfg: Mapping, schedule: Mapping):
+        missing = [k for k in ("theta", "sigma", "dt") if k not in cfg]
+        if missing:
+            raise AgentConfigError(f"algo.noise: missing {missing} (Ornstein-Uhlenbeck theta, sigma, dt)")
+        if not float(cfg["dt"]) > 0:
+            raise AgentConfigError(f"algo.noise.dt must be positive, got {cfg['dt']!r}")
         self.ou = OrnsteinUhlenbeckProcessModule(
-            spec=action_spec.clone(), theta=cfg["theta"], sigma=cfg["sigma"], mu=0.0,
+            spec=action_spec.clone(), theta=cfg["theta"], sigma=cfg["sigma"], mu=0.0, dt=float(cfg["dt"]),
             eps_init=schedule["noise_scale"], eps_end=schedule["noise_scale_end"], annealing_num_steps=1,
         )
         self.schedule = schedule
