@@ -7,9 +7,9 @@ The reading of the numbers (where they differ from the paper's and why) is hand-
 ``docs/results_notes.md`` and put on the page as it is; every number in the page's tables comes
 from the runs read or, for the paper's columns, from ``conf/report.yaml``.
 
-Reads every run under the given directories (``summary.json``, ``episodes.jsonl`` and the run's
-``.hydra/config.yaml``); writes the page, its figures, and ``results.json`` beside the page with
-every number the page shows. The paper's numbers come from ``conf/report.yaml``.
+Reads every run under the given directories (``summary.json``, ``episodes.jsonl``, the run's
+``.hydra/config.yaml`` and ``run_info.json``, the commit each run was made with); writes the page,
+its figures, and ``results.json`` beside the page with every number the page shows. The paper's numbers come from ``conf/report.yaml``.
 """
 
 from __future__ import annotations
@@ -25,6 +25,8 @@ from pathlib import Path
 import matplotlib
 import numpy as np
 from omegaconf import OmegaConf
+
+from nullspace_rl.training.provenance import read_run_info
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
@@ -47,10 +49,24 @@ def load_runs(dirs: list[Path]) -> list[dict]:
             cfg = OmegaConf.load(run_dir / ".hydra" / "config.yaml")
             episodes = [json.loads(ln) for ln in (run_dir / "episodes.jsonl").read_text().splitlines() if ln.strip()]
             runs.append({"dir": run_dir, "summary": json.loads(summary.read_text()), "episodes": episodes,
-                         "env": cfg.env.name, "algo": cfg.algo.name, "safety": cfg.safety.mode, "seed": int(cfg.seed)})
+                         "env": cfg.env.name, "algo": cfg.algo.name, "safety": cfg.safety.mode, "seed": int(cfg.seed),
+                         "code": code_label(read_run_info(run_dir))})
     if not runs:
         raise SystemExit(f"report: no runs (summary.json) under {[str(d) for d in dirs]}")
     return runs
+
+
+def code_label(starts: list[dict]) -> str:
+    """The short commit(s) a run was made with, ``+`` marking uncommitted changes; ``not recorded``
+    for runs without ``run_info.json``."""
+    if not starts:
+        return "not recorded"
+    labels = []
+    for r in starts:
+        label = (r["commit"] or "unknown")[:7] + ("+" if r["dirty"] else "")
+        if label not in labels:
+            labels.append(label)
+    return ", ".join(labels)
 
 
 def violation_pct(run: dict, threshold: float) -> float:
@@ -181,15 +197,15 @@ def main(argv=None) -> None:
         plt.close(fig)
 
     lines += ["## Learning speed and success", "",
-              "| env | algo | safety | seed | episodes | success rate, last 20 | learned at | paper: learned within | wall time (s) |",
-              "|---|---|---|---|---|---|---|---|---|"]
+              "| env | algo | safety | seed | episodes | success rate, last 20 | learned at | paper: learned within | wall time (s) | code |",
+              "|---|---|---|---|---|---|---|---|---|---|"]
     for r in sorted(runs, key=lambda r: (r["env"], r["algo"], r["safety"], r["seed"])):
         s = r["summary"]
         at = learned_at(r, cfg["learned_success_rate"], cfg["learned_window"])
-        numbers["runs"].append({"dir": str(r["dir"]), **s, "learned_at": at})
+        numbers["runs"].append({"dir": str(r["dir"]), **s, "learned_at": at, "code": r["code"]})
         lines.append(f"| {r['env']} | {r['algo']} | {r['safety']} | {r['seed']} | {s['episodes']} | "
                      f"{s['success_rate_last20']:.2f} | {at if at is not None else 'not yet'} | "
-                     f"~{cfg['paper']['learned_within_episodes'][r['env']]} | {s['wall_s']:.1f} |")
+                     f"~{cfg['paper']['learned_within_episodes'][r['env']]} | {s['wall_s']:.1f} | {r['code']} |")
 
     if not args.no_render:
         lines += ["", "## The tasks (as Fig. 1, 3, 4)", ""]

@@ -5,7 +5,8 @@
 
 Each run's outputs stay in its Hydra run directory: ``episodes.jsonl``, ``logs/`` (CSV or
 TensorBoard), ``checkpoint.pt`` + ``replay/`` (for ``resume=true``), ``policy.pt`` and
-``summary.json``; the last line of stdout is the summary as JSON.
+``summary.json``, ``run_info.json`` (the code each start of the run used); the last line of
+stdout is the summary as JSON.
 """
 
 from __future__ import annotations

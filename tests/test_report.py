@@ -46,6 +46,7 @@ def test_quick_profile_multirun_to_report(tmp_path):
     for run in numbers["runs"]:
         allowed |= {f"{run['success_rate_last20']:.2f}", f"{run['wall_s']:.1f}", str(run["episodes"]), str(run["seed"]),
                     str(run["learned_at"])}
+        allowed |= set(re.findall(r"~?\d+(?:\.\d+)?", run["code"]))  # the commit it ran, e.g. 1a2b3c4
     for vals in numbers["table2"]["planar_reach"].values():
         allowed |= {f"{v:.1f}" for vs in vals.values() for v in vs}
     allowed |= {f"~{v}" for v in paper["learned_within_episodes"].values()}
@@ -57,3 +58,5 @@ def test_quick_profile_multirun_to_report(tmp_path):
                 assert token in allowed or cell.strip() in ("not run", "not yet"), (row, token)
     assert "![Fig. 2(a)]" in page and (out.parent / "figures" / "fig2a.png").stat().st_size > 1000
     assert "python scripts/train.py -m +experiment=quick" in page
+    head = subprocess.run(["git", "rev-parse", "HEAD"], cwd=ROOT, capture_output=True, text=True).stdout.strip()
+    assert {run["code"].rstrip("+") for run in numbers["runs"]} == {head[:7]}

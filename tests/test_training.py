@@ -14,6 +14,7 @@ from hydra import compose, initialize_config_dir
 
 from nullspace_rl.training import TrainingError, train
 from nullspace_rl.training.episode_log import read_episodes
+from nullspace_rl.training.provenance import read_run_info
 
 ROOT = Path(__file__).resolve().parents[1]
 SMALL = ["train.episodes=3", "episode.max_policy_steps=8", "++algo.batch_size=8", "++algo.updates_per_episode=3",
@@ -70,6 +71,12 @@ def test_resume_continues_without_losing_or_duplicating_episodes(tmp_path):
     for ra, rb in zip(a, b):
         assert ra["episode_return"] == pytest.approx(rb["episode_return"], rel=1e-9, abs=1e-9)
         assert ra["losses"] == pytest.approx(rb["losses"], rel=1e-6, abs=1e-9)
+    # Each start of the run is recorded with the code it ran (the refused start made no record).
+    starts = read_run_info(part)
+    assert [r["start_episode"] for r in starts] == [0, 2]
+    head = subprocess.run(["git", "rev-parse", "HEAD"], cwd=ROOT, capture_output=True, text=True).stdout.strip()
+    assert all(r["commit"] == (head or None) for r in starts)
+    assert starts[0]["versions"]["torch"] == torch.__version__
 
 
 def test_same_seed_same_metrics(tmp_path):

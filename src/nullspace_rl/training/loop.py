@@ -26,6 +26,7 @@ from nullspace_rl.objectives import NonFiniteLossError
 from nullspace_rl.training.agents import make_agent
 from nullspace_rl.training.checkpoint import load_checkpoint, save_checkpoint, save_policy
 from nullspace_rl.training.episode_log import EpisodeLog, read_episodes
+from nullspace_rl.training.provenance import record_start
 
 log = logging.getLogger(__name__)
 
@@ -70,6 +71,7 @@ def train(cfg: DictConfig, run_dir: Path) -> dict:
         start_episode = load_checkpoint(run_dir, agent)
         log.info("resuming after %d episodes", start_episode)
     episodes = int(cfg.train.episodes)
+    record_start(run_dir, start_episode)
     records = EpisodeLog(run_dir, cfg.logger, resume_from=start_episode)
     names = constraint_names(env)
     explore = _CheckedPolicy(agent.explore)

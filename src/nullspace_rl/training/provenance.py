@@ -1,0 +1,65 @@
+"""Which code a run was made with: ``run_info.json`` in the run directory.
+
+Every start of a run (the first one and every ``resume=true``) appends one record
+``{"started", "start_episode", "commit", "dirty", "versions"}``: the git commit of the source tree
+the package was imported from (``None`` when it is not a git checkout), whether tracked files had
+uncommitted changes, and the versions of the packages that decide the numbers. A run whose records
+name different commits was resumed with other code.
+"""
+
+from __future__ import annotations
+
+import datetime
+import json
+import os
+import subprocess
+from importlib import metadata
+from pathlib import Path
+
+INFO_FILE = "run_info.json"
+_PACKAGES = ("nullspace_rl", "torch", "torchrl", "tensordict", "mujoco", "dm_control", "piqp", "daqp", "pytorch_kinematics")
+_SOURCE = Path(__file__).resolve().parent
+
+
+def _git(*args: str) -> str | None:
+    try:
+        proc = subprocess.run(["git", *args], cwd=_SOURCE, capture_output=True, text=True, timeout=10)
+    except (OSError, subprocess.TimeoutExpired):
+        return None
+    return proc.stdout.strip() if proc.returncode == 0 else None
+
+
+def _version(name: str) -> str | None:
+    try:
+        return metadata.version(name)
+    except metadata.PackageNotFoundError:
+        return None
+
+
+def code_info() -> dict:
+    """``{"commit", "dirty", "versions"}`` of the code running now."""
+    commit = _git("rev-parse", "HEAD")
+    status = _git("status", "--porcelain", "--untracked-files=no") if commit else None
+    return {
+        "commit": commit,
+        "dirty": None if status is None else bool(status),
+        "versions": {name: _version(name) for name in _PACKAGES},
+    }
+
+
+def record_start(run_dir: Path, start_episode: int) -> list[dict]:
+    """Append this start's record to ``run_dir/run_info.json`` (written atomically); returns all records."""
+    path = Path(run_dir) / INFO_FILE
+    records = read_run_info(run_dir)
+    started = datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds")
+    records.append({"started": started, "start_episode": int(start_episode), **code_info()})
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(json.dumps(records, indent=1) + "\n")
+    os.replace(tmp, path)
+    return records
+
+
+def read_run_info(run_dir: Path) -> list[dict]:
+    """The start records of a run, oldest first (empty for a run made before they were written)."""
+    path = Path(run_dir) / INFO_FILE
+    return json.loads(path.read_text()) if path.is_file() else []
