@@ -24,14 +24,24 @@ def _run(*cmd):
 def test_quick_profile_multirun_to_report(tmp_path):
     sweep = tmp_path / "multirun"
     _run("scripts/train.py", "+experiment=quick", f"hydra.sweep.dir={sweep}")
+    # A book baseline run at the other threshold of Table III (its episodes end at 0.05 m).
+    book = tmp_path / "book"
+    _run("scripts/train.py", "env=panda_book", "algo=naf", "safety=baseline", "safety.threshold=0.05", "train.episodes=1",
+         "episode.max_policy_steps=10", "algo.batch_size=8", "progress_bar=false", f"hydra.run.dir={book}")
     out = tmp_path / "docs" / "results.md"
-    _run("scripts/report.py", str(sweep), "--out", str(out), "--no-render")
+    _run("scripts/report.py", str(sweep), str(book), "--out", str(out), "--no-render")
     page = out.read_text()
     numbers = json.loads((out.parent / "results.json").read_text())
 
+    # Each run is counted at its own threshold: the book run in Table III's 0.05 m column only.
+    book_episodes = [json.loads(x) for x in (book / "episodes.jsonl").read_text().splitlines()]
+    assert numbers["table3"]["baseline"] == {
+        "0.02": [], "0.05": [100.0 * sum(e["max_error"] > 0.05 for e in book_episodes) / len(book_episodes)]}
+    assert numbers["table3"]["nullspace"] == {"0.02": [], "0.05": []}
+
     # Every run of the sweep was read, and its numbers are those of its own episodes.
     summaries = sorted(sweep.glob("**/summary.json"))
-    assert len(summaries) == 4 and len(numbers["runs"]) == 4
+    assert len(summaries) == 4 and len(numbers["runs"]) == 5
     for summary in summaries:
         episodes = [json.loads(x) for x in (summary.parent / "episodes.jsonl").read_text().splitlines()]
         violated = 100.0 * sum(e["max_error"] > 0.02 for e in episodes) / len(episodes)
@@ -49,6 +59,7 @@ def test_quick_profile_multirun_to_report(tmp_path):
         allowed |= set(re.findall(r"~?\d+(?:\.\d+)?", run["code"]))  # the commit it ran, e.g. 1a2b3c4
     for vals in numbers["table2"]["planar_reach"].values():
         allowed |= {f"{v:.1f}" for vs in vals.values() for v in vs}
+    allowed |= {f"{v:.1f}" for m in numbers["table3"].values() for vs in m.values() for v in vs} | {"0.02", "0.05"}
     allowed |= {f"~{v}" for v in paper["learned_within_episodes"].values()}
     table_rows = [ln for ln in page.splitlines() if ln.startswith("| ") and not ln.startswith("| method")
                   and not ln.startswith("| env") and not ln.startswith("| threshold")]
