@@ -39,6 +39,7 @@ repeats: 300          # timed control steps per case at batch 1 (a tenth of that
 physics_repeats: 5000
 seed: 0
 torch_threads: 1      # one core, as the target is stated
+compile_kinematics: false   # also time the Panda kinematics under torch.compile (about a minute more)
 
 hydra:
   run:

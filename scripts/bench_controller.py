@@ -8,7 +8,11 @@ Prints a table and, as the last line, JSON:
 ``{"planar_us_per_step", "panda_us_per_step", "panda_batch64_us_per_env", "physics_us_per_step"}``
 for the first backend, and the same keys with ``_<backend>`` appended for the others.
 
-    python scripts/bench_controller.py [qp_solvers=[piqp]]
+With ``compile_kinematics=true`` it also times the kinematics part of a Panda control step (forward
+kinematics of every link, then ``[J | p | ṗ | J̇q̇]`` of every task point) eager and under
+``torch.compile`` (one graph), at batch 1 and ``batch``; keys ``kinematics_*_us``.
+
+    python scripts/bench_controller.py [qp_solvers=[piqp]] [compile_kinematics=true]
 """
 
 from __future__ import annotations
@@ -24,6 +28,7 @@ from omegaconf import DictConfig
 
 from nullspace_rl.control import HierarchicalController, build_levels
 from nullspace_rl.robot import asset_path, load_robot
+from nullspace_rl.robot.kinematics import KinematicState
 
 
 def _controller(case: DictConfig, cfg: DictConfig, solver: str) -> HierarchicalController:
@@ -62,6 +67,35 @@ def time_physics_step(robot_name: str, repeats: int) -> float:
     return (time.perf_counter() - start) / repeats * 1e6
 
 
+def time_kinematics(case: DictConfig, cfg: DictConfig, batch: int, rng: np.random.Generator) -> dict:
+    """µs of the kinematics of one control step at ``batch``, eager and ``torch.compile``d, and the
+    seconds the first compiled call took (compilation); both give the same tensor (checked)."""
+    controller = _controller(case, cfg, cfg.qp_solvers[0])
+    robot = controller.robot
+    states = _states(case, batch, max(cfg.repeats // (10 if batch > 1 else 1), 5), rng)
+    points = robot.point_union([ps for task in controller.tasks for ps in task.point_sets(robot)]).points
+
+    def kinematics(q, qd):
+        return KinematicState(robot, q, qd, *robot.transforms(q)).point_data(points)
+
+    compiled = torch.compile(kinematics, dynamic=False, fullgraph=True)
+    with torch.inference_mode():
+        start = time.perf_counter()
+        first = compiled(*states[0][:2])
+        compile_s = time.perf_counter() - start
+        if not torch.allclose(first, kinematics(*states[0][:2]), rtol=1e-12, atol=1e-12):
+            raise RuntimeError("torch.compile changed the kinematics")
+        out = {"compile_s": compile_s}
+        for name, f in (("eager", kinematics), ("compiled", compiled)):
+            for q, qd, _ in states[:10]:
+                f(q, qd)
+            start = time.perf_counter()
+            for q, qd, _ in states:
+                f(q, qd)
+            out[name] = (time.perf_counter() - start) / len(states) * 1e6
+    return out
+
+
 @hydra.main(config_path="../conf", config_name="bench_controller", version_base="1.3")
 def main(cfg: DictConfig) -> None:
     torch.set_num_threads(cfg.torch_threads)
@@ -80,6 +114,7 @@ def main(cfg: DictConfig) -> None:
             "failures": sum(c.partial_failure_count + c.brake_count for c in (planar, panda)),
         }
     physics_us = time_physics_step(cfg.planar.robot, cfg.physics_repeats)
+    kin = {b: time_kinematics(cfg.panda, cfg, b, rng) for b in (1, cfg.batch)} if cfg.compile_kinematics else {}
 
     print(f"torch threads: {torch.get_num_threads()}; QP failures during the run: "
           + ", ".join(f"{s} {r['failures']}" for s, r in results.items()))
@@ -91,6 +126,9 @@ def main(cfg: DictConfig) -> None:
     ):
         print(f"{label:<40}" + "".join(f"{r[key]:>14.1f}" for r in results.values()))
     print(f"{'MuJoCo physics step (planar3)':<40}{physics_us:>14.1f}")
+    for b, k in kin.items():
+        print(f"{f'panda kinematics, batch {b}, eager / compiled':<40}{k['eager']:>14.1f}{k['compiled']:>14.1f}"
+              f"   (compiled in {k['compile_s']:.1f} s)")
     # The first backend under the plain keys, the others with their name appended.
     out = {}
     for i, (solver, r) in enumerate(results.items()):
@@ -99,6 +137,10 @@ def main(cfg: DictConfig) -> None:
             out[key + suffix] = round(r[key], 1)
         if i == 0:
             out["physics_us_per_step"] = round(physics_us, 2)
+    for b, k in kin.items():
+        out[f"kinematics_batch{b}_eager_us"] = round(k["eager"], 1)
+        out[f"kinematics_batch{b}_compiled_us"] = round(k["compiled"], 1)
+        out[f"kinematics_batch{b}_compile_s"] = round(k["compile_s"], 1)
     print(json.dumps(out))
 
 

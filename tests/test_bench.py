@@ -43,3 +43,18 @@ def test_bench_refuses_a_batch_env_it_does_not_build(tmp_path):
                            "batch_env=panda_reach", f"hydra.run.dir={tmp_path}"],
                           capture_output=True, text=True, cwd=tmp_path, timeout=300)
     assert done.returncode != 0 and "batch_env 'panda_reach'" in done.stderr
+
+
+def test_bench_controller_reports_every_figure(tmp_path):
+    env = {**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "osmesa")}
+    done = subprocess.run([sys.executable, str(ROOT / "scripts" / "bench_controller.py"), "repeats=10", "batch=2",
+                           "physics_repeats=10", "compile_kinematics=true", f"hydra.run.dir={tmp_path}"],
+                          capture_output=True, text=True, env=env, cwd=tmp_path, timeout=600)
+    assert done.returncode == 0, done.stderr[-3000:]
+    figures = json.loads(done.stdout.strip().splitlines()[-1])
+    expected = {"planar_us_per_step", "panda_us_per_step", "panda_batch64_us_per_env", "physics_us_per_step",
+                "planar_us_per_step_daqp", "panda_us_per_step_daqp", "panda_batch64_us_per_env_daqp",
+                "kinematics_batch1_eager_us", "kinematics_batch1_compiled_us", "kinematics_batch2_eager_us",
+                "kinematics_batch2_compiled_us", "kinematics_batch1_compile_s", "kinematics_batch2_compile_s"}
+    assert set(figures) == expected
+    assert all(v > 0 for v in figures.values())
