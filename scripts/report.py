@@ -123,18 +123,22 @@ def plot_panel(ax, groups, env, safety, algos, title):
 
 
 def render_pictures(runs, figures: Path) -> list[tuple[str, str]]:
-    """Fig. 1/3/4-like pictures of each task, from a null-space NAF run's policy where one exists."""
+    """Fig. 1/3/4-like pictures of each task, from the policy of the null-space NAF run with the
+    highest success rate over its last episodes (the lowest seed among equals), where one exists."""
     pictures = []
     for env in sorted({r["env"] for r in runs}):
-        policy = next((r["dir"] / "policy.pt" for r in runs if r["env"] == env and r["safety"] == "nullspace"
-                       and r["algo"] == "naf" and (r["dir"] / "policy.pt").exists()), None)
+        candidates = [r for r in runs if r["env"] == env and r["safety"] == "nullspace" and r["algo"] == "naf"
+                      and (r["dir"] / "policy.pt").exists()]
+        best = min(candidates, key=lambda r: (-r["summary"]["success_rate_last20"], r["seed"]), default=None)
+        policy = None if best is None else best["dir"] / "policy.pt"
+        label = "random commands" if best is None else f"trained NAF policy (seed {best['seed']})"
         cmd = [sys.executable, str(ROOT / "scripts" / "render.py"), f"env={env}", f"policy={policy or 'random'}",
                "frames=[0,300]", f"out_dir={figures}", f"hydra.run.dir={figures / '.render' / env}"]
         proc = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True)
         if proc.returncode != 0:
             raise SystemExit(f"report: rendering {env} failed:\n{proc.stderr[-2000:]}")
         files = json.loads(proc.stdout.strip().splitlines()[-1])["files"]
-        pictures += [(f"{env}, {'trained NAF policy' if policy else 'random commands'}, {Path(f).stem.split('_')[-1]}", f)
+        pictures += [(f"{env}, {label}, {Path(f).stem.split('_')[-1]}", f)
                      for f in files]
     return pictures
 
@@ -202,6 +206,8 @@ def main(argv=None) -> None:
         plt.close(fig)
 
     lines += ["## Learning speed and success", "",
+              "\"code\": the commit each run was made with (`+`: with uncommitted changes to tracked files; "
+              "\"not recorded\": a run made before runs recorded it).", "",
               "| env | algo | safety | threshold (m) | seed | episodes | success rate, last 20 | learned at | paper: learned within | wall time (s) | code |",
               "|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in sorted(runs, key=lambda r: (r["env"], r["algo"], r["safety"], r["threshold"], r["seed"])):
