@@ -152,6 +152,10 @@ def main(argv=None) -> None:
     ap.add_argument("--notes", type=Path, default=ROOT / "docs" / "results_notes.md",
                     help="hand-written reading of the numbers, put on the page as it is (skipped when missing)")
     args = ap.parse_args(argv)
+    # The code's state before this run writes its own outputs (tracked files themselves).
+    commit = subprocess.run(["git", "rev-parse", "HEAD"], cwd=ROOT, capture_output=True, text=True).stdout.strip()
+    dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=ROOT, capture_output=True,
+                           text=True).stdout.strip()
     cfg = OmegaConf.to_container(OmegaConf.load(ROOT / "conf" / "report.yaml"))
     args.out = args.out.resolve()
     figures = (args.figures or args.out.parent / "figures").resolve()
@@ -226,9 +230,6 @@ def main(argv=None) -> None:
     if args.notes.is_file():
         lines += ["", args.notes.read_text().strip(), ""]
 
-    commit = subprocess.run(["git", "rev-parse", "HEAD"], cwd=ROOT, capture_output=True, text=True).stdout.strip()
-    dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=ROOT, capture_output=True,
-                           text=True).stdout.strip()
     lines += ["", "## Provenance", "", f"Generated at commit `{commit}`{' (with uncommitted changes)' if dirty else ''}.", "",
               "Commands:", "", "```bash"]
     for d in args.dirs:
