@@ -45,14 +45,19 @@ def _states(case: DictConfig, batch: int, count: int, rng: np.random.Generator):
     return [tuple(torch.from_numpy(x[i]) for x in (q, qd, a)) for i in range(count)]
 
 
+def mean_us(step, states) -> float:
+    """Mean wall time in µs of ``step(*state)`` over ``states`` (after a warm-up on the first ten)."""
+    for state in states[:10]:
+        step(*state)
+    start = time.perf_counter()
+    for state in states:
+        step(*state)
+    return (time.perf_counter() - start) / len(states) * 1e6
+
+
 def time_control_step(controller: HierarchicalController, states) -> float:
     """Mean wall time in µs of ``controller.solve`` over ``states`` (after a warm-up)."""
-    for q, qd, a in states[:10]:
-        controller.solve(q, qd, a)
-    start = time.perf_counter()
-    for q, qd, a in states:
-        controller.solve(q, qd, a)
-    return (time.perf_counter() - start) / len(states) * 1e6
+    return mean_us(controller.solve, states)
 
 
 def time_physics_step(robot_name: str, repeats: int) -> float:
@@ -85,15 +90,8 @@ def time_kinematics(case: DictConfig, cfg: DictConfig, batch: int, rng: np.rando
         compile_s = time.perf_counter() - start
         if not torch.allclose(first, kinematics(*states[0][:2]), rtol=1e-12, atol=1e-12):
             raise RuntimeError("torch.compile changed the kinematics")
-        out = {"compile_s": compile_s}
-        for name, f in (("eager", kinematics), ("compiled", compiled)):
-            for q, qd, _ in states[:10]:
-                f(q, qd)
-            start = time.perf_counter()
-            for q, qd, _ in states:
-                f(q, qd)
-            out[name] = (time.perf_counter() - start) / len(states) * 1e6
-    return out
+        pairs = [(q, qd) for q, qd, _ in states]
+        return {"compile_s": compile_s, "eager": mean_us(kinematics, pairs), "compiled": mean_us(compiled, pairs)}
 
 
 @hydra.main(config_path="../conf", config_name="bench_controller", version_base="1.3")

@@ -9,7 +9,8 @@ from the runs read or, for the paper's columns, from ``conf/report.yaml``.
 
 Reads every run under the given directories (``summary.json``, ``episodes.jsonl``, the run's
 ``.hydra/config.yaml`` and ``run_info.json``, the commit each run was made with); writes the page,
-its figures, and ``results.json`` beside the page with every number the page shows. The paper's numbers come from ``conf/report.yaml``.
+its figures, and ``results.json`` beside the page with every number the page shows. The paper's
+numbers come from ``conf/report.yaml``.
 """
 
 from __future__ import annotations
@@ -27,7 +28,7 @@ import matplotlib
 import numpy as np
 from omegaconf import OmegaConf
 
-from nullspace_rl.training.provenance import read_run_info
+from nullspace_rl.training.provenance import code_info, read_run_info
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
@@ -152,10 +153,7 @@ def main(argv=None) -> None:
     ap.add_argument("--notes", type=Path, default=ROOT / "docs" / "results_notes.md",
                     help="hand-written reading of the numbers, put on the page as it is (skipped when missing)")
     args = ap.parse_args(argv)
-    # The code's state before this run writes its own outputs (tracked files themselves).
-    commit = subprocess.run(["git", "rev-parse", "HEAD"], cwd=ROOT, capture_output=True, text=True).stdout.strip()
-    dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=ROOT, capture_output=True,
-                           text=True).stdout.strip()
+    code = code_info(ROOT)  # before this report writes its own outputs (tracked files themselves)
     cfg = OmegaConf.to_container(OmegaConf.load(ROOT / "conf" / "report.yaml"))
     args.out = args.out.resolve()
     figures = (args.figures or args.out.parent / "figures").resolve()
@@ -230,7 +228,7 @@ def main(argv=None) -> None:
     if args.notes.is_file():
         lines += ["", args.notes.read_text().strip(), ""]
 
-    lines += ["", "## Provenance", "", f"Generated at commit `{commit}`{' (with uncommitted changes)' if dirty else ''}.", "",
+    lines += ["", "## Provenance", "", f"Generated at commit `{code['commit'] or 'unknown'}`{' (with uncommitted changes)' if code['dirty'] else ''}.", "",
               "Commands:", "", "```bash"]
     for d in args.dirs:
         mr = Path(d) / "multirun.yaml"

@@ -188,3 +188,12 @@ def test_exploration_noise_without_dt_is_refused(tmp_path):
     cfg = config("algo=naf", "~algo.noise.dt")
     with pytest.raises(AgentConfigError, match="dt"):
         train(cfg, tmp_path)
+
+
+def test_a_corrupt_run_info_is_refused_by_name(tmp_path):
+    from nullspace_rl.training.provenance import record_start
+
+    (tmp_path / "run_info.json").write_text("{not json")
+    with pytest.raises(ValueError, match="run_info.json"):
+        record_start(tmp_path, 0)
+    assert (tmp_path / "run_info.json").read_text() == "{not json"  # left as it was

@@ -21,9 +21,9 @@ _PACKAGES = ("nullspace_rl", "torch", "torchrl", "tensordict", "mujoco", "dm_con
 _SOURCE = Path(__file__).resolve().parent
 
 
-def _git(*args: str) -> str | None:
+def _git(source: Path, *args: str) -> str | None:
     try:
-        proc = subprocess.run(["git", *args], cwd=_SOURCE, capture_output=True, text=True, timeout=10)
+        proc = subprocess.run(["git", *args], cwd=source, capture_output=True, text=True, timeout=10)
     except (OSError, subprocess.TimeoutExpired):
         return None
     return proc.stdout.strip() if proc.returncode == 0 else None
@@ -36,10 +36,11 @@ def _version(name: str) -> str | None:
         return None
 
 
-def code_info() -> dict:
-    """``{"commit", "dirty", "versions"}`` of the code running now."""
-    commit = _git("rev-parse", "HEAD")
-    status = _git("status", "--porcelain", "--untracked-files=no") if commit else None
+def code_info(source: Path = _SOURCE) -> dict:
+    """``{"commit", "dirty", "versions"}`` of the code running now, the commit and dirty flag those of
+    the git checkout holding ``source`` (default: this package's source; both None outside git)."""
+    commit = _git(source, "rev-parse", "HEAD")
+    status = _git(source, "status", "--porcelain", "--untracked-files=no") if commit else None
     return {
         "commit": commit,
         "dirty": None if status is None else bool(status),
@@ -62,4 +63,12 @@ def record_start(run_dir: Path, start_episode: int) -> list[dict]:
 def read_run_info(run_dir: Path) -> list[dict]:
     """The start records of a run, oldest first (empty for a run made before they were written)."""
     path = Path(run_dir) / INFO_FILE
-    return json.loads(path.read_text()) if path.is_file() else []
+    if not path.is_file():
+        return []
+    try:
+        records = json.loads(path.read_text())
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"{path}: not a run_info file ({exc}); move it aside to go on") from None
+    if not isinstance(records, list):
+        raise ValueError(f"{path}: expected a list of start records, got {type(records).__name__}")
+    return records
