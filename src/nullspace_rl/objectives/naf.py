@@ -15,7 +15,8 @@ needs to be formed or inverted.
 Pieces:
 
 - :class:`NAFHeads` -- plain ``nn.Module``: shared torso (reference: 2 × 128 tanh) and the
-  heads ``V``, ``μ``, ``L`` (output layers scaled by 0.1 at initialisation).
+  heads ``V``, ``μ``, ``L`` (output layers scaled by 0.1 at initialisation); optionally a batch
+  normalization of the observation in front of the torso (``input_norm="batch"``).
 - :class:`NAFQValueNetwork` -- the TensorDict module around the heads. It reads ``observation``
   and, when present, ``action``; it writes ``state_value``, ``loc`` (μ), ``precision_tril`` (L)
   and, when the action is present, ``state_action_value``. Without an action (e.g. on the next
@@ -57,6 +58,7 @@ from ._common import (
     scale_output_layer_,
 )
 from .errors import ObjectiveConfigError
+from .normalization import make_input_norm
 
 __all__ = ["NAFHeads", "NAFLoss", "NAFQValueNetwork", "make_naf_network", "naf_q_value"]
 
@@ -88,6 +90,11 @@ class NAFHeads(nn.Module):
         diag_offset: :math:`\lambda` added to the exponentiated diagonal of ``L``, keeping ``P``
             positive definite when :math:`\exp(\ell_{ii})` underflows. The reference adds "a small
             λI" without recording the value; 1e-3 is our default.
+        input_norm: ``"none"`` (default; the recorded hyper-parameters list no normalization) or
+            ``"batch"``: an :class:`~nullspace_rl.objectives.normalization.ObservationBatchNorm` on
+            the observation before the torso, as in the NAF implementation linked from the paper.
+            With it the module's mode matters: ``train()`` normalizes with each batch's statistics
+            (for the loss; batches of at least 2), ``eval()`` with the running ones (for acting).
 
     Output shapes for an observation ``[..., obs_dim]``: ``V`` ``[..., 1]``, ``μ``
     ``[..., action_dim]``, ``L`` ``[..., action_dim, action_dim]``. The ``L`` head has
@@ -107,6 +114,7 @@ class NAFHeads(nn.Module):
         activation: type[nn.Module] = nn.Tanh,
         output_init_scale: float = 0.1,
         diag_offset: float = 1e-3,
+        input_norm: str = "none",
     ):
         super().__init__()
         self.obs_dim = check_positive_int(obs_dim, "obs_dim")
@@ -117,6 +125,8 @@ class NAFHeads(nn.Module):
         self.diag_offset = check_real(diag_offset, "diag_offset", low=0.0)
         low, high = as_bounds(action_low, action_high, action_dim)
 
+        self.input_norm_kind = input_norm
+        self.input_norm = make_input_norm(input_norm, self.obs_dim)
         layers: list[nn.Module] = []
         width = obs_dim
         for _ in range(num_hidden_layers):
@@ -142,7 +152,7 @@ class NAFHeads(nn.Module):
 
     def _features(self, observation: torch.Tensor) -> torch.Tensor:
         check_trailing_size(observation, self.obs_dim, "observation")
-        return self.torso(observation)
+        return self.torso(self.input_norm(observation))
 
     def greedy_action(self, observation: torch.Tensor) -> torch.Tensor:
         """``μ(s)``, the maximiser of ``Q(s, ·)``, inside the action box."""
@@ -262,13 +272,15 @@ def make_naf_network(
     num_hidden_layers: int = 2,
     output_init_scale: float = 0.1,
     diag_offset: float = 1e-3,
+    input_norm: str = "none",
     observation_key: NestedKey = "observation",
     action_key: NestedKey = "action",
 ) -> NAFQValueNetwork:
     """The reference NAF Q-network: 2 × ``hidden`` tanh torso, heads V, μ (tanh, scaled to the box), L.
 
-    Defaults equal the reference except ``diag_offset`` (value not recorded there, see
-    :class:`NAFHeads`). Use ``.greedy_actor()`` on the result for the policy.
+    Defaults equal the recorded reference except ``diag_offset`` (value not recorded there) and
+    ``input_norm`` (none recorded; ``"batch"`` as in the linked implementation), see
+    :class:`NAFHeads`. Use ``.greedy_actor()`` on the result for the policy.
     """
     heads = NAFHeads(
         obs_dim,
@@ -279,6 +291,7 @@ def make_naf_network(
         num_hidden_layers=num_hidden_layers,
         output_init_scale=output_init_scale,
         diag_offset=diag_offset,
+        input_norm=input_norm,
     )
     return NAFQValueNetwork(heads, observation_key=observation_key, action_key=action_key)
 

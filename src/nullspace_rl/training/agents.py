@@ -7,6 +7,8 @@ line 16). ``modules()`` lists what a checkpoint must hold.
 
 - DDPG: TorchRL's ``DDPGLoss``; Ornstein–Uhlenbeck noise whose scale decays linearly per episode.
 - NAF: :class:`~nullspace_rl.objectives.NAFLoss`; the same noise around the greedy action μ(s).
+  With ``algo.input_norm: batch`` the network is in training mode (batch statistics) only inside
+  ``update`` and acts in evaluation mode (running statistics).
 - REINFORCE: :class:`~nullspace_rl.objectives.EpisodicReinforceLoss` on the episode just played; the
   Gaussian policy explores by sampling.
 """
@@ -31,6 +33,7 @@ from nullspace_rl.objectives import (
     make_reinforce_policy,
     make_target_updater,
 )
+from nullspace_rl.objectives.normalization import INPUT_NORMS
 
 ALGOS = ("ddpg", "naf", "reinforce")
 
@@ -119,7 +122,11 @@ class NAFAgent(_ReplayAgent):
     def __init__(self, obs_dim: int, action_spec, cfg: Mapping, schedule: Mapping):
         super().__init__(cfg, schedule)
         low, high = action_spec.space.low, action_spec.space.high
-        self.qnet = make_naf_network(obs_dim, action_spec.shape[-1], low, high, hidden=cfg["hidden"])
+        if cfg.get("input_norm") not in INPUT_NORMS:
+            raise AgentConfigError(f"algo.input_norm must be one of {list(INPUT_NORMS)}, got {cfg.get('input_norm')!r}")
+        self.qnet = make_naf_network(obs_dim, action_spec.shape[-1], low, high, hidden=cfg["hidden"],
+                                     input_norm=cfg["input_norm"])
+        self.qnet.eval()  # acting normalizes with running statistics; update() trains on batch ones
         self.greedy = self.qnet.greedy_actor()
         self.exploration = _OUExploration(self.greedy, action_spec, cfg["noise"], schedule)
         self.explore = self.exploration.explore
@@ -129,6 +136,13 @@ class NAFAgent(_ReplayAgent):
 
     def begin_episode(self, episode: int) -> None:
         self.exploration.begin_episode(episode)
+
+    def update(self, episode_data: TensorDictBase) -> dict:
+        self.qnet.train()
+        try:
+            return super().update(episode_data)
+        finally:
+            self.qnet.eval()
 
     def optimize(self, losses) -> None:
         self._step(losses, ["loss_value"], [self.optimizer], [list(self.loss.parameters())])

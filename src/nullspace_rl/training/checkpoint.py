@@ -68,8 +68,10 @@ def load_checkpoint(run_dir: Path, agent) -> int:
     return int(state["episodes_done"])
 
 
-def save_policy(path: Path, algo: str, agent, obs_dim: int, action_spec, hidden: int) -> None:
-    """The greedy policy: enough to rebuild it with the builders of :mod:`nullspace_rl.objectives`."""
+def save_policy(path: Path, algo: str, agent, obs_dim: int, action_spec, hidden: int,
+                input_norm: str = "none") -> None:
+    """The greedy policy: enough to rebuild it with the builders of :mod:`nullspace_rl.objectives`
+    (``input_norm``: NAF's observation normalization, ``algo.input_norm``)."""
     _atomic_save({
         "format": POLICY_FORMAT,
         "algo": algo,
@@ -78,6 +80,7 @@ def save_policy(path: Path, algo: str, agent, obs_dim: int, action_spec, hidden:
         "action_low": action_spec.space.low.detach().clone(),
         "action_high": action_spec.space.high.detach().clone(),
         "hidden": int(hidden),
+        "input_norm": input_norm,
         "state_dict": agent.greedy.state_dict(),
     }, path)
 
@@ -99,7 +102,7 @@ def load_actor(path: Path, env):
         )
     args = (obs_dim, action_dim, state["action_low"], state["action_high"], state["hidden"])
     if state["algo"] == "naf":
-        actor = make_naf_network(*args).greedy_actor()
+        actor = make_naf_network(*args, input_norm=state.get("input_norm", "none")).greedy_actor()
     elif state["algo"] == "ddpg":
         actor = make_ddpg_actor_critic(*args)[0]
     elif state["algo"] == "reinforce":
@@ -111,7 +114,7 @@ def load_actor(path: Path, env):
     else:
         raise CheckpointError(f"{path}: unknown algorithm {state['algo']!r}")
     actor.load_state_dict(state["state_dict"])
-    return actor
+    return actor.eval()
 
 
 class _Deterministic(torch.nn.Module):

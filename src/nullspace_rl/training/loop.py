@@ -91,7 +91,8 @@ def train(cfg: DictConfig, run_dir: Path) -> dict:
         save_checkpoint(run_dir, agent, episode + 1)
         bar.set_postfix(ret=f"{stats.episode_return:.0f}", success=stats.success, violated=stats.violated)
 
-    save_policy(run_dir / "policy.pt", cfg.algo.name, agent, obs_dim, env.action_spec, cfg.algo.hidden)
+    save_policy(run_dir / "policy.pt", cfg.algo.name, agent, obs_dim, env.action_spec, cfg.algo.hidden,
+                input_norm=cfg.algo.get("input_norm", "none"))
     history = read_episodes(records.path)
     last = history[-20:]
     summary = {

@@ -1,0 +1,77 @@
+r"""Batch normalization of a network's input, usable inside TorchRL losses with target networks.
+
+:class:`ObservationBatchNorm` computes, per input feature :math:`j`,
+
+.. math::
+
+    y_j = \gamma_j \, \frac{x_j - m_j}{\sqrt{v_j + \epsilon}} + \beta_j,
+
+with :math:`(m, v)` the mean and the biased variance of the current batch in training mode, and the
+running estimates :math:`m \leftarrow (1-\rho) m + \rho\,\bar x`, :math:`v \leftarrow (1-\rho) v +
+\rho\, s^2` (:math:`s^2` the unbiased batch variance) in evaluation mode -- the arithmetic of
+:class:`torch.nn.BatchNorm1d`. Unlike ``BatchNorm1d`` it keeps no integer ``num_batches_tracked``
+counter, so every tensor it holds is floating point and a TorchRL
+:class:`~torchrl.objectives.SoftUpdate` can move a target copy of it (``lerp_`` is undefined on
+integers). Any leading batch shape is accepted; training mode needs at least two samples.
+"""
+
+from __future__ import annotations
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from ._common import check_positive_int, check_real
+from .errors import ObjectiveConfigError
+
+__all__ = ["ObservationBatchNorm", "INPUT_NORMS", "make_input_norm"]
+
+INPUT_NORMS = ("none", "batch")
+
+
+class ObservationBatchNorm(nn.Module):
+    r"""Batch normalization over the last dimension (``num_features``), affine, with running statistics.
+
+    Args:
+        num_features: size of the last dimension of the input.
+        momentum: :math:`\rho`, the weight of each training batch in the running statistics
+            (``BatchNorm1d``'s default 0.1).
+        eps: :math:`\epsilon` added to the variance (``BatchNorm1d``'s default 1e-5).
+
+    The affine weight starts at 1 and the bias at 0, the running mean at 0 and the running
+    variance at 1, so an untrained module in evaluation mode is the identity up to ``eps``.
+    """
+
+    def __init__(self, num_features: int, *, momentum: float = 0.1, eps: float = 1e-5):
+        super().__init__()
+        self.num_features = check_positive_int(num_features, "num_features")
+        self.momentum = check_real(momentum, "momentum", low=0.0, high=1.0, low_inclusive=False)
+        self.eps = check_real(eps, "eps", low=0.0, low_inclusive=False)
+        self.weight = nn.Parameter(torch.ones(num_features))
+        self.bias = nn.Parameter(torch.zeros(num_features))
+        self.register_buffer("running_mean", torch.zeros(num_features))
+        self.register_buffer("running_var", torch.ones(num_features))
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        if x.shape[-1] != self.num_features:
+            raise ValueError(f"ObservationBatchNorm: expected a last dimension of {self.num_features}, "
+                             f"got shape {tuple(x.shape)}")
+        flat = x.reshape(-1, self.num_features)
+        if self.training and flat.shape[0] < 2:
+            raise ValueError("ObservationBatchNorm: training mode needs a batch of at least 2 samples "
+                             f"to estimate the statistics, got shape {tuple(x.shape)}; act in eval() mode")
+        y = F.batch_norm(flat, self.running_mean, self.running_var, self.weight, self.bias,
+                         training=self.training, momentum=self.momentum, eps=self.eps)
+        return y.reshape(x.shape)
+
+    def extra_repr(self) -> str:
+        return f"{self.num_features}, momentum={self.momentum}, eps={self.eps}"
+
+
+def make_input_norm(kind: str, num_features: int) -> nn.Module:
+    """``"none"``: :class:`torch.nn.Identity`; ``"batch"``: :class:`ObservationBatchNorm`."""
+    if kind == "none":
+        return nn.Identity()
+    if kind == "batch":
+        return ObservationBatchNorm(num_features)
+    raise ObjectiveConfigError(f"input_norm must be one of {INPUT_NORMS}, got {kind!r}")
