@@ -197,3 +197,27 @@ def test_a_corrupt_run_info_is_refused_by_name(tmp_path):
     with pytest.raises(ValueError, match="run_info.json"):
         record_start(tmp_path, 0)
     assert (tmp_path / "run_info.json").read_text() == "{not json"  # left as it was
+
+
+def test_naf_with_input_norm_trains_on_batches_and_acts_on_running_statistics(tmp_path):
+    from nullspace_rl.training.checkpoint import load_actor
+
+    cfg = config("algo=naf", "algo.input_norm=batch")
+    train(cfg, tmp_path)  # acting at batch 1 would fail in training mode
+    assert torch.load(tmp_path / "policy.pt", weights_only=True)["input_norm"] == "batch"
+    from nullspace_rl.experiment import make_experiment_env
+
+    env = make_experiment_env(cfg.env, cfg.safety, policy_rate_hz=cfg.episode.policy_rate_hz,
+                              max_policy_steps=cfg.episode.max_policy_steps)
+    actor = load_actor(tmp_path / "policy.pt", env)
+    norm = actor.module.heads.input_norm
+    assert not actor.training and norm.running_mean.abs().sum() > 0  # statistics learned from the updates
+    td = env.reset()
+    assert actor(td)["action"].shape == env.action_spec.shape
+
+
+def test_unknown_input_norm_is_refused(tmp_path):
+    from nullspace_rl.training import AgentConfigError
+
+    with pytest.raises(AgentConfigError, match="input_norm.*'layer'"):
+        train(config("algo=naf", "algo.input_norm=layer"), tmp_path)

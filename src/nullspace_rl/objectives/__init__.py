@@ -7,6 +7,8 @@
 - REINFORCE: :class:`EpisodicReinforceLoss` (Monte-Carlo returns, entropy bonus, one update per
   episode; why not TorchRL's ``ReinforceLoss`` is explained in :mod:`.reinforce`),
   :func:`make_reinforce_policy`, :func:`discounted_returns`.
+- :class:`ObservationBatchNorm`: batch normalization of a network's input whose target copy
+  ``SoftUpdate`` can move (NAF's ``input_norm="batch"``).
 - Helpers: :func:`make_target_updater` (``SoftUpdate`` with a checked ``tau``),
   :func:`check_finite_losses`.
 
@@ -27,6 +29,7 @@ Every hyper-parameter is an argument; defaults equal the reference (documented w
 
 from .ddpg import DDPGActorNet, DDPGCriticNet, make_ddpg_actor_critic
 from .errors import NonFiniteLossError, ObjectiveConfigError
+from .normalization import ObservationBatchNorm
 from .naf import NAFHeads, NAFLoss, NAFQValueNetwork, make_naf_network, naf_q_value
 from .reinforce import EpisodicReinforceLoss, GaussianPolicyNet, discounted_returns, make_reinforce_policy
 from .utils import check_finite_losses, make_target_updater
@@ -41,6 +44,7 @@ __all__ = [
     "NAFQValueNetwork",
     "NonFiniteLossError",
     "ObjectiveConfigError",
+    "ObservationBatchNorm",
     "check_finite_losses",
     "discounted_returns",
     "make_ddpg_actor_critic",
