@@ -5,7 +5,7 @@ For the 3-DOF Table I stack and the Panda reaching stack, at batch 1, and per en
 MuJoCo physics step of the 3-DOF arm. States are drawn near the start pose with random velocities
 and commands. Each figure is the mean wall time of one pass over the states (after a warm-up).
 Prints a table and, as the last line, JSON:
-``{"planar_us_per_step", "panda_us_per_step", "panda_batch64_us_per_env", "physics_us_per_step"}``
+``{"planar_us_per_step", "panda_us_per_step", "panda_batch<batch>_us_per_env", "physics_us_per_step"}``
 for the first backend, and the same keys with ``_<backend>`` appended for the others.
 
 With ``compile_kinematics=true`` it also times the kinematics part of a Panda control step (forward
@@ -102,13 +102,14 @@ def main(cfg: DictConfig) -> None:
     planar_states = _states(cfg.planar, 1, cfg.repeats, rng)
     panda_states = _states(cfg.panda, 1, cfg.repeats, rng)
     batch_states = _states(cfg.panda, cfg.batch, max(cfg.repeats // 10, 5), rng)
+    batch_key = f"panda_batch{cfg.batch}_us_per_env"
     results = {}
     for solver in cfg.qp_solvers:
         planar, panda = _controller(cfg.planar, cfg, solver), _controller(cfg.panda, cfg, solver)
         results[solver] = {
             "planar_us_per_step": time_control_step(planar, planar_states),
             "panda_us_per_step": time_control_step(panda, panda_states),
-            "panda_batch64_us_per_env": time_control_step(panda, batch_states) / cfg.batch,
+            batch_key: time_control_step(panda, batch_states) / cfg.batch,
             "failures": sum(c.partial_failure_count + c.brake_count for c in (planar, panda)),
         }
     physics_us = time_physics_step(cfg.planar.robot, cfg.physics_repeats)
@@ -120,7 +121,7 @@ def main(cfg: DictConfig) -> None:
     for key, label in (
         ("planar_us_per_step", "planar3 Table I stack, batch 1"),
         ("panda_us_per_step", "panda reaching stack, batch 1"),
-        ("panda_batch64_us_per_env", f"panda reaching stack, batch {cfg.batch}, per env"),
+        (batch_key, f"panda reaching stack, batch {cfg.batch}, per env"),
     ):
         print(f"{label:<40}" + "".join(f"{r[key]:>14.1f}" for r in results.values()))
     print(f"{'MuJoCo physics step (planar3)':<40}{physics_us:>14.1f}")
@@ -131,7 +132,7 @@ def main(cfg: DictConfig) -> None:
     out = {}
     for i, (solver, r) in enumerate(results.items()):
         suffix = "" if i == 0 else f"_{solver}"
-        for key in ("planar_us_per_step", "panda_us_per_step", "panda_batch64_us_per_env"):
+        for key in ("planar_us_per_step", "panda_us_per_step", batch_key):
             out[key + suffix] = round(r[key], 1)
         if i == 0:
             out["physics_us_per_step"] = round(physics_us, 2)

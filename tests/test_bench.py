@@ -52,8 +52,8 @@ def test_bench_controller_reports_every_figure(tmp_path):
                           capture_output=True, text=True, env=env, cwd=tmp_path, timeout=600)
     assert done.returncode == 0, done.stderr[-3000:]
     figures = json.loads(done.stdout.strip().splitlines()[-1])
-    expected = {"planar_us_per_step", "panda_us_per_step", "panda_batch64_us_per_env", "physics_us_per_step",
-                "planar_us_per_step_daqp", "panda_us_per_step_daqp", "panda_batch64_us_per_env_daqp",
+    expected = {"planar_us_per_step", "panda_us_per_step", "panda_batch2_us_per_env", "physics_us_per_step",
+                "planar_us_per_step_daqp", "panda_us_per_step_daqp", "panda_batch2_us_per_env_daqp",
                 "kinematics_batch1_eager_us", "kinematics_batch1_compiled_us", "kinematics_batch2_eager_us",
                 "kinematics_batch2_compiled_us", "kinematics_batch1_compile_s", "kinematics_batch2_compile_s"}
     assert set(figures) == expected
