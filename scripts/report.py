@@ -125,14 +125,15 @@ def plot_panel(ax, groups, env, safety, algos, title):
 
 def render_pictures(runs, figures: Path) -> list[tuple[str, str]]:
     """Fig. 1/3/4-like pictures of each task, from the policy of the null-space NAF run with the
-    highest success rate over its last episodes (the lowest seed among equals), where one exists."""
+    highest success rate over its last episodes (among equals the lowest seed, then the lowest
+    threshold), where one exists; the caption names its seed and threshold."""
     pictures = []
     for env in sorted({r["env"] for r in runs}):
         candidates = [r for r in runs if r["env"] == env and r["safety"] == "nullspace" and r["algo"] == "naf"
                       and (r["dir"] / "policy.pt").exists()]
-        best = min(candidates, key=lambda r: (-r["summary"]["success_rate_last20"], r["seed"]), default=None)
+        best = min(candidates, key=lambda r: (-r["summary"]["success_rate_last20"], r["seed"], r["threshold"]), default=None)
         policy = None if best is None else best["dir"] / "policy.pt"
-        label = "random commands" if best is None else f"trained NAF policy (seed {best['seed']})"
+        label = "random commands" if best is None else f"trained NAF policy (seed {best['seed']}, threshold {best['threshold']:g} m)"
         cmd = [sys.executable, str(ROOT / "scripts" / "render.py"), f"env={env}", f"policy={policy or 'random'}",
                "frames=[0,300]", f"out_dir={figures}", f"hydra.run.dir={figures / '.render' / env}"]
         proc = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True)
