@@ -35,6 +35,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 ALGOS = ("ddpg", "naf", "reinforce")
+SETTINGS = ("algo", "train", "episode")  # config groups the seeds of one table cell must share
 PANELS = {  # Fig. 2 of the paper
     "a": ("planar_reach", "nullspace", ALGOS, "3-DOF reaching, null space"),
     "b": ("planar_reach", "baseline", ALGOS, "3-DOF reaching, baseline"),
@@ -52,7 +53,8 @@ def load_runs(dirs: list[Path]) -> list[dict]:
             episodes = [json.loads(ln) for ln in (run_dir / "episodes.jsonl").read_text().splitlines() if ln.strip()]
             runs.append({"dir": run_dir, "summary": json.loads(summary.read_text()), "episodes": episodes,
                          "env": cfg.env.name, "algo": cfg.algo.name, "safety": cfg.safety.mode, "seed": int(cfg.seed),
-                         "threshold": float(cfg.safety.threshold), "code": code_label(read_run_info(run_dir))})
+                         "threshold": float(cfg.safety.threshold), "code": code_label(read_run_info(run_dir)),
+                         "settings": {k: OmegaConf.to_container(cfg[k], resolve=True) for k in SETTINGS}})
     if not runs:
         raise SystemExit(f"report: no runs (summary.json) under {[str(d) for d in dirs]}")
     return runs
@@ -93,12 +95,36 @@ def spread(values: list[float]) -> str:
 
 
 def group(runs, threshold: float):
-    """Runs made at ``safety.threshold == threshold``, by (env, algo, safety mode)."""
+    """Runs made at ``safety.threshold == threshold``, by (env, algo, safety mode).
+
+    The runs of one group are the seeds of one experiment: a group whose runs differ in a
+    setting of ``SETTINGS`` (e.g. one NAF run with ``algo.input_norm=batch`` among runs without)
+    is refused, naming the setting and the two runs."""
     out = defaultdict(list)
     for r in runs:
         if math.isclose(r["threshold"], threshold):
             out[(r["env"], r["algo"], r["safety"])].append(r)
+    for rs in out.values():
+        for r in rs[1:]:
+            diff = first_difference(rs[0]["settings"], r["settings"])
+            if diff is not None:
+                raise SystemExit(f"report: runs {rs[0]['dir']} and {r['dir']} belong to one table cell but differ "
+                                 f"in {diff}; give the report the runs of one experiment")
     return out
+
+
+def first_difference(a, b, path: str = "") -> str | None:
+    """The dotted key of the first value that differs between two nested dicts, else ``None``."""
+    if isinstance(a, dict) and isinstance(b, dict):
+        for key in sorted(set(a) | set(b)):
+            sub = f"{path}.{key}" if path else str(key)
+            if key not in a or key not in b:
+                return f"{sub} (set in one run only)"
+            diff = first_difference(a[key], b[key], sub)
+            if diff is not None:
+                return diff
+        return None
+    return None if a == b else f"{path} ({a!r} vs {b!r})"
 
 
 def plot_panel(ax, groups, env, safety, algos, title):

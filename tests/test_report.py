@@ -71,3 +71,12 @@ def test_quick_profile_multirun_to_report(tmp_path):
     assert "python scripts/train.py -m +experiment=quick" in page
     head = subprocess.run(["git", "rev-parse", "HEAD"], cwd=ROOT, capture_output=True, text=True).stdout.strip()
     assert {run["code"].rstrip("+") for run in numbers["runs"]} == {head[:7]}
+
+    # A run of another experiment in the same table cell is refused, naming the setting.
+    other = tmp_path / "other"
+    _run("scripts/train.py", "algo=naf", "algo.input_norm=batch", "train.episodes=2", "episode.max_policy_steps=10",
+         "algo.batch_size=8", "algo.updates_per_episode=2", "progress_bar=false", f"hydra.run.dir={other}")
+    proc = subprocess.run([sys.executable, "scripts/report.py", str(sweep), str(other), "--out", str(tmp_path / "x.md"),
+                           "--no-render"], cwd=ROOT, capture_output=True, text=True, timeout=900)
+    assert proc.returncode != 0 and "algo.input_norm ('none' vs 'batch')" in proc.stderr
+    assert not (tmp_path / "x.md").exists()
