@@ -125,7 +125,6 @@ class NAFHeads(nn.Module):
         self.diag_offset = check_real(diag_offset, "diag_offset", low=0.0)
         low, high = as_bounds(action_low, action_high, action_dim)
 
-        self.input_norm_kind = input_norm
         self.input_norm = make_input_norm(input_norm, self.obs_dim)
         layers: list[nn.Module] = []
         width = obs_dim
