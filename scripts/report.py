@@ -60,6 +60,15 @@ def load_runs(dirs: list[Path]) -> list[dict]:
     return runs
 
 
+def train_command(hydra_cfg) -> str:
+    """The ``scripts/train.py`` command line Hydra recorded for a run or a multirun: ``-m`` for a
+    multirun or one job of one, the task's overrides, then Hydra's own (output directory,
+    launcher, ...) without the ``hydra.mode`` Hydra adds itself."""
+    multirun = str(hydra_cfg.get("mode")) == "MULTIRUN"
+    own = [o for o in hydra_cfg.overrides.hydra if not o.startswith("hydra.mode=")]
+    return " ".join(["python scripts/train.py", *(["-m"] if multirun else []), *hydra_cfg.overrides.task, *own])
+
+
 def code_label(starts: list[dict]) -> str:
     """The short commit(s) a run was made with, ``+`` marking uncommitted changes; ``not recorded``
     for runs without ``run_info.json``."""
@@ -260,13 +269,12 @@ def main(argv=None) -> None:
     for d in args.dirs:
         mr = Path(d) / "multirun.yaml"
         if mr.is_file():
-            task = OmegaConf.load(mr).hydra.overrides.task
-            lines.append("python scripts/train.py -m " + " ".join(task))
+            lines.append(train_command(OmegaConf.load(mr).hydra))
             continue
         for r in runs:  # single runs: each one's own command line
-            overrides = r["dir"] / ".hydra" / "overrides.yaml"
-            if r["dir"].is_relative_to(Path(d)) and overrides.is_file():
-                lines.append("python scripts/train.py " + " ".join(OmegaConf.load(overrides)))
+            recorded = r["dir"] / ".hydra" / "hydra.yaml"
+            if r["dir"].is_relative_to(Path(d)) and recorded.is_file():
+                lines.append(train_command(OmegaConf.load(recorded).hydra))
     lines += ["python scripts/report.py " + " ".join(str(d) for d in args.dirs), "```", ""]
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text("\n".join(lines))

@@ -68,7 +68,9 @@ def test_quick_profile_multirun_to_report(tmp_path):
             for token in re.findall(r"~?\d+(?:\.\d+)?", cell):
                 assert token in allowed or cell.strip() in ("not run", "not yet"), (row, token)
     assert "![Fig. 2(a)]" in page and (out.parent / "figures" / "fig2a.png").stat().st_size > 1000
-    assert "python scripts/train.py -m +experiment=quick" in page
+    assert f"python scripts/train.py -m +experiment=quick hydra.sweep.dir={sweep}" in page
+    assert "python scripts/train.py env=panda_book algo=naf safety=baseline safety.threshold=0.05" in page
+    assert f"hydra.run.dir={book}" in page  # a single run's command names its directory
     head = subprocess.run(["git", "rev-parse", "HEAD"], cwd=ROOT, capture_output=True, text=True).stdout.strip()
     assert {run["code"].rstrip("+") for run in numbers["runs"]} == {head[:7]}
 
