@@ -8,7 +8,7 @@ batch_size: 512
 buffer_size: 1000000
 updates_per_episode: 300   # gradient steps after each episode (train/<env>.yaml may override)
 grad_clip: 1.0
-input_norm: none           # none (the recorded hyper-parameters) or batch: batch-normalize the observation
-                           # as the NAF implementation linked from the paper does (docs/training.md)
+input_norm: batch          # batch: batch-normalize the observation, as the NAF network of the implementation
+                           # linked from the paper does; none: no normalization (docs/training.md)
 noise: {theta: 0.15, sigma: 0.2, dt: 1.0}   # Ornstein-Uhlenbeck, x += theta*(0 - x)*dt + sigma*sqrt(dt)*N(0, 1) per policy step;
                                           # dt 1 as in the reference (TorchRL defaults to 0.01); its scale follows train.noise_scale*

@@ -90,11 +90,12 @@ class NAFHeads(nn.Module):
         diag_offset: :math:`\lambda` added to the exponentiated diagonal of ``L``, keeping ``P``
             positive definite when :math:`\exp(\ell_{ii})` underflows. The reference adds "a small
             λI" without recording the value; 1e-3 is our default.
-        input_norm: ``"none"`` (default; the recorded hyper-parameters list no normalization) or
-            ``"batch"``: an :class:`~nullspace_rl.objectives.normalization.ObservationBatchNorm` on
-            the observation before the torso, as in the NAF implementation linked from the paper.
-            With it the module's mode matters: ``train()`` normalizes with each batch's statistics
-            (for the loss; batches of at least 2), ``eval()`` with the running ones (for acting).
+        input_norm: ``"none"`` (default: the plain network) or ``"batch"``: an
+            :class:`~nullspace_rl.objectives.normalization.ObservationBatchNorm` on the observation
+            before the torso, as in the NAF network of the implementation linked from the paper
+            (and in the experiments, ``conf/algo/naf.yaml``). With it the module's mode matters:
+            ``train()`` normalizes with each batch's statistics (for the loss; batches of at least
+            2), ``eval()`` with the running ones (for acting).
 
     Output shapes for an observation ``[..., obs_dim]``: ``V`` ``[..., 1]``, ``μ``
     ``[..., action_dim]``, ``L`` ``[..., action_dim, action_dim]``. The ``L`` head has
@@ -277,8 +278,8 @@ def make_naf_network(
 ) -> NAFQValueNetwork:
     """The reference NAF Q-network: 2 × ``hidden`` tanh torso, heads V, μ (tanh, scaled to the box), L.
 
-    Defaults equal the recorded reference except ``diag_offset`` (value not recorded there) and
-    ``input_norm`` (none recorded; ``"batch"`` as in the linked implementation), see
+    Defaults equal the recorded reference except ``diag_offset`` (value not recorded there); the
+    linked implementation also batch-normalizes the observation (``input_norm="batch"``), see
     :class:`NAFHeads`. Use ``.greedy_actor()`` on the result for the policy.
     """
     heads = NAFHeads(
