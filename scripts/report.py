@@ -107,7 +107,7 @@ def group(runs, threshold: float):
     """Runs made at ``safety.threshold == threshold``, by (env, algo, safety mode).
 
     The runs of one group are the seeds of one experiment: a group whose runs differ in a
-    setting of ``SETTINGS`` (e.g. one NAF run with ``algo.input_norm=batch`` among runs without)
+    setting of ``SETTINGS`` (e.g. one NAF run with ``algo.input_norm=none`` among runs with ``batch``)
     is refused, naming the setting and the two runs."""
     out = defaultdict(list)
     for r in runs:

@@ -76,9 +76,9 @@ def test_quick_profile_multirun_to_report(tmp_path):
 
     # A run of another experiment in the same table cell is refused, naming the setting.
     other = tmp_path / "other"
-    _run("scripts/train.py", "algo=naf", "algo.input_norm=batch", "train.episodes=2", "episode.max_policy_steps=10",
+    _run("scripts/train.py", "algo=naf", "algo.input_norm=none", "train.episodes=2", "episode.max_policy_steps=10",
          "algo.batch_size=8", "algo.updates_per_episode=2", "progress_bar=false", f"hydra.run.dir={other}")
     proc = subprocess.run([sys.executable, "scripts/report.py", str(sweep), str(other), "--out", str(tmp_path / "x.md"),
                            "--no-render"], cwd=ROOT, capture_output=True, text=True, timeout=900)
-    assert proc.returncode != 0 and "algo.input_norm ('none' vs 'batch')" in proc.stderr
+    assert proc.returncode != 0 and "algo.input_norm ('batch' vs 'none')" in proc.stderr
     assert not (tmp_path / "x.md").exists()
