@@ -55,6 +55,19 @@ def test_baseline_is_measured_by_the_same_monitor():
     assert set(stats.constraint_max_error) >= {"back_plane", "front_plane", "left_plane", "right_plane"}
 
 
+def test_episode_stats_report_the_last_command_and_the_constraints_at_the_end():
+    from nullspace_rl.evaluation import constraint_names
+
+    torch.manual_seed(1)
+    env = experiment_env("planar_reach", "nullspace", steps=300)
+    rollout, stats = run_episode(env, RandomPolicy(env.action_spec), 12)
+    assert stats.final_action == pytest.approx(rollout["action"][-1].tolist())
+    names = constraint_names(env)
+    last = rollout["next", "constraint_errors"][-1].tolist()
+    assert stats.final_constraint_error == pytest.approx(dict(zip(names, last)))  # one phase: all active
+    assert all(stats.final_constraint_error[n] <= stats.constraint_max_error[n] for n in names)
+
+
 def test_a_batch_of_envs_steps_each_like_a_single_env():
     """``num_envs=3``: one safety layer over a SerialEnv; every element follows the trajectory a
     single env takes under the same commands (the batched QP solves each element's problem)."""

@@ -17,7 +17,10 @@ from tensordict import TensorDictBase
 
 @dataclass
 class EpisodeStats:
-    """What one episode did. ``constraint_max_error`` maps each constraint to its largest error."""
+    """What one episode did. ``constraint_max_error`` maps each constraint to its largest error
+    over the episode; ``final_constraint_error`` each constraint of the last step's phase to its
+    error at the end (about 0 for one that holds the arm there); ``final_action`` is the policy's
+    last command."""
 
     episode_return: float
     steps: int
@@ -28,6 +31,8 @@ class EpisodeStats:
     phase_switches: int
     wall_s: float
     constraint_max_error: dict[str, float] = field(default_factory=dict)
+    final_constraint_error: dict[str, float] = field(default_factory=dict)
+    final_action: list[float] = field(default_factory=list)
 
     def as_dict(self) -> dict:
         return asdict(self)
@@ -51,6 +56,9 @@ def episode_stats(rollout: TensorDictBase, constraint_names, wall_s: float) -> E
         phase_switches=int(switches),
         wall_s=float(wall_s),
         constraint_max_error={n: float(v) for n, v in zip(constraint_names, per_constraint.tolist())},
+        final_constraint_error={n: float(v) for n, v, on in zip(constraint_names, errors[-1].tolist(),
+                                                                 active[-1].tolist()) if on},
+        final_action=[float(v) for v in rollout["action"][-1].reshape(-1).tolist()],
     )
 
 
