@@ -28,7 +28,7 @@ import matplotlib
 import numpy as np
 from omegaconf import OmegaConf
 
-from nullspace_rl.training.provenance import code_info, read_run_info
+from nullspace_rl.training.provenance import code_info, first_difference, read_run_info
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
@@ -120,20 +120,6 @@ def group(runs, threshold: float):
                 raise SystemExit(f"report: runs {rs[0]['dir']} and {r['dir']} belong to one table cell but differ "
                                  f"in {diff}; give the report the runs of one experiment")
     return out
-
-
-def first_difference(a, b, path: str = "") -> str | None:
-    """The dotted key of the first value that differs between two nested dicts, else ``None``."""
-    if isinstance(a, dict) and isinstance(b, dict):
-        for key in sorted(set(a) | set(b)):
-            sub = f"{path}.{key}" if path else str(key)
-            if key not in a or key not in b:
-                return f"{sub} (set in one run only)"
-            diff = first_difference(a[key], b[key], sub)
-            if diff is not None:
-                return diff
-        return None
-    return None if a == b else f"{path} ({a!r} vs {b!r})"
 
 
 def plot_panel(ax, groups, env, safety, algos, title):

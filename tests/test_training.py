@@ -221,3 +221,13 @@ def test_unknown_input_norm_is_refused(tmp_path):
 
     with pytest.raises(AgentConfigError, match="input_norm.*'layer'"):
         train(config("algo=naf", "algo.input_norm=layer"), tmp_path)
+
+
+def test_resume_with_other_settings_is_refused_by_name(tmp_path):
+    train(config("seed=3", "train.episodes=1"), tmp_path)
+    with pytest.raises(TrainingError, match=r"algo.input_norm \('batch' vs 'none'\)"):
+        train(config("seed=3", "train.episodes=2", "resume=true", "algo.input_norm=none"), tmp_path)
+    with pytest.raises(TrainingError, match=r"seed \(3 vs 4\)"):
+        train(config("seed=4", "train.episodes=2", "resume=true"), tmp_path)
+    assert [r["start_episode"] for r in read_run_info(tmp_path)] == [0]  # refused starts leave no record
+    assert read_run_info(tmp_path)[0]["settings"]["algo"]["input_norm"] == "batch"

@@ -16,7 +16,7 @@ import time
 from pathlib import Path
 
 import torch
-from omegaconf import DictConfig
+from omegaconf import DictConfig, OmegaConf
 from torchrl.envs import InitTracker
 from tqdm import tqdm
 
@@ -26,7 +26,7 @@ from nullspace_rl.objectives import NonFiniteLossError
 from nullspace_rl.training.agents import make_agent
 from nullspace_rl.training.checkpoint import load_checkpoint, save_checkpoint, save_policy
 from nullspace_rl.training.episode_log import EpisodeLog, read_episodes
-from nullspace_rl.training.provenance import record_start
+from nullspace_rl.training.provenance import first_difference, read_run_info, record_start
 
 log = logging.getLogger(__name__)
 
@@ -50,6 +50,21 @@ class _CheckedPolicy(torch.nn.Module):
         return out
 
 
+RUN_SETTINGS = ("seed", "env", "safety", "algo", "train", "episode")  # what decides the numbers a run makes
+
+
+def run_settings(cfg: DictConfig) -> dict:
+    """The parts of ``cfg`` that decide what a run trains (not ``resume``, logging or threads)."""
+    return {k: OmegaConf.to_container(cfg[k], resolve=True) if OmegaConf.is_config(cfg[k]) else cfg[k]
+            for k in RUN_SETTINGS}
+
+
+def _resumable(settings: dict) -> dict:
+    """The settings a resumed run must share with its first start: all but ``train.episodes``
+    (a run may be resumed to train for longer)."""
+    return {**settings, "train": {k: v for k, v in settings["train"].items() if k != "episodes"}}
+
+
 def train(cfg: DictConfig, run_dir: Path) -> dict:
     """Run (or resume) one training run in ``run_dir``; returns the summary printed as JSON."""
     if int(cfg.train.episodes) < 1:
@@ -63,15 +78,21 @@ def train(cfg: DictConfig, run_dir: Path) -> dict:
     obs_dim = env.observation_spec[OBSERVATION_KEY].shape[-1]
     agent = make_agent(cfg.algo, obs_dim, env.action_spec, cfg.train)
 
+    settings = run_settings(cfg)
     start_episode = 0
     if (run_dir / "checkpoint.pt").exists():
         if not cfg.resume:
             raise TrainingError(f"{run_dir} already holds a run; pass resume=true to continue it, "
                                 "or choose another hydra.run.dir")
+        recorded = next((r["settings"] for r in read_run_info(run_dir) if r.get("settings")), None)
+        diff = None if recorded is None else first_difference(_resumable(recorded), _resumable(settings))
+        if diff is not None:
+            raise TrainingError(f"{run_dir} was started with other settings, {diff} (then vs now); "
+                                "resume it with the settings it was started with")
         start_episode = load_checkpoint(run_dir, agent)
         log.info("resuming after %d episodes", start_episode)
     episodes = int(cfg.train.episodes)
-    record_start(run_dir, start_episode)
+    record_start(run_dir, start_episode, settings)
     records = EpisodeLog(run_dir, cfg.logger, resume_from=start_episode)
     names = constraint_names(env)
     explore = _CheckedPolicy(agent.explore)

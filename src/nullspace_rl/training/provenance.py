@@ -1,10 +1,11 @@
 """Which code a run was made with: ``run_info.json`` in the run directory.
 
 Every start of a run (the first one and every ``resume=true``) appends one record
-``{"started", "start_episode", "commit", "dirty", "versions"}``: the git commit of the source tree
-the package was imported from (``None`` when it is not a git checkout), whether tracked files had
-uncommitted changes, and the versions of the packages that decide the numbers. A run whose records
-name different commits was resumed with other code.
+``{"started", "start_episode", "commit", "dirty", "versions", "settings"}``: the git commit of the
+source tree the package was imported from (``None`` when it is not a git checkout), whether tracked
+files had uncommitted changes, the versions of the packages that decide the numbers, and the run's
+settings (the config groups that decide what is trained). A run whose records name different
+commits was resumed with other code; :func:`first_difference` compares two runs' settings.
 """
 
 from __future__ import annotations
@@ -48,12 +49,12 @@ def code_info(source: Path = _SOURCE) -> dict:
     }
 
 
-def record_start(run_dir: Path, start_episode: int) -> list[dict]:
+def record_start(run_dir: Path, start_episode: int, settings: dict | None = None) -> list[dict]:
     """Append this start's record to ``run_dir/run_info.json`` (written atomically); returns all records."""
     path = Path(run_dir) / INFO_FILE
     records = read_run_info(run_dir)
     started = datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds")
-    records.append({"started": started, "start_episode": int(start_episode), **code_info()})
+    records.append({"started": started, "start_episode": int(start_episode), **code_info(), "settings": settings})
     tmp = path.with_name(path.name + ".tmp")
     tmp.write_text(json.dumps(records, indent=1) + "\n")
     os.replace(tmp, path)
@@ -72,3 +73,18 @@ def read_run_info(run_dir: Path) -> list[dict]:
     if not isinstance(records, list):
         raise ValueError(f"{path}: expected a list of start records, got {type(records).__name__}")
     return records
+
+
+def first_difference(a, b, path: str = "") -> str | None:
+    """The dotted key of the first value that differs between two nested dicts, with both values
+    (``a``'s first), else ``None``."""
+    if isinstance(a, dict) and isinstance(b, dict):
+        for key in sorted(set(a) | set(b), key=str):
+            sub = f"{path}.{key}" if path else str(key)
+            if key not in a or key not in b:
+                return f"{sub} (set in one run only)"
+            diff = first_difference(a[key], b[key], sub)
+            if diff is not None:
+                return diff
+        return None
+    return None if a == b else f"{path} ({a!r} vs {b!r})"
