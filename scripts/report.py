@@ -28,7 +28,7 @@ import matplotlib
 import numpy as np
 from omegaconf import OmegaConf
 
-from nullspace_rl.training.provenance import code_info, first_difference, read_run_info
+from nullspace_rl.training.provenance import code_info, first_difference, read_run_info, run_settings
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
@@ -54,7 +54,7 @@ def load_runs(dirs: list[Path]) -> list[dict]:
             runs.append({"dir": run_dir, "summary": json.loads(summary.read_text()), "episodes": episodes,
                          "env": cfg.env.name, "algo": cfg.algo.name, "safety": cfg.safety.mode, "seed": int(cfg.seed),
                          "threshold": float(cfg.safety.threshold), "code": code_label(read_run_info(run_dir)),
-                         "settings": {k: OmegaConf.to_container(cfg[k], resolve=True) for k in SETTINGS}})
+                         "settings": run_settings(cfg, SETTINGS)})
     if not runs:
         raise SystemExit(f"report: no runs (summary.json) under {[str(d) for d in dirs]}")
     return runs

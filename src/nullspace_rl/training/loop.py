@@ -16,7 +16,7 @@ import time
 from pathlib import Path
 
 import torch
-from omegaconf import DictConfig, OmegaConf
+from omegaconf import DictConfig
 from torchrl.envs import InitTracker
 from tqdm import tqdm
 
@@ -26,7 +26,7 @@ from nullspace_rl.objectives import NonFiniteLossError
 from nullspace_rl.training.agents import make_agent
 from nullspace_rl.training.checkpoint import load_checkpoint, save_checkpoint, save_policy
 from nullspace_rl.training.episode_log import EpisodeLog, read_episodes
-from nullspace_rl.training.provenance import first_difference, read_run_info, record_start
+from nullspace_rl.training.provenance import first_difference, read_run_info, record_start, run_settings
 
 log = logging.getLogger(__name__)
 
@@ -48,15 +48,6 @@ class _CheckedPolicy(torch.nn.Module):
             raise TrainingError(f"episode {self.episode}, step {self.step}: the policy's action is not finite")
         self.step += 1
         return out
-
-
-RUN_SETTINGS = ("seed", "env", "safety", "algo", "train", "episode")  # what decides the numbers a run makes
-
-
-def run_settings(cfg: DictConfig) -> dict:
-    """The parts of ``cfg`` that decide what a run trains (not ``resume``, logging or threads)."""
-    return {k: OmegaConf.to_container(cfg[k], resolve=True) if OmegaConf.is_config(cfg[k]) else cfg[k]
-            for k in RUN_SETTINGS}
 
 
 def _resumable(settings: dict) -> dict:

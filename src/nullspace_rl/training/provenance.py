@@ -17,7 +17,10 @@ import subprocess
 from importlib import metadata
 from pathlib import Path
 
+from omegaconf import OmegaConf
+
 INFO_FILE = "run_info.json"
+RUN_SETTINGS = ("seed", "env", "safety", "algo", "train", "episode")  # what decides the numbers a run makes
 _PACKAGES = ("nullspace_rl", "torch", "torchrl", "tensordict", "mujoco", "dm_control", "piqp", "daqp", "pytorch_kinematics")
 _SOURCE = Path(__file__).resolve().parent
 
@@ -73,6 +76,13 @@ def read_run_info(run_dir: Path) -> list[dict]:
     if not isinstance(records, list):
         raise ValueError(f"{path}: expected a list of start records, got {type(records).__name__}")
     return records
+
+
+def run_settings(cfg, keys=RUN_SETTINGS) -> dict:
+    """``keys`` of the run's composed config as plain values (default: every part that decides what
+    the run trains, not ``resume``, logging or threads)."""
+    return {k: OmegaConf.to_container(cfg[k], resolve=True) if OmegaConf.is_config(cfg[k]) else cfg[k]
+            for k in keys}
 
 
 def first_difference(a, b, path: str = "") -> str | None:
