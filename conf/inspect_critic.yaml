@@ -1,0 +1,12 @@
+# scripts/inspect_critic.py: how well a finished DDPG or NAF run's critic fits its own replay buffer.
+defaults:
+  - override hydra/job_logging: stdout   # no log file: the script writes nothing
+  - _self_
+
+run: ???        # the run directory (holds .hydra/config.yaml, checkpoint.pt and replay/)
+chunk: 4096     # transitions evaluated per call of the loss module
+
+hydra:
+  run:
+    dir: .      # reads the run only; writes nothing
+  output_subdir: null
