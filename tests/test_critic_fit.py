@@ -94,3 +94,6 @@ def test_script_prints_the_fit_as_json(tmp_path):
     assert sorted(p.relative_to(tmp_path) for p in tmp_path.rglob("*")) == before  # the run is only read
     with pytest.raises(TrainingError, match="chunk must be >= 1, got 0"):
         critic_fit(tmp_path, chunk=0)
+    (tmp_path / "checkpoint.pt").unlink()
+    with pytest.raises(TrainingError, match="no checkpoint.pt"):
+        critic_fit(tmp_path)

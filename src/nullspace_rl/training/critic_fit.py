@@ -5,7 +5,8 @@ For every stored transition ``(s, a, r, s')`` of a DDPG or NAF run, the critic's
 ``V``; DDPG: the target critic at the target actor's action), both computed by the run's own loss
 module from the checkpoint the run saved last. The summary splits the transitions into the
 terminal ones (an episode's last, e.g. the goal reached) and the others, because a critic can fit
-the many ordinary transitions and still miss the few that carry the success bonus.
+the many ordinary transitions and still miss the few that carry the success bonus. NAF's network
+is evaluated as it acts (an input normalization uses its running statistics, not the batch's).
 """
 
 from __future__ import annotations
@@ -40,6 +41,8 @@ def critic_predictions(run_dir: Path, chunk: int = 4096) -> dict[str, torch.Tens
         raise TrainingError(f"{run_dir}: algo {cfg.algo.name!r} has no critic (only ddpg and naf runs do)")
     if chunk < 1:
         raise TrainingError(f"chunk must be >= 1, got {chunk}")
+    if not (run_dir / "checkpoint.pt").is_file():
+        raise TrainingError(f"{run_dir}: no checkpoint.pt (the run saves one after each episode)")
     env = make_experiment_env(cfg.env, cfg.safety, policy_rate_hz=cfg.episode.policy_rate_hz,
                               max_policy_steps=cfg.episode.max_policy_steps)
     agent = make_agent(cfg.algo, env.observation_spec[OBSERVATION_KEY].shape[-1], env.action_spec, cfg.train)
