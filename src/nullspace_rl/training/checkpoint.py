@@ -53,7 +53,7 @@ def load_checkpoint(run_dir: Path, agent) -> int:
     """Restore ``agent`` from ``run_dir``; returns the number of episodes already done."""
     path = run_dir / "checkpoint.pt"
     if not path.is_file():
-        raise CheckpointError(f"resume=true but there is no checkpoint at {path}")
+        raise CheckpointError(f"no checkpoint at {path} (a run saves one after each episode)")
     state = torch.load(path, weights_only=True)
     if state.get("format") != CHECKPOINT_FORMAT:
         raise CheckpointError(f"{path}: not a {CHECKPOINT_FORMAT} checkpoint (format {state.get('format')!r})")

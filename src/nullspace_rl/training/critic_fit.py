@@ -42,7 +42,7 @@ def critic_predictions(run_dir: Path, chunk: int = 4096) -> dict[str, torch.Tens
     if chunk < 1:
         raise TrainingError(f"chunk must be >= 1, got {chunk}")
     if not (run_dir / "checkpoint.pt").is_file():
-        raise TrainingError(f"{run_dir}: no checkpoint.pt (the run saves one after each episode)")
+        raise TrainingError(f"{run_dir}: no checkpoint.pt (a run saves one after each episode)")  # before building the env
     env = make_experiment_env(cfg.env, cfg.safety, policy_rate_hz=cfg.episode.policy_rate_hz,
                               max_policy_steps=cfg.episode.max_policy_steps)
     agent = make_agent(cfg.algo, env.observation_spec[OBSERVATION_KEY].shape[-1], env.action_spec, cfg.train)
