@@ -5,6 +5,7 @@ defaults:
 
 run: ???        # the run directory (holds .hydra/config.yaml, checkpoint.pt and replay/)
 chunk: 4096     # transitions evaluated per call of the loss module
+greedy_episode: false   # also play one greedy episode: Q(s_t, a_t) there against the return it collects
 
 hydra:
   run:

@@ -1,12 +1,14 @@
 """How well a finished DDPG or NAF run's critic fits its own replay buffer.
 
-    python scripts/inspect_critic.py run=multirun/bn/panda_reach/naf/nullspace/seed0
+    python scripts/inspect_critic.py run=multirun/bn/panda_reach/naf/nullspace/seed0 [greedy_episode=true]
 
 Loads the run's last checkpoint and replay and prints, as its last line, JSON: for the terminal
 transitions (the goal reached, or a violation in a baseline run) and for the others, their count,
 mean reward, mean ``Q(s, a)``, mean TD target ``r + γ (1 - terminated) V_target(s')`` and the
 root-mean-square TD error, and quantiles of ``Q(s, a)`` over all transitions
-(``nullspace_rl.training.critic_fit``).
+(``nullspace_rl.training.critic_fit``). With ``greedy_episode=true`` it also plays one episode of
+the run's greedy policy and adds, under ``greedy_episode``, the critic's ``Q(s_t, a_t)`` there
+against the discounted return ``G_t`` the episode collected (``greedy_episode_values``).
 """
 
 from __future__ import annotations
@@ -16,12 +18,15 @@ import json
 import hydra
 from omegaconf import DictConfig
 
-from nullspace_rl.training.critic_fit import critic_fit
+from nullspace_rl.training.critic_fit import critic_fit, greedy_episode_values
 
 
 @hydra.main(config_path="../conf", config_name="inspect_critic", version_base="1.3")
 def main(cfg: DictConfig) -> None:
-    print(json.dumps({"run": str(cfg.run), **critic_fit(cfg.run, chunk=int(cfg.chunk))}))
+    out = {"run": str(cfg.run), **critic_fit(cfg.run, chunk=int(cfg.chunk))}
+    if cfg.greedy_episode:
+        out["greedy_episode"] = greedy_episode_values(cfg.run)
+    print(json.dumps(out))
 
 
 if __name__ == "__main__":

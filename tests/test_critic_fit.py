@@ -16,7 +16,8 @@ from omegaconf import OmegaConf
 from nullspace_rl.experiment import OBSERVATION_KEY, make_experiment_env
 from nullspace_rl.training import TrainingError, make_agent, train
 from nullspace_rl.training.checkpoint import load_checkpoint
-from nullspace_rl.training.critic_fit import critic_fit, critic_predictions, summarize_fit
+from nullspace_rl.training.critic_fit import (critic_fit, critic_predictions, discounted_returns, greedy_episode_values,
+                                             summarize_fit)
 
 ROOT = Path(__file__).resolve().parents[1]
 SMALL = ["train.episodes=2", "episode.max_policy_steps=6", "++algo.batch_size=4", "++algo.updates_per_episode=3",
@@ -75,6 +76,40 @@ def test_terminal_targets_of_a_ddpg_run_are_its_rewards(tmp_path):
     assert fit["terminal"]["count"] == 2 and fit["other"] == {"count": 0}
 
 
+def test_discounted_returns_sum_the_rewards_from_each_step_on():
+    g = discounted_returns(torch.tensor([1.0, 2.0, 3.0], dtype=torch.float64), 0.5)
+    torch.testing.assert_close(g, torch.tensor([1.0 + 0.5 * 2.0 + 0.25 * 3.0, 2.0 + 0.5 * 3.0, 3.0], dtype=torch.float64))
+
+
+def test_greedy_episode_of_naf_values_its_first_state_at_v(tmp_path):
+    cfg = trained(tmp_path, "algo=naf", "seed=3")
+    out = greedy_episode_values(tmp_path)
+    assert out["steps"] == cfg.episode.max_policy_steps and out["truncated"] and not out["success"]
+    env = make_experiment_env(cfg.env, cfg.safety, policy_rate_hz=cfg.episode.policy_rate_hz,
+                              max_policy_steps=cfg.episode.max_policy_steps)
+    agent = make_agent(cfg.algo, env.observation_spec[OBSERVATION_KEY].shape[-1], env.action_spec, cfg.train)
+    load_checkpoint(tmp_path, agent)
+    env.set_seed(int(cfg.seed))
+    with torch.no_grad():
+        rollout = env.rollout(cfg.episode.max_policy_steps, policy=agent.greedy, break_when_any_done=True)
+        v0 = agent.qnet(rollout[0].select("observation").clone())["state_value"]
+    r = rollout["next", "reward"].reshape(-1).double()
+    gamma = float(cfg.algo.gamma)
+    assert out["return"] == pytest.approx(float(r.sum()))
+    assert out["return_first"] == pytest.approx(float(sum(gamma**k * r[k] for k in range(r.numel()))))
+    assert out["q_first"] == pytest.approx(float(v0), rel=1e-5, abs=1e-6)  # NAF: Q(s, μ(s)) = V(s)
+    assert out["max_q_minus_return"] >= out["mean_q_minus_return"]
+    assert out["mean_q"] - out["mean_discounted_return"] == pytest.approx(out["mean_q_minus_return"])
+
+
+def test_greedy_episode_that_reaches_the_goal_at_once_compares_q_with_its_reward(tmp_path):
+    trained(tmp_path, "algo=ddpg", "env.reward.success_distance=10.0")
+    out = greedy_episode_values(tmp_path)
+    assert out["steps"] == 1 and out["success"] and not out["truncated"]
+    assert out["return_first"] == pytest.approx(out["return"])
+    assert out["mean_q_minus_return"] == pytest.approx(out["q_first"] - out["return"])
+
+
 def test_runs_without_a_critic_or_a_run_directory_are_refused(tmp_path):
     with pytest.raises(TrainingError, match="not a training run directory"):
         critic_fit(tmp_path)
@@ -90,7 +125,12 @@ def test_script_prints_the_fit_as_json(tmp_path):
                           env={**os.environ, "MUJOCO_GL": "osmesa"}, capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr[-3000:]
     out = json.loads(proc.stdout.strip().splitlines()[-1])
-    assert out["run"] == str(tmp_path) and out["transitions"] == 12
+    assert out["run"] == str(tmp_path) and out["transitions"] == 12 and "greedy_episode" not in out
+    proc = subprocess.run([sys.executable, str(ROOT / "scripts" / "inspect_critic.py"), f"run={tmp_path}",
+                           "greedy_episode=true"], cwd=tmp_path, env={**os.environ, "MUJOCO_GL": "osmesa"},
+                          capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert json.loads(proc.stdout.strip().splitlines()[-1])["greedy_episode"]["steps"] == 6
     assert sorted(p.relative_to(tmp_path) for p in tmp_path.rglob("*")) == before  # the run is only read
     with pytest.raises(TrainingError, match="chunk must be >= 1, got 0"):
         critic_fit(tmp_path, chunk=0)

@@ -87,9 +87,12 @@ class _ReplayAgent:
         self.grad_clip = float(cfg["grad_clip"])
         self.replay = TensorDictReplayBuffer(storage=LazyTensorStorage(int(cfg["buffer_size"])), batch_size=self.batch_size)
 
+    #: The entries of a transition kept in the replay (what the loss modules read).
+    replay_keys = ("observation", "action", ("next", "observation"), ("next", "reward"), ("next", "done"),
+                   ("next", "terminated"))
+
     def store(self, episode_data: TensorDictBase) -> None:
-        keys = ["observation", "action", ("next", "observation"), ("next", "reward"), ("next", "done"), ("next", "terminated")]
-        self.replay.extend(episode_data.select(*keys).reshape(-1).detach())
+        self.replay.extend(episode_data.select(*self.replay_keys).reshape(-1).detach())
 
     def _step(self, losses: TensorDictBase, names, optimizers, params) -> None:
         """One gradient step on the sum of the named losses (each optimizer owns its own parameters;

@@ -7,6 +7,10 @@ module from the checkpoint the run saved last. The summary splits the transition
 terminal ones (an episode's last, e.g. the goal reached) and the others, because a critic can fit
 the many ordinary transitions and still miss the few that carry the success bonus. NAF's network
 is evaluated as it acts (an input normalization uses its running statistics, not the batch's).
+
+:func:`greedy_episode_values` asks the converse question on one episode of the run's greedy policy
+(no exploration noise): does the critic's ``Q(s_t, a_t)`` there agree with the discounted return
+``G_t = Σ_{k=t}^{T-1} γ^{k-t} r_k`` the policy then actually collects?
 """
 
 from __future__ import annotations
@@ -15,6 +19,7 @@ from pathlib import Path
 
 import torch
 from omegaconf import DictConfig, OmegaConf
+from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from nullspace_rl.experiment import OBSERVATION_KEY, make_experiment_env
 from nullspace_rl.training.agents import make_agent
@@ -32,22 +37,28 @@ def load_run_config(run_dir: Path) -> DictConfig:
     return OmegaConf.load(path)
 
 
-def critic_predictions(run_dir: Path, chunk: int = 4096) -> dict[str, torch.Tensor]:
-    """``{"pred", "target", "reward", "terminated"}``, one entry per transition in the run's replay:
-    ``Q(s, a)``, ``r + γ (1 - terminated) V_target(s')``, ``r`` and the terminal flag."""
-    run_dir = Path(run_dir)
+def _load_run(run_dir: Path):
+    """``(cfg, env, agent)`` of the DDPG or NAF run in ``run_dir``, the agent at its last checkpoint."""
     cfg = load_run_config(run_dir)
     if cfg.algo.name not in ("ddpg", "naf"):
         raise TrainingError(f"{run_dir}: algo {cfg.algo.name!r} has no critic (only ddpg and naf runs do)")
-    if chunk < 1:
-        raise TrainingError(f"chunk must be >= 1, got {chunk}")
     if not (run_dir / "checkpoint.pt").is_file():
         raise TrainingError(f"{run_dir}: no checkpoint.pt (a run saves one after each episode)")  # before building the env
     env = make_experiment_env(cfg.env, cfg.safety, policy_rate_hz=cfg.episode.policy_rate_hz,
                               max_policy_steps=cfg.episode.max_policy_steps)
     agent = make_agent(cfg.algo, env.observation_spec[OBSERVATION_KEY].shape[-1], env.action_spec, cfg.train)
-    env.close()
     load_checkpoint(run_dir, agent)
+    return cfg, env, agent
+
+
+def critic_predictions(run_dir: Path, chunk: int = 4096) -> dict[str, torch.Tensor]:
+    """``{"pred", "target", "reward", "terminated"}``, one entry per transition in the run's replay:
+    ``Q(s, a)``, ``r + γ (1 - terminated) V_target(s')``, ``r`` and the terminal flag."""
+    run_dir = Path(run_dir)
+    if chunk < 1:
+        raise TrainingError(f"chunk must be >= 1, got {chunk}")
+    _, env, agent = _load_run(run_dir)
+    env.close()
     n = len(agent.replay)
     if n == 0:
         raise TrainingError(f"{run_dir}: the replay buffer is empty")
@@ -91,3 +102,49 @@ def summarize_fit(pred: torch.Tensor, target: torch.Tensor, reward: torch.Tensor
 def critic_fit(run_dir: Path, chunk: int = 4096) -> dict:
     """:func:`summarize_fit` of :func:`critic_predictions` of the run in ``run_dir``."""
     return summarize_fit(**critic_predictions(run_dir, chunk))
+
+
+def discounted_returns(reward: torch.Tensor, gamma: float) -> torch.Tensor:
+    """``G_t = Σ_{k=t}^{T-1} γ^{k-t} r_k`` for every step ``t`` of one episode's rewards ``(T,)``."""
+    out = torch.empty_like(reward)
+    running = torch.zeros((), dtype=reward.dtype)
+    for t in range(reward.numel() - 1, -1, -1):
+        running = reward[t] + gamma * running
+        out[t] = running
+    return out
+
+
+def greedy_episode_values(run_dir: Path) -> dict:
+    """One episode of the run's greedy policy (its actor without exploration noise, from the last
+    checkpoint, the env seeded with the run's seed), and for every step ``t`` the critic's
+    ``Q(s_t, a_t)`` against the discounted return ``G_t`` collected from there on.
+
+    Returns the episode's ``steps``, ``return`` (undiscounted), ``success``, ``truncated`` (ended
+    by the step limit: then ``G_t`` leaves out what follows the limit, at most ``γ^(T-t)`` times the
+    value of the last state), ``q_first`` and ``return_first`` (``Q(s_0, a_0)`` and ``G_0``), the
+    means of ``Q(s_t, a_t)`` and of ``G_t`` over the steps, and the mean and largest of
+    ``Q(s_t, a_t) - G_t`` (positive: the critic expects more than the policy gets)."""
+    run_dir = Path(run_dir)
+    cfg, env, agent = _load_run(run_dir)
+    try:
+        env.set_seed(int(cfg.seed))
+        with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
+            rollout = env.rollout(int(cfg.episode.max_policy_steps), policy=agent.greedy, break_when_any_done=True)
+            q = agent.loss(rollout.select(*agent.replay_keys).clone())["pred_value"].reshape(-1).double()
+    finally:
+        env.close()
+    reward = rollout["next", "reward"].reshape(-1).double()
+    g = discounted_returns(reward, float(cfg.algo.gamma))
+    gap = q - g
+    return {
+        "steps": int(reward.numel()),
+        "return": float(reward.sum()),
+        "success": bool(rollout["next", "success"][-1].any()),
+        "truncated": bool(rollout["next", "truncated"][-1].any()),
+        "q_first": float(q[0]),
+        "return_first": float(g[0]),
+        "mean_q": float(q.mean()),
+        "mean_discounted_return": float(g.mean()),
+        "mean_q_minus_return": float(gap.mean()),
+        "max_q_minus_return": float(gap.max()),
+    }
