@@ -16,8 +16,7 @@ from omegaconf import OmegaConf
 from nullspace_rl.experiment import OBSERVATION_KEY, make_experiment_env
 from nullspace_rl.training import TrainingError, make_agent, train
 from nullspace_rl.training.checkpoint import load_checkpoint
-from nullspace_rl.training.critic_fit import (critic_fit, critic_predictions, discounted_returns, greedy_episode_values,
-                                             summarize_fit)
+from nullspace_rl.training.critic_fit import critic_fit, critic_predictions, greedy_episode_values, summarize_fit
 
 ROOT = Path(__file__).resolve().parents[1]
 SMALL = ["train.episodes=2", "episode.max_policy_steps=6", "++algo.batch_size=4", "++algo.updates_per_episode=3",
@@ -74,11 +73,6 @@ def test_terminal_targets_of_a_ddpg_run_are_its_rewards(tmp_path):
     torch.testing.assert_close(p["target"].double(), p["reward"].double())  # nothing bootstrapped after the goal
     fit = critic_fit(tmp_path)
     assert fit["terminal"]["count"] == 2 and fit["other"] == {"count": 0}
-
-
-def test_discounted_returns_sum_the_rewards_from_each_step_on():
-    g = discounted_returns(torch.tensor([1.0, 2.0, 3.0], dtype=torch.float64), 0.5)
-    torch.testing.assert_close(g, torch.tensor([1.0 + 0.5 * 2.0 + 0.25 * 3.0, 2.0 + 0.5 * 3.0, 3.0], dtype=torch.float64))
 
 
 def test_greedy_episode_of_naf_values_its_first_state_at_v(tmp_path):

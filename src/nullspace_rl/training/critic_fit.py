@@ -22,6 +22,7 @@ from omegaconf import DictConfig, OmegaConf
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from nullspace_rl.experiment import OBSERVATION_KEY, make_experiment_env
+from nullspace_rl.objectives import discounted_returns
 from nullspace_rl.training.agents import make_agent
 from nullspace_rl.training.checkpoint import load_checkpoint
 from nullspace_rl.training.loop import TrainingError
@@ -104,16 +105,6 @@ def critic_fit(run_dir: Path, chunk: int = 4096) -> dict:
     return summarize_fit(**critic_predictions(run_dir, chunk))
 
 
-def discounted_returns(reward: torch.Tensor, gamma: float) -> torch.Tensor:
-    """``G_t = Σ_{k=t}^{T-1} γ^{k-t} r_k`` for every step ``t`` of one episode's rewards ``(T,)``."""
-    out = torch.empty_like(reward)
-    running = torch.zeros((), dtype=reward.dtype)
-    for t in range(reward.numel() - 1, -1, -1):
-        running = reward[t] + gamma * running
-        out[t] = running
-    return out
-
-
 def greedy_episode_values(run_dir: Path) -> dict:
     """One episode of the run's greedy policy (its actor without exploration noise, from the last
     checkpoint, the env seeded with the run's seed), and for every step ``t`` the critic's
@@ -134,7 +125,7 @@ def greedy_episode_values(run_dir: Path) -> dict:
     finally:
         env.close()
     reward = rollout["next", "reward"].reshape(-1).double()
-    g = discounted_returns(reward, float(cfg.algo.gamma))
+    g = discounted_returns(reward, torch.zeros_like(reward, dtype=torch.bool), float(cfg.algo.gamma), time_dim=0)
     gap = q - g
     return {
         "steps": int(reward.numel()),
