@@ -1,130 +1,184 @@
-"""Time one hierarchical solve per control step: HierarchicalQP (PIQP, reused) vs qpsolvers.
+"""The QP backends on the controller's own QPs: PIQP and DAQP (``HierarchicalQP``) and quadprog.
 
-Stacks like the controller's: level 0 has 2n joint bounds plus obstacle-like rows (24 rows
-for n = 3, 28 for n = 7); level 1 a 2- or 3-row task; level 2 an n-row posture task. In the
-"near" scenario some level-0 rows are violated at x = 0 (the robot is at a limit), in the
-"free" one none is. The qpsolvers baselines solve the same levels in the same way (explicit
-slacks, higher levels frozen with the same bands) with a new solver on every call.
+The level stacks are those the two controllers of ``scripts/bench_controller.py`` (the 3-DOF Table I
+stack and the Panda reaching stack) build at that script's batch-1 states (``conf/bench_controller.yaml``:
+near the start pose, random velocities and commands). On the same stacks, for each backend of
+``backends``:
 
-    .venv/bin/python scripts/bench_qp_solvers.py [--stacks 100] [--repeats 5]
+- ``piqp``, ``daqp``: :class:`~nullspace_rl.hqp.HierarchicalQP` with that backend, solvers set up
+  once per level and updated, as in the controller (the closed-form shortcut where it applies);
+- ``quadprog``: the same hierarchy (explicit slacks, the higher levels frozen with the same bands)
+  written out per level and solved by ``qpsolvers.solve_qp(..., solver="quadprog")``, a new
+  solve per call.
 
-Prints a table of µs per full solve (median over stacks) and, as its last line, JSON.
+Figures: µs per hierarchical solve (mean over the stacks, best of ``passes`` passes); per level,
+the cost of solving the first ``p + 1`` levels minus that of the first ``p``; for ``HierarchicalQP``
+the share of stacks on which a level needed its solver (the shortcut did not apply) and the mean
+iterations there; the largest ``|x − x_ref|`` against the ``reference`` backend; and the failed
+solves. Prints a table and, as its last line, JSON.
+
+    python scripts/bench_qp_solvers.py [backends=[piqp,daqp]] [passes=5] [+solver_settings.piqp.eps_abs=1e-13]
 """
 
 from __future__ import annotations
 
-import argparse
 import json
 import time
 
+import hydra
 import numpy as np
 import qpsolvers
+import torch
+from omegaconf import DictConfig
 
+from bench_controller import _controller, _states  # scripts/ is on sys.path when this script runs
 from nullspace_rl.hqp import HierarchicalQP, Level
 
-LAM, EQ_BAND, INEQ_BAND = 5e-5, 1e-5, 1e-6
+HQP_BACKENDS = ("piqp", "daqp")
+QPSOLVERS_BACKENDS = ("quadprog",)
 
 
-def random_stack(rng: np.random.Generator, n: int, near: bool) -> list[Level]:
-    m_obstacles = 18 if n == 3 else 14
-    bounds = np.vstack([np.eye(n), -np.eye(n)])
-    planes = rng.standard_normal((m_obstacles, n))
-    limits = Level(
-        A_ineq=np.vstack([bounds, planes]),
-        b_ineq=np.concatenate([rng.uniform(0.5, 3.0, 2 * n), rng.uniform(-0.3 if near else 0.2, 2.0, m_obstacles)]),
-    )
-    m_task = 2 if n == 3 else 3
-    task = Level(A_eq=rng.standard_normal((m_task, n)), b_eq=3.0 * rng.standard_normal(m_task))
-    posture = Level(A_eq=np.eye(n), b_eq=rng.standard_normal(n))
-    return [limits, task, posture]
+def collect_stacks(case: DictConfig, cfg: DictConfig, rng: np.random.Generator) -> list[list[Level]]:
+    """The controller's levels (numpy, one stack per state) at ``cfg.repeats`` batch-1 states of ``case``."""
+    controller = _controller(case, cfg, "piqp")
+    stacks = []
+    for q, qd, command in _states(case, 1, cfg.repeats, rng):
+        controller.command_task.set_command(command)
+        with torch.inference_mode():
+            rows = controller.level_rows(controller.state(q, qd))
+        stacks.append([Level(*(None if a is None else a[0].copy() for a in level)) for level in rows])
+    return stacks
 
 
 def band_scale(Ax: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.maximum(np.maximum(np.abs(b), np.abs(Ax)), 1.0)
 
 
-def qpsolvers_hierarchy(levels: list[Level], n: int, solver: str, **settings) -> np.ndarray | None:
-    """The same hierarchy, one qpsolvers call per level (variables [x, w_ineq, w_eq])."""
+def qpsolvers_hierarchy(levels: list[Level], qp: HierarchicalQP, solver: str) -> np.ndarray | None:
+    """``x`` of the hierarchy ``HierarchicalQP`` solves, one ``qpsolvers`` call per level.
+
+    Level ``p``: min ½(‖w‖² + λ‖x‖²) over ``[x, w_ineq, w_eq]`` s.t. ``A_ineq x − w_ineq ≤ b_ineq``,
+    ``A_eq x − w_eq = b_eq`` and, for every higher level with optimum ``x*`` and ``s = max(1, |b|,
+    |A x*|)`` per row, ``A_ineq x ≤ max(A_ineq x*, b_ineq) + inequality_band·s`` and
+    ``|A_eq (x − x*)| ≤ equality_band·s``. None when a level fails.
+    """
+    n, lam = qp.n, qp.regularization
     G_f, h_f = np.zeros((0, n)), np.zeros(0)
     x = np.zeros(n)
     for level in levels:
         mi, me = level.m_ineq, level.m_eq
         A_in, A_eq = level.A_ineq.reshape(mi, n), level.A_eq.reshape(me, n)
-        P = np.diag(np.concatenate([np.full(n, LAM), np.ones(mi + me)]))
+        P = np.diag(np.concatenate([np.full(n, lam), np.ones(mi + me)]))
         G = np.vstack([np.hstack([G_f, np.zeros((len(h_f), mi + me))]),
                        np.hstack([A_in, -np.eye(mi), np.zeros((mi, me))])])
         h = np.concatenate([h_f, level.b_ineq])
         A = np.hstack([A_eq, np.zeros((me, mi)), -np.eye(me)])
-        z = qpsolvers.solve_qp(P, np.zeros(n + mi + me), G, h, A if me else None, level.b_eq if me else None,
-                               solver=solver, **settings)
+        z = qpsolvers.solve_qp(P, np.zeros(n + mi + me), G if len(h) else None, h if len(h) else None,
+                               A if me else None, level.b_eq if me else None, solver=solver)
         if z is None:
             return None
         x = z[:n]
         if mi:
             Ax = A_in @ x
             G_f = np.vstack([G_f, A_in])
-            h_f = np.concatenate([h_f, np.maximum(Ax, level.b_ineq) + INEQ_BAND * band_scale(Ax, level.b_ineq)])
+            h_f = np.concatenate([h_f, np.maximum(Ax, level.b_ineq) + qp.inequality_band * band_scale(Ax, level.b_ineq)])
         if me:
             Ax = A_eq @ x
-            band = EQ_BAND * band_scale(Ax, level.b_eq)
+            band = qp.equality_band * band_scale(Ax, level.b_eq)
             G_f = np.vstack([G_f, A_eq, -A_eq])
             h_f = np.concatenate([h_f, Ax + band, -Ax + band])
     return x
 
 
-def time_per_solve(solve, stacks, repeats: int) -> tuple[float, list]:
-    """Median over stacks of the best of ``repeats`` timings, in µs, and the solutions."""
-    times, xs = [], []
-    for levels in stacks:
-        best = np.inf
-        for _ in range(repeats):
-            t0 = time.perf_counter()
-            x = solve(levels)
-            best = min(best, time.perf_counter() - t0)
-        times.append(best)
-        xs.append(x)
-    return float(np.median(times) * 1e6), xs
+def solver_for(backend: str, n: int, cfg: DictConfig):
+    """``levels -> x or None`` for ``backend``, with its own reused ``HierarchicalQP`` (for PIQP and
+    DAQP with ``cfg.solver_settings[backend]``)."""
+    if backend in HQP_BACKENDS:
+        settings = dict(cfg.solver_settings.get(backend) or {})
+        qp = HierarchicalQP(n, regularization=cfg.regularization, solver=backend, solver_settings=settings)
+    else:
+        qp = HierarchicalQP(n, regularization=cfg.regularization)  # its bands and λ define the hierarchy
+    if backend in HQP_BACKENDS:
+        def solve(levels):
+            result = qp.solve(levels)
+            return result.x if result.ok else None
+    elif backend in QPSOLVERS_BACKENDS:
+        if backend not in qpsolvers.available_solvers:
+            raise RuntimeError(f"backends: {backend!r} is not installed (pip install {backend}, or the 'bench' extra)")
+
+        def solve(levels):
+            return qpsolvers_hierarchy(levels, qp, backend)
+    else:
+        raise ValueError(f"backends: unknown backend {backend!r}; known: {[*HQP_BACKENDS, *QPSOLVERS_BACKENDS]}")
+    return solve, qp
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--stacks", type=int, default=100)
-    parser.add_argument("--repeats", type=int, default=5)
-    parser.add_argument("--seed", type=int, default=0)
-    args = parser.parse_args()
+def mean_us(solve, stacks, passes: int) -> tuple[float, list]:
+    """Mean µs of ``solve`` over the stacks, best of ``passes`` passes, and the last pass's solutions."""
+    best, xs = np.inf, []
+    for _ in range(passes):
+        start = time.perf_counter()
+        xs = [solve(levels) for levels in stacks]
+        best = min(best, (time.perf_counter() - start) / len(stacks) * 1e6)
+    return best, xs
 
-    piqp_settings = dict(HierarchicalQP(1).settings)
-    daqp_settings = {"primal_tol": 1e-10, "dual_tol": 1e-10}
-    summary: dict[str, dict[str, float]] = {}
-    print(f"{'n':>3} {'level 0':<7} {'solver':<32} {'us/solve':>9} {'max |x - x_hqp|':>16} {'failed':>7}")
-    for n, near in ((3, True), (3, False), (7, True), (7, False)):
-        scenario = "near" if near else "free"
-        rng = np.random.default_rng(args.seed + n)
-        stacks = [random_stack(rng, n, near) for _ in range(args.stacks)]
-        bands = dict(regularization=LAM, equality_band=EQ_BAND, inequality_band=INEQ_BAND)
-        qp, qp_no_shortcut = HierarchicalQP(n, **bands), HierarchicalQP(n, **bands, shortcut=False)
-        candidates = {
-            "hqp (PIQP reused)": lambda L: qp.solve(L).x,
-            "hqp (PIQP reused, no shortcut)": lambda L: qp_no_shortcut.solve(L).x,
-            "qpsolvers piqp (new each call)": lambda L: qpsolvers_hierarchy(L, n, "piqp", **piqp_settings),
-            "qpsolvers daqp": lambda L: qpsolvers_hierarchy(L, n, "daqp", **daqp_settings),
-            "qpsolvers quadprog": lambda L: qpsolvers_hierarchy(L, n, "quadprog"),
-        }
-        reference = None
-        row = summary[f"n={n} {scenario}"] = {}
-        for name, solve in candidates.items():
-            if name.startswith("qpsolvers") and name.split()[1] not in qpsolvers.available_solvers:
-                continue
-            us, xs = time_per_solve(solve, stacks, args.repeats)
-            if reference is None:
-                reference = xs
-            failed = sum(x is None for x in xs)
-            diffs = [np.abs(x - r).max() for x, r in zip(xs, reference) if x is not None and r is not None]
-            print(f"{n:>3} {scenario:<7} {name:<32} {us:>9.1f} {max(diffs, default=np.nan):>16.1e} {failed:>7}")
-            row[name] = round(us, 1)
-        calls = np.mean([sum(it > 0 for it in qp.solve(L).iterations) for L in stacks])
-        print(f"{'':>11} PIQP calls per solve with the shortcut: {calls:.2f} of 3")
-    print(json.dumps({"us_per_solve": summary, "levels": "ineq 24/28 rows, eq 2/3 rows, eq n rows"}))
+
+def bench_case(stacks: list[list[Level]], n: int, cfg: DictConfig) -> dict:
+    """Every backend's figures on ``stacks`` (see the module docstring)."""
+    num_levels = len(stacks[0])
+    out = {}
+    for backend in cfg.backends:
+        prefix_us = [0.0]
+        for p in range(num_levels):
+            solve, _ = solver_for(backend, n, cfg)
+            us, xs = mean_us(solve, [levels[: p + 1] for levels in stacks], cfg.passes)
+            prefix_us.append(us)
+        row = {"us_per_solve": prefix_us[-1], "level_us": list(np.diff(prefix_us)),
+               "failed": sum(x is None for x in xs), "x": xs}
+        if backend in HQP_BACKENDS:
+            _, qp = solver_for(backend, n, cfg)
+            iterations = np.array([qp.solve(levels).iterations for levels in stacks])  # (stacks, levels)
+            used = iterations > 0
+            row["solver_used"] = list(used.mean(0))
+            row["iterations"] = [float(iterations[used[:, p], p].mean()) if used[:, p].any() else 0.0
+                                 for p in range(num_levels)]
+        out[backend] = row
+    reference = out[cfg.reference]["x"]
+    for row in out.values():
+        diffs = [np.abs(x - r).max() for x, r in zip(row.pop("x"), reference) if x is not None and r is not None]
+        row["max_x_difference"] = float(max(diffs, default=np.nan))
+    return out
+
+
+@hydra.main(config_path="../conf", config_name="bench_qp_solvers", version_base="1.3")
+def main(cfg: DictConfig) -> None:
+    if cfg.reference not in cfg.backends:
+        raise ValueError(f"reference {cfg.reference!r} must be one of backends {list(cfg.backends)}")
+    rng = np.random.default_rng(cfg.seed)
+    results = {}
+    for name in ("planar", "panda"):
+        case = cfg[name]
+        stacks = collect_stacks(case, cfg, rng)
+        results[name] = bench_case(stacks, len(case.q), cfg)
+        sizes = [f"{lv.m_ineq}+{lv.m_eq}" for lv in stacks[0]]
+        print(f"{name}: {len(stacks)} stacks, rows per level (inequality+equality) {', '.join(sizes)}")
+        print(f"  {'backend':<10}{'µs/solve':>10}  {'µs per level':<30}{'solver used, iterations':<40}"
+              f"{f'max |x − x_{cfg.reference}|':>20}{'failed':>8}")
+        for backend, r in results[name].items():
+            levels = " ".join(f"{v:.0f}" for v in r["level_us"])
+            used = " ".join(f"{u:.0%}/{it:.1f}" for u, it in zip(r.get("solver_used", []), r.get("iterations", [])))
+            print(f"  {backend:<10}{r['us_per_solve']:>10.1f}  {levels:<30}{used or '—':<40}"
+                  f"{r['max_x_difference']:>20.1e}{r['failed']:>8}")
+    print(json.dumps({name: {b: {k: _rounded(k, v) for k, v in r.items()} for b, r in res.items()}
+                      for name, res in results.items()}))
+
+
+def _rounded(key: str, value):
+    if key == "max_x_difference" or isinstance(value, int):
+        return value
+    if isinstance(value, list):
+        return [round(float(v), 3 if key == "solver_used" else 1) for v in value]
+    return round(float(value), 1)
 
 
 if __name__ == "__main__":

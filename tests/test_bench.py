@@ -58,3 +58,22 @@ def test_bench_controller_reports_every_figure(tmp_path):
                 "kinematics_batch2_compiled_us", "kinematics_batch1_compile_s", "kinematics_batch2_compile_s"}
     assert set(figures) == expected
     assert all(v > 0 for v in figures.values())
+
+
+def test_bench_qp_solvers_compares_the_backends_on_the_controllers_qps(tmp_path):
+    env = {**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "osmesa")}
+    done = subprocess.run([sys.executable, str(ROOT / "scripts" / "bench_qp_solvers.py"), "repeats=8", "passes=1",
+                           f"hydra.run.dir={tmp_path}"], capture_output=True, text=True, env=env, cwd=tmp_path, timeout=600)
+    assert done.returncode == 0, done.stderr[-3000:]
+    figures = json.loads(done.stdout.strip().splitlines()[-1])
+    assert set(figures) == {"planar", "panda"}
+    for case, levels in (("planar", 4), ("panda", 3)):
+        assert set(figures[case]) == {"piqp", "daqp", "quadprog"}
+        for backend, r in figures[case].items():
+            assert r["failed"] == 0 and len(r["level_us"]) == levels and r["us_per_solve"] > 0
+            assert abs(sum(r["level_us"]) - r["us_per_solve"]) <= 0.1 * levels  # the levels' rounded shares
+        # the same QPs: DAQP and quadprog (exact active-set solves) agree closely, PIQP to its tolerance
+        assert figures[case]["daqp"]["max_x_difference"] == 0.0
+        assert figures[case]["quadprog"]["max_x_difference"] < 1e-8
+        assert figures[case]["piqp"]["max_x_difference"] < 1e-4
+        assert len(figures[case]["piqp"]["solver_used"]) == levels
