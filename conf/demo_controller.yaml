@@ -11,6 +11,7 @@ command_rate_hz: 10       # a new random command this often, held in between
 duration_s: 60.0
 command_bound: 1.0        # random commands uniform in [-bound, bound]^2 (m/s^2)
 regularization: 5.0e-5    # λ of ½(‖w‖² + λ‖q̈‖²)
+qp_solver: piqp           # the HierarchicalQP backend: piqp (the default of the stack) or daqp
 seed: 0
 
 hydra:

@@ -29,7 +29,8 @@ def main(cfg: DictConfig) -> None:
     robot = Robot.from_model(model)
     control_dt = 1.0 / cfg.control_rate_hz
     controller = HierarchicalController(
-        robot, build_levels(robot, cfg.stack.levels, control_dt), control_dt, regularization=cfg.regularization
+        robot, build_levels(robot, cfg.stack.levels, control_dt), control_dt, regularization=cfg.regularization,
+        solver=cfg.qp_solver,
     )
     data.qpos[robot.qpos_indices] = np.asarray(cfg.start_q, dtype=float)
     mujoco.mj_forward(model, data)
