@@ -40,6 +40,7 @@ physics_repeats: 5000
 seed: 0
 torch_threads: 1      # one core, as the target is stated
 compile_kinematics: false   # also time the Panda kinematics under torch.compile (about a minute more)
+breakdown: false            # also split a Panda step at batch 1 into its sections, with their torch calls
 
 hydra:
   run:

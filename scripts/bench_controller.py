@@ -12,11 +12,19 @@ With ``compile_kinematics=true`` it also times the kinematics part of a Panda co
 kinematics of every link, then ``[J | p | ṗ | J̇q̇]`` of every task point) eager and under
 ``torch.compile`` (one graph), at batch 1 and ``batch``; keys ``kinematics_*_us``.
 
-    python scripts/bench_controller.py [qp_solvers=[piqp]] [compile_kinematics=true]
+With ``breakdown=true`` it also splits a Panda control step at batch 1, for each backend, into the
+robot's kinematics (``Robot.state``), the task points' kinematics (the prefetch of
+``controller.state``), the rows of every task (``level_rows``) and the rest of ``solve`` (the QP
+levels and the Python around them: a whole step's time minus the three sections'), and
+counts the torch calls of each section and of the whole step (a ``TorchFunctionMode``, in a pass
+of its own); keys ``breakdown_<backend>_<section>_us`` and ``..._torch_calls``.
+
+    python scripts/bench_controller.py [qp_solvers=[piqp]] [compile_kinematics=true] [breakdown=true]
 """
 
 from __future__ import annotations
 
+import contextlib
 import json
 import time
 
@@ -25,6 +33,7 @@ import mujoco
 import numpy as np
 import torch
 from omegaconf import DictConfig
+from torch.overrides import TorchFunctionMode
 
 from nullspace_rl.control import HierarchicalController, build_levels
 from nullspace_rl.robot import asset_path, load_robot
@@ -94,6 +103,56 @@ def time_kinematics(case: DictConfig, cfg: DictConfig, batch: int, rng: np.rando
         return {"compile_s": compile_s, "eager": mean_us(kinematics, pairs), "compiled": mean_us(compiled, pairs)}
 
 
+class _CountTorchCalls(TorchFunctionMode):
+    """Counts the torch functions and tensor methods called while active."""
+
+    def __init__(self):
+        super().__init__()
+        self.calls = 0
+
+    def __torch_function__(self, func, types, args=(), kwargs=None):
+        self.calls += 1
+        return func(*args, **(kwargs or {}))
+
+
+def time_breakdown(controller: HierarchicalController, states, passes: int = 3) -> dict:
+    """Mean µs and torch calls per batch-1 step of each section of ``controller.solve`` (see the
+    module docstring): ``qp_and_rest`` is the whole step's time minus the sections'. Per state the
+    sections and a whole step (at ``q`` moved by 1e-12, so nothing kept is reused) run back to back,
+    so that load changes hit both alike; each figure is the best of ``passes`` passes. Torch calls
+    are counted in a pass of their own (counting slows every call down)."""
+    robot = controller.robot
+    controller.solve(*states[0])  # plans and point sets built
+    names = ("robot_kinematics", "point_kinematics", "task_rows", "step")
+
+    def one_pass(counting: bool) -> dict:
+        totals = dict.fromkeys(names, 0.0)
+        for q, qd, a in states:  # every state new: Robot.state evaluates it
+            sections = (("robot_kinematics", robot.state, (q, qd)),
+                        ("point_kinematics", controller.state, (q, qd)),  # the robot's kept state, then the points
+                        ("task_rows", controller.level_rows, None),
+                        ("step", controller.solve, (q + 1e-12, qd, a)))
+            controller.command_task.set_command(a)
+            state = None
+            for name, fn, args in sections:
+                counter = _CountTorchCalls() if counting else contextlib.nullcontext()
+                with torch.inference_mode(name != "step"):
+                    start = time.perf_counter()
+                    with counter:
+                        result = fn(*(args or (state,)))
+                    totals[name] += counter.calls if counting else time.perf_counter() - start
+                state = result
+        return {k: v / len(states) for k, v in totals.items()}
+
+    times = [one_pass(False) for _ in range(passes)]
+    us = {k: min(t[k] for t in times) * 1e6 for k in names}
+    calls = one_pass(True)
+    out = {k: {"us": us[k], "torch_calls": calls[k]} for k in names[:3]}
+    out["qp_and_rest"] = {"us": us["step"] - sum(us[k] for k in names[:3])}
+    out["step"] = {"us": us["step"], "torch_calls": calls["step"]}
+    return out
+
+
 @hydra.main(config_path="../conf", config_name="bench_controller", version_base="1.3")
 def main(cfg: DictConfig) -> None:
     torch.set_num_threads(cfg.torch_threads)
@@ -114,6 +173,8 @@ def main(cfg: DictConfig) -> None:
         }
     physics_us = time_physics_step(cfg.planar.robot, cfg.physics_repeats)
     kin = {b: time_kinematics(cfg.panda, cfg, b, rng) for b in (1, cfg.batch)} if cfg.compile_kinematics else {}
+    breakdown = {s: time_breakdown(_controller(cfg.panda, cfg, s), panda_states) for s in cfg.qp_solvers} \
+        if cfg.breakdown else {}
 
     print(f"torch threads: {torch.get_num_threads()}; QP failures during the run: "
           + ", ".join(f"{s} {r['failures']}" for s, r in results.items()))
@@ -128,6 +189,10 @@ def main(cfg: DictConfig) -> None:
     for b, k in kin.items():
         print(f"{f'panda kinematics, batch {b}, eager / compiled':<40}{k['eager']:>14.1f}{k['compiled']:>14.1f}"
               f"   (compiled in {k['compile_s']:.1f} s)")
+    for solver, parts in breakdown.items():
+        print(f"panda step at batch 1 by section ({solver}): "
+              + ", ".join(f"{k} {v['us']:.0f} µs" + (f" / {v['torch_calls']:.0f} torch calls" if "torch_calls" in v else "")
+                          for k, v in parts.items()))
     # The first backend under the plain keys, the others with their name appended.
     out = {}
     for i, (solver, r) in enumerate(results.items()):
@@ -140,6 +205,10 @@ def main(cfg: DictConfig) -> None:
         out[f"kinematics_batch{b}_eager_us"] = round(k["eager"], 1)
         out[f"kinematics_batch{b}_compiled_us"] = round(k["compiled"], 1)
         out[f"kinematics_batch{b}_compile_s"] = round(k["compile_s"], 1)
+    for solver, parts in breakdown.items():
+        for k, v in parts.items():
+            for figure, value in v.items():
+                out[f"breakdown_{solver}_{k}_{figure}"] = round(value, 1)
     print(json.dumps(out))
 
 

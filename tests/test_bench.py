@@ -48,7 +48,7 @@ def test_bench_refuses_a_batch_env_it_does_not_build(tmp_path):
 def test_bench_controller_reports_every_figure(tmp_path):
     env = {**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "osmesa")}
     done = subprocess.run([sys.executable, str(ROOT / "scripts" / "bench_controller.py"), "repeats=10", "batch=2",
-                           "physics_repeats=10", "compile_kinematics=true", f"hydra.run.dir={tmp_path}"],
+                           "physics_repeats=10", "compile_kinematics=true", "breakdown=true", f"hydra.run.dir={tmp_path}"],
                           capture_output=True, text=True, env=env, cwd=tmp_path, timeout=600)
     assert done.returncode == 0, done.stderr[-3000:]
     figures = json.loads(done.stdout.strip().splitlines()[-1])
@@ -56,8 +56,15 @@ def test_bench_controller_reports_every_figure(tmp_path):
                 "planar_us_per_step_daqp", "panda_us_per_step_daqp", "panda_batch2_us_per_env_daqp",
                 "kinematics_batch1_eager_us", "kinematics_batch1_compiled_us", "kinematics_batch2_eager_us",
                 "kinematics_batch2_compiled_us", "kinematics_batch1_compile_s", "kinematics_batch2_compile_s"}
-    assert set(figures) == expected
-    assert all(v > 0 for v in figures.values())
+    sections = ("robot_kinematics", "point_kinematics", "task_rows", "step")
+    breakdown = {f"breakdown_{s}_{k}_{f}" for s in ("piqp", "daqp") for k in sections for f in ("us", "torch_calls")}
+    breakdown |= {"breakdown_piqp_qp_and_rest_us", "breakdown_daqp_qp_and_rest_us"}
+    assert set(figures) == expected | breakdown
+    # a difference of timings (the QP's share) can come out below 0 on a loaded machine at 10 states
+    assert all(v > 0 for k, v in figures.items() if "qp_and_rest" not in k)
+    for s in ("piqp", "daqp"):  # the same code runs whatever the backend: the same torch calls
+        assert figures[f"breakdown_{s}_step_torch_calls"] == figures["breakdown_piqp_step_torch_calls"]
+        assert figures[f"breakdown_{s}_robot_kinematics_torch_calls"] >= 10
 
 
 def test_bench_qp_solvers_compares_the_backends_on_the_controllers_qps(tmp_path):
