@@ -4,6 +4,7 @@ thresholds: [0.02, 0.05]     # m; Table III's columns, each from the runs at tha
 last_episodes: 20            # success rate over the last N episodes of each run
 learned_success_rate: 0.5    # "learned" at the first episode whose trailing 10-episode success rate reaches this
 learned_window: 10
+parallel_jobs: 2             # the wall-time table: the least time this many parallel jobs could take for the runs
 
 # The paper's numbers (Table II, Table III; violation rates in %), typed in from the paper.
 paper:

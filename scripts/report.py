@@ -242,6 +242,23 @@ def main(argv=None) -> None:
                      f"{s['success_rate_last20']:.2f} | {at if at is not None else 'not yet'} | "
                      f"~{cfg['paper']['learned_within_episodes'][r['env']]} | {s['wall_s']:.1f} | {r['code']} |")
 
+    jobs = int(cfg["parallel_jobs"])
+    lines += ["", "## Wall time", "",
+              f"The sum of the runs' wall times, and the least wall time {jobs} parallel jobs could take for them "
+              f"(the sum over {jobs}, or the longest run if that is longer), on the machine and at the load they ran at.", "",
+              f"| runs | count | total run time (h) | with {jobs} parallel jobs, at least (h) | longest run (s) |",
+              "|---|---|---|---|---|"]
+    numbers["wall_time"] = {}
+    for label, envs in (("Table II (planar_reach, panda_reach)", ("planar_reach", "panda_reach")),
+                        ("Table III (panda_book)", ("panda_book",)), ("all", None)):
+        walls = [r["summary"]["wall_s"] for r in runs if envs is None or r["env"] in envs]
+        if not walls:
+            continue
+        total, longest = sum(walls) / 3600, max(walls)
+        least = max(total / jobs, longest / 3600)
+        numbers["wall_time"][label] = {"count": len(walls), "total_h": total, "least_h": least, "longest_s": longest}
+        lines.append(f"| {label} | {len(walls)} | {total:.2f} | {least:.2f} | {longest:.1f} |")
+
     if not args.no_render:
         lines += ["", "## The tasks (as Fig. 1, 3, 4)", ""]
         for caption, path in render_pictures(runs, figures):

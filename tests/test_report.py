@@ -9,6 +9,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
 from omegaconf import OmegaConf
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -61,8 +62,14 @@ def test_quick_profile_multirun_to_report(tmp_path):
         allowed |= {f"{v:.1f}" for vs in vals.values() for v in vs}
     allowed |= {f"{v:.1f}" for m in numbers["table3"].values() for vs in m.values() for v in vs} | {"0.02", "0.05"}
     allowed |= {f"~{v}" for v in paper["learned_within_episodes"].values()}
+    walls = [run["wall_s"] for run in numbers["runs"]]
+    assert numbers["wall_time"]["all"]["count"] == 5
+    assert numbers["wall_time"]["all"]["total_h"] == pytest.approx(sum(walls) / 3600)
+    assert numbers["wall_time"]["all"]["least_h"] == pytest.approx(max(sum(walls) / 3600 / 2, max(walls) / 3600))
+    for t in numbers["wall_time"].values():
+        allowed |= {str(t["count"]), f"{t['total_h']:.2f}", f"{t['least_h']:.2f}", f"{t['longest_s']:.1f}"}
     table_rows = [ln for ln in page.splitlines() if ln.startswith("| ") and not ln.startswith("| method")
-                  and not ln.startswith("| env") and not ln.startswith("| threshold")]
+                  and not ln.startswith("| env") and not ln.startswith("| threshold") and not ln.startswith("| runs")]
     for row in table_rows:
         for cell in row.strip("|").split("|")[1:]:
             for token in re.findall(r"~?\d+(?:\.\d+)?", cell):
