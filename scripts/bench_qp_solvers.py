@@ -90,26 +90,32 @@ def qpsolvers_hierarchy(levels: list[Level], qp: HierarchicalQP, solver: str) ->
     return x
 
 
-def solver_for(backend: str, n: int, cfg: DictConfig):
-    """``levels -> x or None`` for ``backend``, with its own reused ``HierarchicalQP`` (for PIQP and
-    DAQP with ``cfg.solver_settings[backend]``)."""
-    if backend in HQP_BACKENDS:
-        settings = dict(cfg.solver_settings.get(backend) or {})
-        qp = HierarchicalQP(n, regularization=cfg.regularization, solver=backend, solver_settings=settings)
-    else:
-        qp = HierarchicalQP(n, regularization=cfg.regularization)  # its bands and λ define the hierarchy
-    if backend in HQP_BACKENDS:
-        def solve(levels):
-            result = qp.solve(levels)
-            return result.x if result.ok else None
-    elif backend in QPSOLVERS_BACKENDS:
-        if backend not in qpsolvers.available_solvers:
-            raise RuntimeError(f"backends: {backend!r} is not installed (pip install {backend}, or the 'bench' extra)")
+def check_backends(cfg: DictConfig) -> None:
+    """Refuse, before any work, an unknown or missing backend and a reference outside ``backends``."""
+    known = [*HQP_BACKENDS, *QPSOLVERS_BACKENDS]
+    for backend in cfg.backends:
+        if backend not in known:
+            raise ValueError(f"backends: unknown backend {backend!r}; known: {known}")
+        if backend in QPSOLVERS_BACKENDS and backend not in qpsolvers.available_solvers:
+            raise ValueError(f"backends: {backend!r} is not installed (pip install {backend}, or the 'bench' extra)")
+    if cfg.reference not in cfg.backends:
+        raise ValueError(f"reference {cfg.reference!r} must be one of backends {list(cfg.backends)}")
 
-        def solve(levels):
-            return qpsolvers_hierarchy(levels, qp, backend)
-    else:
-        raise ValueError(f"backends: unknown backend {backend!r}; known: {[*HQP_BACKENDS, *QPSOLVERS_BACKENDS]}")
+
+def solver_for(backend: str, n: int, cfg: DictConfig):
+    """``(levels -> x or None, its HierarchicalQP)`` for a backend of :func:`check_backends`. PIQP and
+    DAQP solve with that ``HierarchicalQP`` (``cfg.solver_settings[backend]`` over its own settings);
+    quadprog solves the hierarchy it defines (bands and λ) with :func:`qpsolvers_hierarchy`."""
+    if backend in QPSOLVERS_BACKENDS:
+        qp = HierarchicalQP(n, regularization=cfg.regularization)
+        return (lambda levels: qpsolvers_hierarchy(levels, qp, backend)), qp
+    settings = dict(cfg.solver_settings.get(backend) or {})
+    qp = HierarchicalQP(n, regularization=cfg.regularization, solver=backend, solver_settings=settings)
+
+    def solve(levels):
+        result = qp.solve(levels)
+        return result.x if result.ok else None
+
     return solve, qp
 
 
@@ -152,8 +158,7 @@ def bench_case(stacks: list[list[Level]], n: int, cfg: DictConfig) -> dict:
 
 @hydra.main(config_path="../conf", config_name="bench_qp_solvers", version_base="1.3")
 def main(cfg: DictConfig) -> None:
-    if cfg.reference not in cfg.backends:
-        raise ValueError(f"reference {cfg.reference!r} must be one of backends {list(cfg.backends)}")
+    check_backends(cfg)
     rng = np.random.default_rng(cfg.seed)
     results = {}
     for name in ("planar", "panda"):

@@ -177,6 +177,8 @@ def main(argv=None) -> None:
     args = ap.parse_args(argv)
     code = code_info(ROOT)  # before this report writes its own outputs (tracked files themselves)
     cfg = OmegaConf.to_container(OmegaConf.load(ROOT / "conf" / "report.yaml"))
+    if isinstance(cfg.get("parallel_jobs"), bool) or not isinstance(cfg.get("parallel_jobs"), int) or cfg["parallel_jobs"] < 1:
+        raise SystemExit(f"conf/report.yaml: parallel_jobs must be an integer >= 1, got {cfg.get('parallel_jobs')!r}")
     args.out = args.out.resolve()
     figures = (args.figures or args.out.parent / "figures").resolve()
     figures.mkdir(parents=True, exist_ok=True)
@@ -242,7 +244,7 @@ def main(argv=None) -> None:
                      f"{s['success_rate_last20']:.2f} | {at if at is not None else 'not yet'} | "
                      f"~{cfg['paper']['learned_within_episodes'][r['env']]} | {s['wall_s']:.1f} | {r['code']} |")
 
-    jobs = int(cfg["parallel_jobs"])
+    jobs = cfg["parallel_jobs"]
     lines += ["", "## Wall time", "",
               f"The sum of the runs' wall times, and the least wall time {jobs} parallel jobs could take for them "
               f"(the sum over {jobs}, or the longest run if that is longer), on the machine and at the load they ran at.", "",

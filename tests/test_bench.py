@@ -84,3 +84,12 @@ def test_bench_qp_solvers_compares_the_backends_on_the_controllers_qps(tmp_path)
         assert figures[case]["quadprog"]["max_x_difference"] < 1e-8
         assert figures[case]["piqp"]["max_x_difference"] < 1e-4
         assert len(figures[case]["piqp"]["solver_used"]) == levels
+
+
+def test_bench_qp_solvers_refuses_an_unknown_backend_before_any_work(tmp_path):
+    done = subprocess.run([sys.executable, str(ROOT / "scripts" / "bench_qp_solvers.py"), "backends=[piqp,osqp]",
+                           f"hydra.run.dir={tmp_path}"], capture_output=True, text=True, cwd=tmp_path, timeout=300)
+    assert done.returncode != 0 and "unknown backend 'osqp'" in done.stderr
+    done = subprocess.run([sys.executable, str(ROOT / "scripts" / "bench_qp_solvers.py"), "backends=[piqp]",
+                           f"hydra.run.dir={tmp_path}"], capture_output=True, text=True, cwd=tmp_path, timeout=300)
+    assert done.returncode != 0 and "reference 'daqp' must be one of backends ['piqp']" in done.stderr

@@ -21,6 +21,7 @@ import torch
 from omegaconf import DictConfig, OmegaConf
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
+from nullspace_rl.evaluation import run_episode
 from nullspace_rl.experiment import OBSERVATION_KEY, make_experiment_env
 from nullspace_rl.objectives import discounted_returns
 from nullspace_rl.training.agents import make_agent
@@ -120,7 +121,7 @@ def greedy_episode_values(run_dir: Path) -> dict:
     try:
         env.set_seed(int(cfg.seed))
         with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
-            rollout = env.rollout(int(cfg.episode.max_policy_steps), policy=agent.greedy, break_when_any_done=True)
+            rollout, stats = run_episode(env, agent.greedy, int(cfg.episode.max_policy_steps))
             q = agent.loss(rollout.select(*agent.replay_keys).clone())["pred_value"].reshape(-1).double()
     finally:
         env.close()
@@ -128,9 +129,9 @@ def greedy_episode_values(run_dir: Path) -> dict:
     g = discounted_returns(reward, torch.zeros_like(reward, dtype=torch.bool), float(cfg.algo.gamma), time_dim=0)
     gap = q - g
     return {
-        "steps": int(reward.numel()),
-        "return": float(reward.sum()),
-        "success": bool(rollout["next", "success"][-1].any()),
+        "steps": stats.steps,
+        "return": stats.episode_return,
+        "success": stats.success,
         "truncated": bool(rollout["next", "truncated"][-1].any()),
         "q_first": float(q[0]),
         "return_first": float(g[0]),
