@@ -111,7 +111,7 @@ def test_baseline_with_the_same_commands_crosses():
     violations, worst_wall, worst_any, _ = run("baseline")
     print(f"baseline: violations {violations}, worst wall error {worst_wall:+.4f} m, any face {worst_any:+.4f} m")
     # Reliable: with seeds 0-19 the baseline violated a constraint in every run (2-6 times in 300
-    # steps), the wall itself in 14 of them (not with seed 0, so that is not asserted).
+    # steps), the wall itself in 13 of them (not with seed 0, so that is not asserted).
     assert sum(violations.values()) > 0 and worst_any > 0.02
 
 
@@ -124,3 +124,31 @@ def test_the_policy_sees_bounded_task_space_commands():
     assert (td["next", "nullspace", "joint_command"].abs() <= 1.0).all()  # motor commands within ctrlrange
     with pytest.raises(ValueError, match="'action'"):
         env.step(env.reset().set("action", torch.full((2,), float("nan"), dtype=torch.float64)))
+
+
+@pytest.mark.parametrize("discrete", [True, False])
+def test_inverse_dynamics_needs_the_discrete_step_flag(discrete):
+    """The reacher's Euler step treats joint damping implicitly: only with ``mjENBL_INVDISCRETE``
+    does ``mj_inverse`` give the force whose next step realises the asked ``q̈``."""
+    base = DMControlEnv("reacher", "easy")
+    model, data = base._env.physics.model.ptr, base._env.physics.data.ptr
+    inv_model = copy.copy(model)
+    if discrete:
+        inv_model.opt.enableflags |= mujoco.mjtEnableBit.mjENBL_INVDISCRETE
+    scratch = mujoco.MjData(inv_model)
+    mujoco.mj_resetData(model, data)
+    data.qvel[:] = [0.5, -1.0]
+    mujoco.mj_forward(model, data)
+    mujoco.mj_copyData(scratch, model, data)
+    asked = np.array([3.0, -5.0])
+    scratch.qacc[:] = asked
+    mujoco.mj_inverse(inv_model, scratch)
+    data.ctrl[:] = scratch.qfrc_inverse / model.actuator_gear[:, 0]
+    qvel_before = data.qvel.copy()
+    mujoco.mj_step(model, data)
+    realised = (data.qvel - qvel_before) / model.opt.timestep
+    print(f"discrete={discrete}: asked {asked}, realised {realised}")
+    if discrete:
+        np.testing.assert_allclose(realised, asked, atol=1e-9)
+    else:  # the continuous-time force falls short by a factor of 2 and more
+        assert np.all(np.abs(realised) < 0.5 * np.abs(asked))
