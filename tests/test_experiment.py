@@ -153,6 +153,40 @@ def test_scripted_policies():
         load_policy("toward_goal", experiment_env("panda_book", "nullspace", steps=5))
 
 
+
+def test_the_book_task_is_solvable_through_the_safe_phase_entry():
+    """A PD command on MuJoCo's own end-effector state, ``a = clip(4 (x* − p) − 4 ṗ)``: in C0 to a
+    lift point, in C1 to the target. The switch's safe-entry condition fires, no constraint is
+    violated, and the book reaches its target lines (the success of eq. 11)."""
+    import mujoco
+    import numpy as np
+
+    env = experiment_env("panda_book", "nullspace", steps=300)
+    physics = env.base_env.physics
+    model, data = physics.model.ptr, physics.data.ptr
+    ee = model.site("ee").id
+    # The book's centre is at the end effector's height: 0.69 puts its corners at z = 0.59 and 0.79,
+    # inside C1's [0.56, 0.8]; y = -0.34 puts the centre between the target lines (y = -0.39, -0.25).
+    lift, target = np.array([0.0, 0.0, 0.69]), np.array([0.0, -0.34, 0.69])
+    jacobian = np.zeros((3, model.nv))
+    td = env.reset()
+    phases = []
+    for _ in range(300):
+        mujoco.mj_jacSite(model, data, jacobian, None, ee)
+        p, v = data.site_xpos[ee].copy(), jacobian @ data.qvel
+        phases.append(int(td["phase"].item()))
+        goal = lift if phases[-1] == 0 else target
+        td["action"] = torch.as_tensor(np.clip(4.0 * (goal - p) - 4.0 * v, -1.0, 1.0), dtype=torch.float32)
+        out = env.step(td)
+        if out["next", "done"].item():
+            break
+        td = env.step_mdp(out)
+    print(f"success after {len(phases)} policy steps, switched at {phases.index(1)}")
+    assert out["next", "success"].item() and not out["next", "violation"].item()
+    assert 1 in phases and out["next", "max_constraint_error"].item() < 0
+    corners = np.array([data.site_xpos[model.site(f"book_corner_{i}").id] for i in range(4)])
+    assert np.all(corners >= [-0.2, -0.45, 0.56]) and np.all(corners <= [0.2, 0.2, 0.8])  # C1, by MuJoCo
+
 def test_render_script_writes_pictures(tmp_path):
     out = _script("render.py", "env=panda_book", "episode.max_policy_steps=3", "frames=[0,3]", "width=160",
                   "height=120", "mp4=true", f"out_dir={tmp_path}", f"hydra.run.dir={tmp_path / 'run'}")
