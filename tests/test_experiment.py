@@ -13,7 +13,7 @@ import torch
 from hydra import compose, initialize_config_dir
 from torchrl.envs.utils import RandomPolicy, check_env_specs
 
-from nullspace_rl.evaluation import run_episode, summarize
+from nullspace_rl.evaluation import constraint_names, run_episode, summarize
 from nullspace_rl.experiment import ExperimentConfigError, make_experiment_env, policy_steps_per_decision
 from nullspace_rl.policies import load_policy
 from nullspace_rl.transforms import TransformConfigError
@@ -56,8 +56,6 @@ def test_baseline_is_measured_by_the_same_monitor():
 
 
 def test_episode_stats_report_the_last_command_and_the_constraints_at_the_end():
-    from nullspace_rl.evaluation import constraint_names
-
     torch.manual_seed(1)
     env = experiment_env("planar_reach", "nullspace", steps=300)
     rollout, stats = run_episode(env, RandomPolicy(env.action_spec), 12)
@@ -211,3 +209,35 @@ def test_the_qp_solver_is_chosen_in_the_safety_config():
     c.safety.qp_solver = "gurobi"
     with pytest.raises(ValueError, match="gurobi"):
         make_experiment_env(c.env, c.safety, policy_rate_hz=10, max_policy_steps=20)
+
+
+def _ablation_cfg(name: str, *overrides):
+    with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
+        return compose(config_name="config", return_hydra_config=True,
+                       overrides=[f"+experiment={name}", "env=panda_book", "algo=naf", "safety=nullspace", *overrides])
+
+
+def test_book_ablation_configs_change_only_what_they_name():
+    from omegaconf import OmegaConf
+
+    default = OmegaConf.to_container(cfg("panda_book", "nullspace").env, resolve=True)
+    reference = _ablation_cfg("book_reference_switch")
+    env = OmegaConf.to_container(reference.env, resolve=True)
+    assert env["safety"]["switches"] == [{"from": "C0", "to": "C1", "condition": {
+        "type": "points_above", "points": [f"book_corner_{i}" for i in range(4)], "height": 0.555}}]
+    env["safety"]["switches"] = default["safety"]["switches"]
+    assert env == default
+    assert reference.hydra.sweeper.params == {"env": "panda_book", "algo": "naf", "safety": "nullspace",
+                                              "safety.threshold": "0.02,0.05", "seed": "0,1,2"}
+
+    top = _ablation_cfg("book_c0_top")
+    env = OmegaConf.to_container(top.env, resolve=True)
+    c0 = env["safety"]["phases"]["C0"]["levels"]
+    added = c0[1].pop(1)
+    assert added == {"type": "plane", "name": "c1_top", "points": [f"book_corner_{i}" for i in range(4)],
+                     "normal": [0.0, 0.0, -1.0], "offset": -0.8, "kp": 1.0, "kd": 2.0}
+    assert added["offset"] == -env["safety"]["phases"]["C1"]["levels"][1][0]["upper"][2]  # C1's top
+    assert env == default
+    built = make_experiment_env(top.env, top.safety, policy_rate_hz=10, max_policy_steps=3)
+    td = built.reset()
+    assert "c1_top" in constraint_names(built) and td["max_constraint_error"].item() < 0
