@@ -151,7 +151,6 @@ def test_scripted_policies():
         load_policy("toward_goal", experiment_env("panda_book", "nullspace", steps=5))
 
 
-
 def test_the_book_task_is_solvable_through_the_safe_phase_entry():
     """A PD command on MuJoCo's own end-effector state, ``a = clip(4 (x* − p) − 4 ṗ)``: in C0 to a
     lift point, in C1 to the target. The switch's safe-entry condition fires, no constraint is
@@ -163,8 +162,9 @@ def test_the_book_task_is_solvable_through_the_safe_phase_entry():
     physics = env.base_env.physics
     model, data = physics.model.ptr, physics.data.ptr
     ee = model.site("ee").id
-    # The book's centre is at the end effector's height: 0.69 puts its corners at z = 0.59 and 0.79,
-    # inside C1's [0.56, 0.8]; y = -0.34 puts the centre between the target lines (y = -0.39, -0.25).
+    # The book's centre is at the end effector's height, 0.02 m further along y: z = 0.69 puts its
+    # corners at 0.59 and 0.79, inside C1's [0.56, 0.8]; y = -0.34 puts the centre at -0.32, between
+    # the target lines (y = -0.39, -0.25).
     lift, target = np.array([0.0, 0.0, 0.69]), np.array([0.0, -0.34, 0.69])
     jacobian = np.zeros((3, model.nv))
     td = env.reset()
@@ -184,6 +184,7 @@ def test_the_book_task_is_solvable_through_the_safe_phase_entry():
     assert 1 in phases and out["next", "max_constraint_error"].item() < 0
     corners = np.array([data.site_xpos[model.site(f"book_corner_{i}").id] for i in range(4)])
     assert np.all(corners >= [-0.2, -0.45, 0.56]) and np.all(corners <= [0.2, 0.2, 0.8])  # C1, by MuJoCo
+
 
 def test_render_script_writes_pictures(tmp_path):
     out = _script("render.py", "env=panda_book", "episode.max_policy_steps=3", "frames=[0,3]", "width=160",
