@@ -166,6 +166,14 @@ def render_pictures(runs, figures: Path) -> list[tuple[str, str]]:
     return pictures
 
 
+def parallel_jobs(cfg: dict) -> int:
+    """``cfg["parallel_jobs"]`` of ``conf/report.yaml``, refused unless an integer >= 1."""
+    jobs = cfg.get("parallel_jobs")
+    if isinstance(jobs, bool) or not isinstance(jobs, int) or jobs < 1:
+        raise SystemExit(f"conf/report.yaml: parallel_jobs must be an integer >= 1, got {jobs!r}")
+    return jobs
+
+
 def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("dirs", nargs="+", type=Path, help="multirun directories")
@@ -177,8 +185,7 @@ def main(argv=None) -> None:
     args = ap.parse_args(argv)
     code = code_info(ROOT)  # before this report writes its own outputs (tracked files themselves)
     cfg = OmegaConf.to_container(OmegaConf.load(ROOT / "conf" / "report.yaml"))
-    if isinstance(cfg.get("parallel_jobs"), bool) or not isinstance(cfg.get("parallel_jobs"), int) or cfg["parallel_jobs"] < 1:
-        raise SystemExit(f"conf/report.yaml: parallel_jobs must be an integer >= 1, got {cfg.get('parallel_jobs')!r}")
+    jobs = parallel_jobs(cfg)
     args.out = args.out.resolve()
     figures = (args.figures or args.out.parent / "figures").resolve()
     figures.mkdir(parents=True, exist_ok=True)
@@ -244,7 +251,6 @@ def main(argv=None) -> None:
                      f"{s['success_rate_last20']:.2f} | {at if at is not None else 'not yet'} | "
                      f"~{cfg['paper']['learned_within_episodes'][r['env']]} | {s['wall_s']:.1f} | {r['code']} |")
 
-    jobs = cfg["parallel_jobs"]
     lines += ["", "## Wall time", "",
               f"The sum of the runs' wall times, and the least wall time {jobs} parallel jobs could take for them "
               f"(the sum over {jobs}, or the longest run if that is longer), on the machine and at the load they ran at.", "",

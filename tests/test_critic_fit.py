@@ -126,6 +126,10 @@ def test_script_prints_the_fit_as_json(tmp_path):
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert json.loads(proc.stdout.strip().splitlines()[-1])["greedy_episode"]["steps"] == 6
     assert sorted(p.relative_to(tmp_path) for p in tmp_path.rglob("*")) == before  # the run is only read
+    proc = subprocess.run([sys.executable, str(ROOT / "scripts" / "inspect_critic.py"), f"run={tmp_path}",
+                           "greedy_episode=maybe"], cwd=tmp_path, env={**os.environ, "MUJOCO_GL": "osmesa"},
+                          capture_output=True, text=True, timeout=300)
+    assert proc.returncode != 0 and "greedy_episode must be true or false, got 'maybe'" in proc.stderr
     with pytest.raises(TrainingError, match="chunk must be >= 1, got 0"):
         critic_fit(tmp_path, chunk=0)
     (tmp_path / "checkpoint.pt").unlink()

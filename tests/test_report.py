@@ -89,3 +89,15 @@ def test_quick_profile_multirun_to_report(tmp_path):
                            "--no-render"], cwd=ROOT, capture_output=True, text=True, timeout=900)
     assert proc.returncode != 0 and "algo.input_norm ('batch' vs 'none')" in proc.stderr
     assert not (tmp_path / "x.md").exists()
+
+
+@pytest.mark.parametrize("bad", [0, -2, 1.5, True, "2", None])
+def test_report_refuses_a_bad_parallel_jobs(bad):
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("report_script", ROOT / "scripts" / "report.py")
+    report = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(report)
+    assert report.parallel_jobs({"parallel_jobs": 3}) == 3
+    with pytest.raises(SystemExit, match=f"parallel_jobs must be an integer >= 1, got {bad!r}"):
+        report.parallel_jobs({"parallel_jobs": bad})

@@ -22,11 +22,13 @@ from nullspace_rl.tasks import AccelerationCommand, BoxConstraint, PlaneConstrai
 from nullspace_rl.transforms import ConstraintMonitor, NullSpaceProjection, baseline_controller
 
 
-def inverse_dynamics_torque(physics, robot):
-    """A ``joint_command`` for torque-controlled MuJoCo envs: the motor commands realising q̈."""
+def inverse_dynamics_torque(physics, robot, discrete=True):
+    """A ``joint_command`` for torque-controlled MuJoCo envs: the motor commands realising q̈.
+    (``discrete=False``, not in the docs' example, is the plain continuous-time inverse.)"""
     model = physics.model.ptr
     inv_model = copy.copy(model)  # the env's own model is left untouched
-    inv_model.opt.enableflags |= mujoco.mjtEnableBit.mjENBL_INVDISCRETE  # invert the discrete-time step
+    if discrete:
+        inv_model.opt.enableflags |= mujoco.mjtEnableBit.mjENBL_INVDISCRETE  # invert the discrete-time step
     scratch = mujoco.MjData(inv_model)
     dofs = [model.jnt_dofadr[model.actuator_trnid[a, 0]] for a in range(model.nu)]
     gear = model.actuator_gear[:, 0].copy()
@@ -130,25 +132,19 @@ def test_the_policy_sees_bounded_task_space_commands():
 def test_inverse_dynamics_needs_the_discrete_step_flag(discrete):
     """The reacher's Euler step treats joint damping implicitly: only with ``mjENBL_INVDISCRETE``
     does ``mj_inverse`` give the force whose next step realises the asked ``q̈``."""
-    base = DMControlEnv("reacher", "easy")
-    model, data = base._env.physics.model.ptr, base._env.physics.data.ptr
-    inv_model = copy.copy(model)
-    if discrete:
-        inv_model.opt.enableflags |= mujoco.mjtEnableBit.mjENBL_INVDISCRETE
-    scratch = mujoco.MjData(inv_model)
+    _, physics, robot = make_env()
+    model, data = physics.model.ptr, physics.data.ptr
+    torque = inverse_dynamics_torque(physics, robot, discrete=discrete)
     mujoco.mj_resetData(model, data)
     data.qvel[:] = [0.5, -1.0]
     mujoco.mj_forward(model, data)
-    mujoco.mj_copyData(scratch, model, data)
-    asked = np.array([3.0, -5.0])
-    scratch.qacc[:] = asked
-    mujoco.mj_inverse(inv_model, scratch)
-    data.ctrl[:] = scratch.qfrc_inverse / model.actuator_gear[:, 0]
-    qvel_before = data.qvel.copy()
+    asked = torch.tensor([3.0, -5.0], dtype=torch.float64)
+    q, qd = torch.from_numpy(data.qpos.copy()), torch.from_numpy(data.qvel.copy())
+    data.ctrl[:] = torque(asked, q, qd, None).numpy()
     mujoco.mj_step(model, data)
-    realised = (data.qvel - qvel_before) / model.opt.timestep
-    print(f"discrete={discrete}: asked {asked}, realised {realised}")
+    realised = (data.qvel - qd.numpy()) / model.opt.timestep
+    print(f"discrete={discrete}: asked {asked.tolist()}, realised {realised}")
     if discrete:
-        np.testing.assert_allclose(realised, asked, atol=1e-9)
+        np.testing.assert_allclose(realised, asked.numpy(), atol=1e-9)
     else:  # the continuous-time force falls short by a factor of 2 and more
-        assert np.all(np.abs(realised) < 0.5 * np.abs(asked))
+        assert np.all(np.abs(realised) < 0.5 * np.abs(asked.numpy()))

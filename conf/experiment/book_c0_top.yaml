@@ -3,7 +3,8 @@
 # in C0 (a plane keeping the four book corners below z = 0.8, C1's upper face, on C0's second
 # level beside the end-effector cuboid), the safe-entry switch of conf/env/panda_book.yaml kept,
 # 3 seeds at the 0.02 m threshold. What it changes: docs/training.md, "The book: what exploration
-# has to find".
+# has to find". Hydra merges lists whole, so C0's other levels are written out as in
+# conf/env/panda_book.yaml; tests/test_experiment.py checks that they stay equal to them.
 #   python scripts/train.py +experiment=book_c0_top
 defaults:
   - override /hydra/launcher: parallel
