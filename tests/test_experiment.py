@@ -242,3 +242,14 @@ def test_book_ablation_configs_change_only_what_they_name():
     built = make_experiment_env(top.env, top.safety, policy_rate_hz=10, max_policy_steps=3)
     td = built.reset()
     assert "c1_top" in constraint_names(built) and td["max_constraint_error"].item() < 0
+
+    walls = _ablation_cfg("book_c1_walls")
+    env = OmegaConf.to_container(walls.env, resolve=True)
+    added = env["safety"]["phases"]["C0"]["levels"][1].pop(1)
+    c1 = env["safety"]["phases"]["C1"]["levels"][1][0]
+    assert added["name"] == "c1_walls" and added["points"] == c1["points"]
+    assert added["upper"] == c1["upper"] and added["lower"][:2] == c1["lower"][:2]  # all but C1's floor
+    switch = env["safety"]["switches"][0]["condition"]["of"]
+    assert switch[1] == {"type": "target_phase_safe", "tolerance": 1e-5}
+    switch[1] = {"type": "target_phase_safe"}
+    assert env == default

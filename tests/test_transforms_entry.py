@@ -66,6 +66,27 @@ def test_condition_on_robot_states():
     assert not bool(target_phase_safe([task], {"margin": 0.1}, "c")(state0, None))
 
 
+def test_tolerance_moves_the_bounds_out_for_the_check():
+    """A point at rest 1e-6 outside a plane (where a pressed constraint settles) blocks the entry
+    without tolerance and passes with 1e-5; 2e-5 outside still blocks; moving outwards blocks."""
+    robot = load_robot("planar3")
+    q = torch.tensor([[0.3, -0.8, -1.3]], dtype=F64)
+    state = robot.state(q, torch.zeros_like(q))
+    ee = robot.site("ee")
+    y = float(state.points([ee.link], ee.offset[None]).position[0, 0, 1])
+    just_outside = PlaneConstraint(ee, [0, -1, 0], -(y - 1e-6))  # e = y − (y − 1e-6) = 1e-6
+    further_outside = PlaneConstraint(ee, [0, -1, 0], -(y - 2e-5))
+    assert not bool(target_phase_safe([just_outside], {}, "c")(state, None))
+    assert bool(target_phase_safe([just_outside], {"tolerance": 1e-5}, "c")(state, None))
+    assert not bool(target_phase_safe([further_outside], {"tolerance": 1e-5}, "c")(state, None))
+    p = state.points([ee.link], ee.offset[None])
+    qd_out = torch.linalg.pinv(p.jacobian[0, 0, :2]) @ torch.tensor([0.0, 1e-4], dtype=F64)  # ė = 1e-4
+    moving = robot.state(q, qd_out[None])
+    assert not bool(target_phase_safe([just_outside], {"tolerance": 1e-5}, "c")(moving, None))
+    with pytest.raises(PhaseSpecError, match="tolerance"):
+        target_phase_safe([just_outside], {"tolerance": -1e-5}, "c")
+
+
 def test_all_combines_conditions_and_unknown_types_are_named():
     robot = load_robot("planar3")
     q = torch.tensor([[0.3, -0.8, -1.3]], dtype=F64)

@@ -13,7 +13,7 @@ Conditions are built from config by type (:data:`CONDITION_TYPES`, extendable wi
     {type: points_above, points: ee, height: 0.3, axis: [1, 0, 0]}  # along another axis
     {type: points_inside_box, points: [...], lower: [x, y, z], upper: [x, y, z]}
     {type: callable, fn: "package.module:function"}               # or fn: a callable
-    {type: target_phase_safe, margin: 0.0}   # the entered phase's constraints hold and stay held
+    {type: target_phase_safe, margin: 0.0, tolerance: 0.0}   # the entered phase's constraints hold and stay held
     {type: all, of: [<condition>, ...]}      # every one of them
 
 ``target_phase_safe`` (:data:`PHASE_CONDITION_TYPES`) is built from the tasks of the phase the switch
@@ -157,16 +157,26 @@ def entry_rate(task) -> float:
 
 def target_phase_safe(tasks: Sequence[Task], spec: Mapping, path: str) -> Condition:
     """Every constraint of the phase being entered holds and stays held under its own dynamics:
-    ``e ≤ −margin`` and ``ė + λ e ≤ 0`` on every row (``λ`` from :func:`entry_rate`).
+    ``e' ≤ −margin`` and ``ė + λ e' ≤ 0`` on every row, with ``e' = e − tolerance`` (``λ`` from
+    :func:`entry_rate`).
 
     Entering a phase only where its constraints are satisfied is not enough: a point moving towards a
     wall at speed ``ė`` from distance ``−e`` overshoots it under ``ë ≤ −Kp e − Kd ė`` unless
     ``ė + λ e ≤ 0``. Joint limits, which are not PD tasks, are left out (they hold in every phase).
+
+    ``tolerance`` (default 0) moves every bound out by that much for this check. A constraint that a
+    command presses against settles slightly outside its bound (by about the frozen-row band of
+    :class:`~nullspace_rl.hqp.HierarchicalQP`, 1e-6 for unit-size rows), so with ``tolerance = 0`` a
+    constraint of the entered phase that the current phase already enforces, and that the command
+    is pushing against, blocks the switch for good.
     """
-    _check_keys(spec, {"margin"}, path)
+    _check_keys(spec, {"margin", "tolerance"}, path)
     margin = float(spec.get("margin", 0.0))
     if not margin >= 0:
         raise PhaseSpecError(f"{path}.margin: expected a number >= 0, got {spec.get('margin')!r}")
+    tolerance = float(spec.get("tolerance", 0.0))
+    if not tolerance >= 0:
+        raise PhaseSpecError(f"{path}.tolerance: expected a number >= 0, got {spec.get('tolerance')!r}")
     checked = [(t, entry_rate(t)) for t in tasks if not t.equality and isinstance(t, PDTask)]
     if not checked:
         raise PhaseSpecError(f"{path}: the target phase has no PD constraint to check")
@@ -175,7 +185,8 @@ def target_phase_safe(tasks: Sequence[Task], spec: Mapping, path: str) -> Condit
         ok = None
         for task, rate in checked:
             k = task.kinematics(state)
-            row_ok = ((k.error <= -margin) & (k.rate + rate * k.error <= 0)).all(dim=-1)
+            error = k.error - tolerance
+            row_ok = ((error <= -margin) & (k.rate + rate * error <= 0)).all(dim=-1)
             ok = row_ok if ok is None else ok & row_ok
         return ok
 
