@@ -18,11 +18,12 @@ import hydra
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig
 
-from nullspace_rl.training import train
+from nullspace_rl.training import check_overrides, train
 
 
 @hydra.main(config_path="../conf", config_name="config", version_base="1.3")
 def main(cfg: DictConfig) -> None:
+    check_overrides(HydraConfig.get().overrides.task, cfg.train)
     summary = train(cfg, Path(HydraConfig.get().runtime.output_dir))
     print(json.dumps(summary), flush=True)
 

@@ -182,6 +182,48 @@ def test_exploration_noise_is_the_reference_discrete_ou_process(algo):
     assert lag1.item() == pytest.approx(1 - theta, abs=0.03)
 
 
+@pytest.mark.parametrize("algo, override, named", [
+    ("naf", "algo.buffer_size=5", "algo.buffer_size"),  # never holds a batch (8 here)
+    ("naf", "algo.updates_per_episode=0", "algo.updates_per_episode"),
+    ("naf", "algo.batch_size=1", "batch size must be at least 2"),  # batch normalization of the input
+    ("ddpg", "algo.batch_size=0", "algo.batch_size"),
+    ("ddpg", "algo.gamma=1.5", "algo.gamma"),
+    ("ddpg", "algo.gamma=0", "algo.gamma"),
+    ("ddpg", "algo.grad_clip=-1", "algo.grad_clip"),
+    ("naf", "algo.noise.theta=-0.5", "algo.noise.theta"),
+    ("naf", "algo.noise.theta=2.5", "theta \\* dt must be below 2"),
+    ("ddpg", "algo.noise.sigma=-0.2", "algo.noise.sigma"),
+    ("naf", "train.exploration_end=-10", "train.exploration_end"),
+    ("reinforce", "algo.grad_clip=-40", "algo.grad_clip"),
+    ("naf", "env=panda_book", None),  # the task's schedule: train.batch_size 1024, not algo's 512
+])
+def test_agent_settings_are_checked_by_name(algo, override, named):
+    from omegaconf import OmegaConf
+    from torchrl.data import Bounded
+
+    from nullspace_rl.training import AgentConfigError, make_agent
+
+    cfg = config(f"algo={algo}", override)
+    spec = Bounded(-1.0, 1.0, shape=(2,))
+    build = lambda: make_agent(OmegaConf.to_container(cfg.algo), 3, spec, OmegaConf.to_container(cfg.train))  # noqa: E731
+    if named is None:
+        assert build().batch_size == 1024
+        return
+    with pytest.raises(AgentConfigError, match=named):
+        build()
+
+
+def test_an_algo_override_that_the_task_schedule_shadows_is_refused():
+    from nullspace_rl.training import AgentConfigError, check_overrides
+
+    schedule = config("env=panda_reach").train
+    check_overrides(["algo.batch_size=64", "train.updates_per_episode=300", "seed=1"], schedule)  # not shadowed
+    with pytest.raises(AgentConfigError, match=r"algo.updates_per_episode=50: .*train.updates_per_episode=10"):
+        check_overrides(["seed=1", "algo.updates_per_episode=50"], schedule)
+    with pytest.raises(AgentConfigError, match=r"\+algo.batch_size=64: .*train.batch_size=1024"):
+        check_overrides(["+algo.batch_size=64"], config("env=panda_book").train)
+
+
 def test_exploration_noise_without_dt_is_refused(tmp_path):
     from nullspace_rl.training import AgentConfigError
 

@@ -1,7 +1,8 @@
 """The three learners behind one small interface, as the reference set them up.
 
 An agent has ``explore`` (the policy that acts during training), ``greedy`` (the deterministic
-policy that is evaluated and saved), ``begin_episode(episode)`` (exploration schedule) and
+policy that is evaluated and saved; REINFORCE's is its Gaussian policy, deterministic under
+``set_exploration_type(DETERMINISTIC)``), ``begin_episode(episode)`` (exploration schedule) and
 ``update(replay, episode_data) -> dict`` (the learning step at the end of an episode, Algorithm 1
 line 16). ``modules()`` lists what a checkpoint must hold.
 
@@ -15,7 +16,7 @@ line 16). ``modules()`` lists what a checkpoint must hold.
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 
 import torch
 from tensordict import TensorDictBase
@@ -33,13 +34,34 @@ from nullspace_rl.objectives import (
     make_reinforce_policy,
     make_target_updater,
 )
+from nullspace_rl.objectives._common import check_real
+from nullspace_rl.objectives.errors import ObjectiveConfigError
 from nullspace_rl.objectives.normalization import INPUT_NORMS
 
 ALGOS = ("ddpg", "naf", "reinforce")
 
 
 class AgentConfigError(ValueError):
-    """An ``algo`` setting is invalid; the message names it."""
+    """An ``algo`` (or ``train``) setting is invalid; the message names it."""
+
+
+def _number(name: str, value, **interval) -> float:
+    """``value`` as a finite float in the interval of :func:`check_real`, else AgentConfigError naming ``name``."""
+    try:
+        return check_real(value, name, **interval)
+    except ObjectiveConfigError as exc:
+        raise AgentConfigError(str(exc)) from None
+
+
+def _count(name: str, value, minimum: int) -> int:
+    if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
+        raise AgentConfigError(f"{name} must be an integer >= {minimum}, got {value!r}")
+    return value
+
+
+def _scheduled(name: str, cfg: Mapping, schedule: Mapping) -> tuple[str, object]:
+    """A setting the env's schedule (``train``) may set instead of ``algo``: its full name and value."""
+    return (f"train.{name}", schedule[name]) if name in schedule else (f"algo.{name}", cfg[name])
 
 
 def noise_scale(episode: int, start: float, end: float, episodes: int) -> float:
@@ -47,6 +69,23 @@ def noise_scale(episode: int, start: float, end: float, episodes: int) -> float:
     if episodes <= 0:
         return end
     return start + (end - start) * min(episode, episodes) / episodes
+
+
+#: ``algo`` settings that a task's schedule (``conf/train/<env>.yaml``) may set in their place.
+SCHEDULED_SETTINGS = ("batch_size", "updates_per_episode")
+
+
+def check_overrides(overrides: Sequence[str], schedule: Mapping) -> None:
+    """Refuse a command-line override ``algo.<name>=…`` of a setting that the task's schedule also
+    sets (:data:`SCHEDULED_SETTINGS`): the agent would use ``train.<name>`` and ignore it."""
+    for override in overrides:
+        key = override.split("=", 1)[0].lstrip("+~")
+        for name in SCHEDULED_SETTINGS:
+            if key == f"algo.{name}" and schedule.get(name) is not None:
+                raise AgentConfigError(
+                    f"{override}: this task's schedule sets train.{name}={schedule[name]}, which the agent "
+                    f"uses instead; override train.{name} (conf/train/<env>.yaml)"
+                )
 
 
 class _OUExploration:
@@ -62,10 +101,17 @@ class _OUExploration:
         missing = [k for k in ("theta", "sigma", "dt") if k not in cfg]
         if missing:
             raise AgentConfigError(f"algo.noise: missing {missing} (Ornstein-Uhlenbeck theta, sigma, dt)")
-        if not float(cfg["dt"]) > 0:
-            raise AgentConfigError(f"algo.noise.dt must be positive, got {cfg['dt']!r}")
+        dt = _number("algo.noise.dt", cfg["dt"], low=0.0, low_inclusive=False)
+        theta = _number("algo.noise.theta", cfg["theta"], low=0.0)
+        if not theta * dt < 2.0:  # x ← (1 − θ dt) x + …: |1 − θ dt| ≥ 1 makes the noise grow
+            raise AgentConfigError(f"algo.noise: theta * dt must be below 2 for the noise to stay bounded, "
+                                   f"got theta={theta}, dt={dt}")
+        _number("algo.noise.sigma", cfg["sigma"], low=0.0)
+        for key in ("noise_scale", "noise_scale_end"):
+            _number(f"train.{key}", schedule[key], low=0.0)
+        _count("train.exploration_end", schedule["exploration_end"], minimum=0)
         self.ou = OrnsteinUhlenbeckProcessModule(
-            spec=action_spec.clone(), theta=cfg["theta"], sigma=cfg["sigma"], mu=0.0, dt=float(cfg["dt"]),
+            spec=action_spec.clone(), theta=cfg["theta"], sigma=cfg["sigma"], mu=0.0, dt=dt,
             eps_init=schedule["noise_scale"], eps_end=schedule["noise_scale_end"], annealing_num_steps=1,
         )
         self.schedule = schedule
@@ -82,10 +128,15 @@ class _ReplayAgent:
     loss: torch.nn.Module
 
     def __init__(self, cfg: Mapping, schedule: Mapping):
-        self.batch_size = int(schedule.get("batch_size", cfg["batch_size"]))
-        self.updates_per_episode = int(schedule.get("updates_per_episode", cfg["updates_per_episode"]))
-        self.grad_clip = float(cfg["grad_clip"])
-        self.replay = TensorDictReplayBuffer(storage=LazyTensorStorage(int(cfg["buffer_size"])), batch_size=self.batch_size)
+        batch_name, batch_size = _scheduled("batch_size", cfg, schedule)
+        self.batch_size = _count(batch_name, batch_size, minimum=1)
+        self.updates_per_episode = _count(*_scheduled("updates_per_episode", cfg, schedule), minimum=1)
+        self.grad_clip = _number("algo.grad_clip", cfg["grad_clip"], low=0.0)  # 0: no clipping
+        buffer_size = _count("algo.buffer_size", cfg["buffer_size"], minimum=1)
+        if buffer_size < self.batch_size:  # the replay would never hold a batch: no update, ever
+            raise AgentConfigError(f"algo.buffer_size ({buffer_size}) must hold at least one batch "
+                                   f"({batch_name} = {self.batch_size})")
+        self.replay = TensorDictReplayBuffer(storage=LazyTensorStorage(buffer_size), batch_size=self.batch_size)
 
     #: The entries of a transition kept in the replay (what the loss modules read).
     replay_keys = ("observation", "action", ("next", "observation"), ("next", "reward"), ("next", "done"),
@@ -127,6 +178,9 @@ class NAFAgent(_ReplayAgent):
         low, high = action_spec.space.low, action_spec.space.high
         if cfg.get("input_norm") not in INPUT_NORMS:
             raise AgentConfigError(f"algo.input_norm must be one of {list(INPUT_NORMS)}, got {cfg.get('input_norm')!r}")
+        if cfg["input_norm"] == "batch" and self.batch_size < 2:
+            raise AgentConfigError(f"algo.input_norm=batch normalizes over the minibatch: the batch size must be "
+                                   f"at least 2, got {self.batch_size}")
         self.qnet = make_naf_network(obs_dim, action_spec.shape[-1], low, high, hidden=cfg["hidden"],
                                      input_norm=cfg["input_norm"])
         self.qnet.eval()  # acting normalizes with running statistics; update() trains on batch ones
@@ -165,7 +219,7 @@ class DDPGAgent(_ReplayAgent):
         self.exploration = _OUExploration(self.actor, action_spec, cfg["noise"], schedule)
         self.explore = self.exploration.explore
         self.loss = DDPGLoss(self.actor, self.critic, delay_actor=True, delay_value=True)
-        self.loss.make_value_estimator(gamma=cfg["gamma"])
+        self.loss.make_value_estimator(gamma=_number("algo.gamma", cfg["gamma"], low=0.0, high=1.0, low_inclusive=False))
         self.target_updater = make_target_updater(self.loss, tau=cfg["tau"])
         self.actor_params = list(self.loss.actor_network_params.values(True, True))
         self.critic_params = list(self.loss.value_network_params.values(True, True))
@@ -191,10 +245,12 @@ class ReinforceAgent:
         low, high = action_spec.space.low, action_spec.space.high
         self.policy = make_reinforce_policy(obs_dim, action_spec.shape[-1], low, high, hidden=cfg["hidden"])
         self.explore = self.policy  # samples (ExplorationType.RANDOM) during rollouts
-        self.greedy = self.policy  # its mean under ExplorationType.DETERMINISTIC
+        # Samples unless called under set_exploration_type(DETERMINISTIC) (its mean then), as
+        # every evaluation does; a saved policy is loaded deterministic (checkpoint.load_actor).
+        self.greedy = self.policy
         self.loss = EpisodicReinforceLoss(self.policy, gamma=cfg["gamma"], entropy_coeff=cfg["entropy_coeff"])
         self.optimizer = torch.optim.Adam(self.loss.parameters(), lr=cfg["lr"])
-        self.grad_clip = float(cfg["grad_clip"])
+        self.grad_clip = _number("algo.grad_clip", cfg["grad_clip"], low=0.0)  # 0: no clipping
 
     def begin_episode(self, episode: int) -> None:
         pass
