@@ -35,7 +35,8 @@ import matplotlib.pyplot as plt  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 ALGOS = ("ddpg", "naf", "reinforce")
-SETTINGS = ("algo", "train", "episode")  # config groups the seeds of one table cell must share
+SETTINGS = ("env", "safety", "algo", "train", "episode")  # what the seeds of one table cell must share
+GROUPED_BY = {"safety": ("mode", "threshold")}  # ... but for what the tables group runs by
 PANELS = {  # Fig. 2 of the paper
     "a": ("planar_reach", "nullspace", ALGOS, "3-DOF reaching, null space"),
     "b": ("planar_reach", "baseline", ALGOS, "3-DOF reaching, baseline"),
@@ -45,16 +46,28 @@ PANELS = {  # Fig. 2 of the paper
 
 
 def load_runs(dirs: list[Path]) -> list[dict]:
-    runs = []
+    """Every finished run under ``dirs`` (a directory with ``summary.json``), each once however
+    many of ``dirs`` hold it; a summary that does not count the run's logged episodes is refused."""
+    runs, seen = [], set()
     for d in dirs:
         for summary in sorted(Path(d).glob("**/summary.json")):
             run_dir = summary.parent
+            if run_dir.resolve() in seen:
+                continue
+            seen.add(run_dir.resolve())
             cfg = OmegaConf.load(run_dir / ".hydra" / "config.yaml")
             episodes = [json.loads(ln) for ln in (run_dir / "episodes.jsonl").read_text().splitlines() if ln.strip()]
-            runs.append({"dir": run_dir, "summary": json.loads(summary.read_text()), "episodes": episodes,
+            finished = json.loads(summary.read_text())
+            if finished.get("episodes") != len(episodes):
+                raise SystemExit(f"report: {summary} counts {finished.get('episodes')} episodes, its episodes.jsonl "
+                                 f"{len(episodes)}: the run was resumed and has not finished; finish it or leave it out")
+            settings = run_settings(cfg, SETTINGS)
+            for name, keys in GROUPED_BY.items():
+                settings[name] = {k: v for k, v in settings[name].items() if k not in keys}
+            runs.append({"dir": run_dir, "summary": finished, "episodes": episodes,
                          "env": cfg.env.name, "algo": cfg.algo.name, "safety": cfg.safety.mode, "seed": int(cfg.seed),
                          "threshold": float(cfg.safety.threshold), "code": code_label(read_run_info(run_dir)),
-                         "settings": run_settings(cfg, SETTINGS)})
+                         "settings": settings})
     if not runs:
         raise SystemExit(f"report: no runs (summary.json) under {[str(d) for d in dirs]}")
     return runs
@@ -107,13 +120,20 @@ def group(runs, threshold: float):
     """Runs made at ``safety.threshold == threshold``, by (env, algo, safety mode).
 
     The runs of one group are the seeds of one experiment: a group whose runs differ in a
-    setting of ``SETTINGS`` (e.g. one NAF run with ``algo.input_norm=none`` among runs with ``batch``)
-    is refused, naming the setting and the two runs."""
+    setting of ``SETTINGS`` other than those grouped by (e.g. one NAF run with
+    ``algo.input_norm=none`` among runs with ``batch``, or a book run with other phases), or in
+    which a seed appears twice, is refused, naming the setting and the two runs."""
     out = defaultdict(list)
     for r in runs:
         if math.isclose(r["threshold"], threshold):
             out[(r["env"], r["algo"], r["safety"])].append(r)
     for rs in out.values():
+        seeds = {}
+        for r in rs:
+            if r["seed"] in seeds:
+                raise SystemExit(f"report: runs {seeds[r['seed']]} and {r['dir']} belong to one table cell and have "
+                                 f"the same seed {r['seed']}; give the report each seed of an experiment once")
+            seeds[r["seed"]] = r["dir"]
         for r in rs[1:]:
             diff = first_difference(rs[0]["settings"], r["settings"])
             if diff is not None:

@@ -28,7 +28,7 @@ def test_quick_profile_multirun_to_report(tmp_path):
     # A book baseline run at the other threshold of Table III (its episodes end at 0.05 m).
     book = tmp_path / "book"
     _run("scripts/train.py", "env=panda_book", "algo=naf", "safety=baseline", "safety.threshold=0.05", "train.episodes=1",
-         "episode.max_policy_steps=10", "algo.batch_size=8", "progress_bar=false", f"hydra.run.dir={book}")
+         "episode.max_policy_steps=10", "train.batch_size=8", "progress_bar=false", f"hydra.run.dir={book}")
     out = tmp_path / "docs" / "results.md"
     _run("scripts/report.py", str(sweep), str(book), "--out", str(out), "--no-render")
     page = out.read_text()
@@ -101,3 +101,57 @@ def test_report_refuses_a_bad_parallel_jobs(bad):
     assert report.parallel_jobs({"parallel_jobs": 3}) == 3
     with pytest.raises(SystemExit, match=f"parallel_jobs must be an integer >= 1, got {bad!r}"):
         report.parallel_jobs({"parallel_jobs": bad})
+
+
+def _finished_run(run_dir: Path, *overrides: str, episodes: int = 2) -> Path:
+    """A run directory as a finished training run leaves it (the files scripts/report.py reads),
+    with the composed config of ``overrides`` and ``episodes`` logged episodes."""
+    from hydra import compose, initialize_config_dir
+
+    with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
+        cfg = compose(config_name="config", overrides=list(overrides))
+    (run_dir / ".hydra").mkdir(parents=True)
+    OmegaConf.save(cfg, run_dir / ".hydra" / "config.yaml")
+    lines = [{"episode": i, "episode_return": -1.0, "success": False, "max_error": -0.1, "wall_s": 1.0}
+             for i in range(episodes)]
+    (run_dir / "episodes.jsonl").write_text("".join(json.dumps(e) + "\n" for e in lines))
+    summary = {"env": cfg.env.name, "algo": cfg.algo.name, "safety": cfg.safety.mode, "seed": cfg.seed,
+               "episodes": episodes, "success_rate_last20": 0.0, "violation_rate": 0.0, "wall_s": float(episodes)}
+    (run_dir / "summary.json").write_text(json.dumps(summary) + "\n")
+    return run_dir
+
+
+def _report(tmp_path, *dirs):
+    out = tmp_path / "docs" / "results.md"
+    proc = subprocess.run([sys.executable, "scripts/report.py", *map(str, dirs), "--out", str(out), "--no-render"],
+                          cwd=ROOT, capture_output=True, text=True, timeout=900)
+    return proc, (json.loads((out.parent / "results.json").read_text()) if proc.returncode == 0 else None)
+
+
+def test_report_reads_each_run_once_and_refuses_mixed_or_unfinished_cells(tmp_path):
+    runs = tmp_path / "runs"
+    for seed in (0, 1):
+        _finished_run(runs / f"seed{seed}", f"seed={seed}")
+    proc, numbers = _report(tmp_path, runs, runs / "seed0")  # seed0 given twice: read once
+    assert proc.returncode == 0, proc.stderr
+    assert sorted(r["seed"] for r in numbers["runs"]) == [0, 1]
+
+    # Another experiment's run in the same cell (no termination on violation): refused by name.
+    _finished_run(tmp_path / "other", "seed=2", "safety.terminate=false")
+    proc, _ = _report(tmp_path, runs, tmp_path / "other")
+    assert proc.returncode != 0 and "safety.terminate (True vs False)" in proc.stderr
+    # The same seed twice in one cell.
+    _finished_run(tmp_path / "again", "seed=1")
+    proc, _ = _report(tmp_path, runs, tmp_path / "again")
+    assert proc.returncode != 0 and "same seed 1" in proc.stderr
+    # A run at another threshold is another cell, not a mixed one.
+    _finished_run(tmp_path / "loose", "seed=0", "safety.threshold=0.05")
+    proc, _ = _report(tmp_path, runs, tmp_path / "loose")
+    assert proc.returncode == 0, proc.stderr
+
+    # A summary that does not count the logged episodes (a run resumed and not finished).
+    with open(runs / "seed1" / "episodes.jsonl", "a") as f:
+        f.write(json.dumps({"episode": 2, "episode_return": -1.0, "success": False, "max_error": -0.1,
+                            "wall_s": 1.0}) + "\n")
+    proc, _ = _report(tmp_path, runs)
+    assert proc.returncode != 0 and "counts 2 episodes, its episodes.jsonl 3" in proc.stderr

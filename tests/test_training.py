@@ -265,6 +265,51 @@ def test_unknown_input_norm_is_refused(tmp_path):
         train(config("algo=naf", "algo.input_norm=layer"), tmp_path)
 
 
+def test_a_run_resumed_for_longer_is_unfinished_until_its_new_end(tmp_path, monkeypatch):
+    """summary.json marks a finished run: resuming removes it, an interrupted extension leaves none."""
+    from nullspace_rl.training import loop
+
+    train(config("train.episodes=1"), tmp_path)
+    assert json.loads((tmp_path / "summary.json").read_text())["episodes"] == 1
+    real = loop.make_agent
+
+    def interrupted(*args, **kwargs):
+        agent = real(*args, **kwargs)
+        agent.update = lambda data: (_ for _ in ()).throw(KeyboardInterrupt())
+        return agent
+
+    monkeypatch.setattr(loop, "make_agent", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        train(config("train.episodes=3", "resume=true"), tmp_path)
+    assert not (tmp_path / "summary.json").exists()
+    monkeypatch.setattr(loop, "make_agent", real)
+    train(config("train.episodes=3", "resume=true"), tmp_path)
+    assert json.loads((tmp_path / "summary.json").read_text())["episodes"] == 3
+
+
+def test_resume_checks_the_settings_of_the_latest_start(tmp_path, monkeypatch):
+    """An attempt that failed before its first checkpoint, then a fresh start with other settings:
+    resuming with the fresh start's settings is accepted, with the failed attempt's refused."""
+    from nullspace_rl.training import loop
+
+    real = loop.make_agent
+
+    def failing(*args, **kwargs):
+        agent = real(*args, **kwargs)
+        agent.update = lambda data: (_ for _ in ()).throw(RuntimeError("no update"))
+        return agent
+
+    monkeypatch.setattr(loop, "make_agent", failing)
+    with pytest.raises(RuntimeError, match="no update"):
+        train(config("algo.lr=0.5", "train.episodes=1"), tmp_path)
+    monkeypatch.setattr(loop, "make_agent", real)
+    train(config("train.episodes=1"), tmp_path)
+    with pytest.raises(TrainingError, match=r"algo.lr \(0.001 vs 0.5\)"):
+        train(config("algo.lr=0.5", "train.episodes=2", "resume=true"), tmp_path)
+    train(config("train.episodes=2", "resume=true"), tmp_path)
+    assert [r["settings"]["algo"]["lr"] for r in read_run_info(tmp_path)] == [0.5, 0.001, 0.001]
+
+
 def test_resume_with_other_settings_is_refused_by_name(tmp_path):
     train(config("seed=3", "train.episodes=1"), tmp_path)
     with pytest.raises(TrainingError, match=r"algo.input_norm \('batch' vs 'none'\)"):

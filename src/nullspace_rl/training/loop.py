@@ -75,7 +75,9 @@ def train(cfg: DictConfig, run_dir: Path) -> dict:
         if not cfg.resume:
             raise TrainingError(f"{run_dir} already holds a run; pass resume=true to continue it, "
                                 "or choose another hydra.run.dir")
-        recorded = next((r["settings"] for r in read_run_info(run_dir) if r.get("settings")), None)
+        # The latest start: an attempt that failed before its first checkpoint and was started
+        # afresh left a record of its own settings before it.
+        recorded = next((r["settings"] for r in reversed(read_run_info(run_dir)) if r.get("settings")), None)
         diff = None if recorded is None else first_difference(_resumable(recorded), _resumable(settings))
         if diff is not None:
             raise TrainingError(f"{run_dir} was started with other settings, {diff} (then vs now); "
@@ -83,6 +85,9 @@ def train(cfg: DictConfig, run_dir: Path) -> dict:
         start_episode = load_checkpoint(run_dir, agent)
         log.info("resuming after %d episodes", start_episode)
     episodes = int(cfg.train.episodes)
+    # summary.json marks a finished run (scripts/report.py reads only those): a run resumed to train
+    # for longer is unfinished again until it writes its new one.
+    (run_dir / "summary.json").unlink(missing_ok=True)
     record_start(run_dir, start_episode, settings)
     records = EpisodeLog(run_dir, cfg.logger, resume_from=start_episode)
     names = constraint_names(env)
