@@ -207,6 +207,9 @@ def test_the_qp_solver_is_chosen_in_the_safety_config():
     assert {ctrl.qp.solver for ctrl in projection.controllers} == {"daqp"}
     _, stats = run_episode(env, RandomPolicy(env.action_spec), 20)
     assert not stats.violated
+    baseline = make_experiment_env(c.env, {**c.safety, "mode": "baseline"}, policy_rate_hz=10, max_policy_steps=20)
+    projection = next(t for t in baseline.transform if type(t).__name__ == "NullSpaceProjection")
+    assert {ctrl.qp.solver for ctrl in projection.controllers} == {"daqp"}  # the baseline's RL-task QP too
     c.safety.qp_solver = "gurobi"
     with pytest.raises(ValueError, match="gurobi"):
         make_experiment_env(c.env, c.safety, policy_rate_hz=10, max_policy_steps=20)
@@ -253,3 +256,24 @@ def test_book_ablation_configs_change_only_what_they_name():
     assert switch[1] == {"type": "target_phase_safe", "tolerance": 1e-5}
     switch[1] = {"type": "target_phase_safe"}
     assert env == default
+
+
+def test_episode_stats_count_the_policy_steps_with_qp_failures_and_braking():
+    from tensordict import TensorDict
+
+    from nullspace_rl.evaluation import episode_stats
+
+    t = 4
+    flags = lambda *on: torch.tensor([[i in on] for i in range(t)])  # noqa: E731
+    nxt = TensorDict({
+        "constraint_errors": torch.tensor([[-0.1, 0.0], [-0.05, 0.0], [0.0, -0.2], [0.0, -0.01]], dtype=torch.float64),
+        "constraint_active": torch.tensor([[True, False], [True, False], [False, True], [False, True]]),
+        "reward": torch.ones(t, 1), "success": flags(3), "violation": flags(), "physics_error": flags(),
+        "max_constraint_error": torch.tensor([[-0.1], [-0.05], [-0.2], [-0.01]]), "phase_switched": flags(2),
+        "nullspace": {"qp_failed": flags(1, 2), "braked": flags(2)},
+    }, [t])
+    rollout = TensorDict({"next": nxt, "action": torch.zeros(t, 2)}, [t])
+    stats = episode_stats(rollout, ["a", "b"], 1.0)
+    assert (stats.qp_failed_steps, stats.braked_steps, stats.phase_switches) == (2, 1, 1)
+    assert stats.constraint_max_error == {"a": -0.05, "b": -0.01}
+    assert stats.final_constraint_error == {"b": -0.01}

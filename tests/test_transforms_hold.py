@@ -121,6 +121,78 @@ def test_batched_elements_that_finish_stop_while_others_go_on(robot):
     assert torch.allclose(r["next", "joint_position"][0, done_at], rs[-1]["next", "joint_position"], atol=1e-12)
 
 
+@pytest.mark.parametrize("reward", ["last", "sum"])
+def test_no_sub_step_penalty_or_error_peak_is_lost(robot, reward):
+    """Without termination on violation: the held step's penalty is the sum of its sub-steps', its
+    reward carries all of them, and each constraint's error is its largest over the sub-steps."""
+    full = table1(robot)
+
+    def env(hold):
+        ts = [NullSpaceProjection(baseline_controller(full)), ConstraintMonitor.from_controllers(full, terminate=False)]
+        return TransformedEnv(Planar3Env(), Compose(*ts, *([HoldCommand(hold, reward=reward)] if hold > 1 else [])))
+
+    held, plain = env(10), env(1)
+    td_h, td_p = held.reset(), plain.reset()
+    penalised = 0
+    for cmd in [PUSH_RIGHT] * 12 + [-PUSH_RIGHT] * 6:
+        out_h = held.step(td_h.set("action", cmd.clone()))["next"]
+        subs = []
+        for _ in range(10):
+            out_p = plain.step(td_p.set("action", cmd.clone()))
+            subs.append(out_p["next"])
+            td_p = out_p["next"]
+        penalties = torch.stack([x["constraint_penalty"] for x in subs])
+        rewards = torch.stack([x["reward"] for x in subs])
+        expected = rewards.sum(0) if reward == "sum" else rewards[-1] - penalties[:-1].sum(0)
+        assert torch.allclose(out_h["constraint_penalty"], penalties.sum(0), atol=1e-12)
+        assert torch.allclose(out_h["reward"], expected, atol=1e-12)
+        errors = torch.stack([x["constraint_errors"] for x in subs]).amax(0)
+        assert torch.allclose(out_h["constraint_errors"], errors, atol=1e-12)
+        assert out_h["violation"].item() == any(x["violation"].item() for x in subs)
+        penalised += int(bool((penalties[:-1] > 0).any()))
+        td_h = out_h
+    assert penalised > 0, "some held step had a penalty before its last sub-step"
+
+
+def test_errors_are_maxed_over_the_sub_steps_their_phase_was_active():
+    """A constraint active only in the later sub-steps (a phase switch inside the held step)
+    reports its largest error there, not the 0 it reads while inactive."""
+
+    class PhasedScript(EnvBase):
+        def __init__(self):
+            super().__init__(batch_size=torch.Size([]))
+            # (errors of constraints a, b; active a, b): a in the first phase, b after the switch.
+            self.script = [([-0.3, 0.0], [True, False]), ([-0.2, 0.0], [True, False]),
+                           ([0.0, -0.05], [False, True]), ([0.0, -0.04], [False, True])]
+            self.t = 0
+            self.action_spec = Unbounded(shape=(1,), dtype=torch.float32)
+            self.observation_spec = Composite(constraint_errors=Unbounded(shape=(2,), dtype=torch.float64),
+                                              constraint_active=Categorical(2, shape=(2,), dtype=torch.bool))
+            self.reward_spec = Unbounded(shape=(1,), dtype=torch.float32)
+
+        def _obs(self, e, a):
+            return {"constraint_errors": torch.tensor(e, dtype=torch.float64), "constraint_active": torch.tensor(a)}
+
+        def _reset(self, td=None, **kwargs):
+            self.t = 0
+            return TensorDict({**self._obs([-0.4, 0.0], [True, False]), "done": torch.tensor([False]),
+                               "terminated": torch.tensor([False])}, [])
+
+        def _step(self, td):
+            e, a = self.script[self.t]
+            self.t += 1
+            return TensorDict({**self._obs(e, a), "reward": torch.tensor([0.0]), "done": torch.tensor([False]),
+                               "terminated": torch.tensor([False])}, [])
+
+        def _set_seed(self, seed):
+            return seed
+
+    env = TransformedEnv(PhasedScript(), HoldCommand(4))
+    out = env.step(env.reset().set("action", torch.tensor([0.0])))["next"]
+    assert out["constraint_errors"].tolist() == pytest.approx([-0.2, -0.04])
+    assert out["constraint_active"].tolist() == [True, True]
+
+
 class ScriptEnv(EnvBase):
     """Replays scripted observations: ``max_constraint_error``, ``violation``, reward, done."""
 

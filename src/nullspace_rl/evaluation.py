@@ -18,9 +18,12 @@ from tensordict import TensorDictBase
 @dataclass
 class EpisodeStats:
     """What one episode did. ``constraint_max_error`` maps each constraint to its largest error
-    over the episode; ``final_constraint_error`` each constraint of the last step's phase to its
-    error at the end (about 0 for one that holds the arm there); ``final_action`` is the policy's
-    last command."""
+    over the episode (at every controller step while its phase was active);
+    ``final_constraint_error`` each constraint active in the last policy step to its largest
+    error over that step's controller steps (about 0 for one that holds the arm there);
+    ``qp_failed_steps`` counts the policy steps in which some controller step's QP failed at a
+    level, ``braked_steps`` those in which one failed at level 0 and the arm braked;
+    ``final_action`` is the policy's last command."""
 
     episode_return: float
     steps: int
@@ -30,6 +33,8 @@ class EpisodeStats:
     physics_error: bool
     phase_switches: int
     wall_s: float
+    qp_failed_steps: int = 0
+    braked_steps: int = 0
     constraint_max_error: dict[str, float] = field(default_factory=dict)
     final_constraint_error: dict[str, float] = field(default_factory=dict)
     final_action: list[float] = field(default_factory=list)
@@ -55,6 +60,8 @@ def episode_stats(rollout: TensorDictBase, constraint_names, wall_s: float) -> E
         physics_error=bool(nxt["physics_error"].any()),
         phase_switches=int(switches),
         wall_s=float(wall_s),
+        qp_failed_steps=_count(nxt, ("nullspace", "qp_failed")),
+        braked_steps=_count(nxt, ("nullspace", "braked")),
         constraint_max_error={n: float(v) for n, v in zip(constraint_names, per_constraint.tolist())},
         final_constraint_error={n: float(v) for n, v, on in zip(constraint_names, errors[-1].tolist(),
                                                                  active[-1].tolist()) if on},
@@ -67,6 +74,12 @@ def run_episode(env, policy, max_steps: int) -> tuple[TensorDictBase, EpisodeSta
     start = time.perf_counter()
     rollout = env.rollout(max_steps, policy=policy, break_when_any_done=True, auto_reset=True)
     return rollout, episode_stats(rollout, constraint_names(env), time.perf_counter() - start)
+
+
+def _count(nxt: TensorDictBase, key) -> int:
+    """Steps at which the boolean entry ``key`` is set (0 without the entry)."""
+    flag = nxt.get(key, None)
+    return 0 if flag is None else int(flag.reshape(flag.shape[0], -1).any(-1).sum())
 
 
 def constraint_names(env) -> list[str]:
@@ -90,5 +103,7 @@ def summarize(stats: list[EpisodeStats]) -> dict:
         "max_error": max(s.max_error for s in stats),
         "success_rate": sum(s.success for s in stats) / n,
         "physics_errors": sum(s.physics_error for s in stats),
+        "qp_failed_steps": sum(s.qp_failed_steps for s in stats),
+        "braked_steps": sum(s.braked_steps for s in stats),
         "mean_return": sum(s.episode_return for s in stats) / n,
     }

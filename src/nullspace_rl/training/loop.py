@@ -120,6 +120,8 @@ def train(cfg: DictConfig, run_dir: Path) -> dict:
         "episodes": len(history),
         "success_rate_last20": sum(r["success"] for r in last) / max(len(last), 1),
         "violation_rate": sum(r["violated"] for r in history) / max(len(history), 1),
+        "physics_errors": sum(bool(r.get("physics_error")) for r in history),
+        "qp_failed_steps": sum(r.get("qp_failed_steps", 0) for r in history),
         "wall_s": round(sum(r["wall_s"] for r in history), 1),
     }
     (run_dir / "summary.json").write_text(json.dumps(summary) + "\n")

@@ -13,7 +13,7 @@ original command: the projection always solves at the current joint state.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 
 import torch
 from tensordict import TensorDictBase
@@ -37,8 +37,16 @@ class HoldCommand(EnvStepTransform):
             sum over the executed sub-steps.
         action_keys: the policy's action entries to hold; default the environment's action keys.
         any_keys: boolean entries OR-ed over the sub-steps when present (a violation, a phase
-            switch or a QP failure in any sub-step shows at the policy step).
-        max_keys: entries maxed over the sub-steps when present (the largest constraint error).
+            switch, a QP failure or a braking step in any sub-step shows at the policy step).
+        max_keys: entries maxed over the sub-steps when present (the largest constraint error; the
+            deepest QP level that failed, -1 for none).
+        masked_max_keys: ``{entry: mask entry}``, the entry maxed over the sub-steps in which its
+            mask is set, elementwise, and the mask OR-ed; 0 where the mask was never set (each
+            constraint's error over the sub-steps in which its phase was active).
+        penalty_key: the entry of a penalty already subtracted from each sub-step's reward (the
+            constraint monitor's): summed over the sub-steps, and with ``reward="last"`` the
+            penalties of the earlier sub-steps are subtracted from the policy step's reward too,
+            so that no sub-step's penalty is lost. ``None``: no such entry.
 
     The repeats stop early when the episode ends (any done entry), so a violation that terminates
     at a sub-step ends the policy step with ``terminated``. In a batch, elements that are done stop
@@ -52,8 +60,11 @@ class HoldCommand(EnvStepTransform):
         *,
         reward: str = "last",
         action_keys: Sequence[NestedKey] | None = None,
-        any_keys: Sequence[NestedKey] = ("violation", "phase_switched", ("nullspace", "qp_failed")),
-        max_keys: Sequence[NestedKey] = ("max_constraint_error",),
+        any_keys: Sequence[NestedKey] = ("violation", "phase_switched", ("nullspace", "qp_failed"),
+                                         ("nullspace", "braked")),
+        max_keys: Sequence[NestedKey] = ("max_constraint_error", ("nullspace", "failed_level")),
+        masked_max_keys: Mapping[NestedKey, NestedKey] | None = None,
+        penalty_key: NestedKey | None = "constraint_penalty",
     ):
         if isinstance(num_steps, bool) or not isinstance(num_steps, int) or num_steps < 1:
             raise TransformConfigError(f"num_steps must be an integer ≥ 1, got {num_steps!r}")
@@ -65,6 +76,9 @@ class HoldCommand(EnvStepTransform):
         self.action_keys = None if action_keys is None else [unravel_key(k) for k in action_keys]
         self.any_keys = [unravel_key(k) for k in any_keys]
         self.max_keys = [unravel_key(k) for k in max_keys]
+        masked = {"constraint_errors": "constraint_active"} if masked_max_keys is None else masked_max_keys
+        self.masked_max_keys = {unravel_key(k): unravel_key(m) for k, m in masked.items()}
+        self.penalty_key = None if penalty_key is None else unravel_key(penalty_key)
 
     def _actions(self) -> list[NestedKey]:
         if self.action_keys is not None:
@@ -99,6 +113,10 @@ class HoldCommand(EnvStepTransform):
         reward_sum = {k: cur.get(k).clone() for k in reward_keys} if self.reward == "sum" else None
         anys = {k: cur.get(k).clone() for k in self.any_keys if cur.get(k, None) is not None}
         maxes = {k: cur.get(k).clone() for k in self.max_keys if cur.get(k, None) is not None}
+        masked = {k: (torch.where(cur.get(m), cur.get(k), -torch.inf), cur.get(m).clone())
+                  for k, m in self.masked_max_keys.items() if cur.get(k, None) is not None and cur.get(m, None) is not None}
+        penalty = None if self.penalty_key is None else cur.get(self.penalty_key, None)
+        penalty_sum = None if penalty is None else penalty.clone()
         for _ in range(self.num_steps - 1):
             done = torch.zeros(n, dtype=torch.bool, device=cur.device)
             for k in done_keys:
@@ -137,12 +155,29 @@ class HoldCommand(EnvStepTransform):
                 anys[k] = anys[k] | nxt.get(k)
             for k in maxes:
                 maxes[k] = torch.maximum(maxes[k], nxt.get(k))
+            for k, (best, seen) in masked.items():
+                mask = nxt.get(self.masked_max_keys[k])
+                masked[k] = (torch.maximum(best, torch.where(mask, nxt.get(k), -torch.inf)), seen | mask)
+            if penalty_sum is not None:
+                p = nxt_active.get(self.penalty_key)
+                live = active.reshape(*batch, *([1] * (p.ndim - len(batch))))
+                penalty_sum = penalty_sum + torch.where(live, p, torch.zeros_like(p))
             cur = nxt
         if reward_sum is not None:
             for k, v in reward_sum.items():
                 cur.set(k, v)
+        elif penalty_sum is not None and len(reward_keys) == 1:
+            # "last": the last sub-step's reward carries its own penalty; add the earlier ones'.
+            r = cur.get(reward_keys[0])
+            earlier = (penalty_sum - cur.get(self.penalty_key)).reshape(r.shape)
+            cur.set(reward_keys[0], r - earlier.to(r.dtype))
+        if penalty_sum is not None:
+            cur.set(self.penalty_key, penalty_sum)
         for k, v in {**anys, **maxes}.items():
             cur.set(k, v)
+        for k, (best, seen) in masked.items():
+            cur.set(k, torch.where(seen, best, torch.zeros_like(best)))
+            cur.set(self.masked_max_keys[k], seen)
         return cur
 
 
