@@ -164,8 +164,10 @@ def test_the_book_task_is_solvable_through_the_safe_phase_entry():
     ee = model.site("ee").id
     # The book's centre is at the end effector's height, 0.02 m further along y: z = 0.69 puts its
     # corners at 0.59 and 0.79, inside C1's [0.56, 0.8]; y = -0.34 puts the centre at -0.32, between
-    # the target lines (y = -0.39, -0.25).
-    lift, target = np.array([0.0, 0.0, 0.69]), np.array([0.0, -0.34, 0.69])
+    # the target lines (y = -0.39, -0.25). The lift point is 0.1 m to the side: lifting straight up
+    # from the reset pose (x = 0) switches too (at step 15), but the straight line to the target then
+    # ends with joint 1 on its limit, 0.09 m short of it.
+    lift, target = np.array([0.1, 0.0, 0.69]), np.array([0.0, -0.34, 0.69])
     jacobian = np.zeros((3, model.nv))
     td = env.reset()
     phases = []
@@ -222,40 +224,46 @@ def _ablation_cfg(name: str, *overrides):
 
 
 def test_book_ablation_configs_change_only_what_they_name():
+    """Each book ablation differs from conf/env/panda_book.yaml in C0's levels and the switch only,
+    as its comment says; the default's C1 walls in C0 are C1's cuboid but for its floor."""
+    import copy
+
     from omegaconf import OmegaConf
 
     default = OmegaConf.to_container(cfg("panda_book", "nullspace").env, resolve=True)
-    reference = _ablation_cfg("book_reference_switch")
-    env = OmegaConf.to_container(reference.env, resolve=True)
-    assert env["safety"]["switches"] == [{"from": "C0", "to": "C1", "condition": {
-        "type": "points_above", "points": [f"book_corner_{i}" for i in range(4)], "height": 0.555}}]
-    env["safety"]["switches"] = default["safety"]["switches"]
-    assert env == default
-    assert reference.hydra.sweeper.params == {"env": "panda_book", "algo": "naf", "safety": "nullspace",
-                                              "safety.threshold": "0.02,0.05", "seed": "0,1,2"}
+    c0, c1 = default["safety"]["phases"]["C0"]["levels"], default["safety"]["phases"]["C1"]["levels"]
+    walls, c1_box = c0[1][1], c1[1][0]
+    assert walls["name"] == "c1_walls" and walls["points"] == c1_box["points"] and walls["upper"] == c1_box["upper"]
+    assert walls["lower"][:2] == c1_box["lower"][:2] and walls["lower"][2] < c1_box["lower"][2]  # no floor
+    corners = [f"book_corner_{i}" for i in range(4)]
+    above = {"type": "points_above", "points": corners, "height": 0.555}
+    assert default["safety"]["switches"] == [{"from": "C0", "to": "C1", "condition": {
+        "type": "all", "of": [above, {"type": "target_phase_safe", "tolerance": 1e-5}]}}]
+
+    reference_c0 = copy.deepcopy(c0)
+    del reference_c0[1][1]  # the end-effector cuboid alone
+    c0_top = copy.deepcopy(reference_c0)
+    c0_top[1].append({"type": "plane", "name": "c1_top", "points": corners, "normal": [0.0, 0.0, -1.0],
+                      "offset": -c1_box["upper"][2], "kp": 1.0, "kd": 2.0})
+    safe_entry = [{"from": "C0", "to": "C1", "condition": {"type": "all", "of": [above, {"type": "target_phase_safe"}]}}]
+    reference_switch = [{"from": "C0", "to": "C1", "condition": above}]
+    for name, levels, switches, thresholds in (("book_reference_c0", reference_c0, safe_entry, "0.02,0.05"),
+                                               ("book_reference_switch", reference_c0, reference_switch, "0.02,0.05"),
+                                               ("book_c0_top", c0_top, safe_entry, "0.02")):
+        composed = _ablation_cfg(name)
+        env = OmegaConf.to_container(composed.env, resolve=True)
+        assert env["safety"]["phases"]["C0"]["levels"] == levels, name
+        assert env["safety"]["switches"] == switches, name
+        env["safety"]["phases"]["C0"]["levels"], env["safety"]["switches"] = c0, default["safety"]["switches"]
+        assert env == default, name
+        assert composed.hydra.sweeper.params == {"env": "panda_book", "algo": "naf", "safety": "nullspace",
+                                                 "safety.threshold": thresholds, "seed": "0,1,2"}, name
 
     top = _ablation_cfg("book_c0_top")
-    env = OmegaConf.to_container(top.env, resolve=True)
-    c0 = env["safety"]["phases"]["C0"]["levels"]
-    added = c0[1].pop(1)
-    assert added == {"type": "plane", "name": "c1_top", "points": [f"book_corner_{i}" for i in range(4)],
-                     "normal": [0.0, 0.0, -1.0], "offset": -0.8, "kp": 1.0, "kd": 2.0}
-    assert added["offset"] == -env["safety"]["phases"]["C1"]["levels"][1][0]["upper"][2]  # C1's top
-    assert env == default
     built = make_experiment_env(top.env, top.safety, policy_rate_hz=10, max_policy_steps=3)
     td = built.reset()
-    assert "c1_top" in constraint_names(built) and td["max_constraint_error"].item() < 0
-
-    walls = _ablation_cfg("book_c1_walls")
-    env = OmegaConf.to_container(walls.env, resolve=True)
-    added = env["safety"]["phases"]["C0"]["levels"][1].pop(1)
-    c1 = env["safety"]["phases"]["C1"]["levels"][1][0]
-    assert added["name"] == "c1_walls" and added["points"] == c1["points"]
-    assert added["upper"] == c1["upper"] and added["lower"][:2] == c1["lower"][:2]  # all but C1's floor
-    switch = env["safety"]["switches"][0]["condition"]["of"]
-    assert switch[1] == {"type": "target_phase_safe", "tolerance": 1e-5}
-    switch[1] = {"type": "target_phase_safe"}
-    assert env == default
+    assert "c1_top" in constraint_names(built) and "c1_walls" not in constraint_names(built)
+    assert td["max_constraint_error"].item() < 0
 
 
 def test_episode_stats_count_the_policy_steps_with_qp_failures_and_braking():

@@ -87,16 +87,27 @@ scene:
 
 # Two constraint phases, the form nullspace_rl.transforms.make_safe_env takes (stacks =
 # safety.phases, switches = safety.switches). C0 (the first phase: every episode starts in it): end
-# effector inside the C0 cuboid. C1 (after the switch): every book corner inside the C1 cuboid, and
-# the book's x axis along world x (the book x axis is hand y, see book.xyaxes). Joint limits on top,
-# the RL task (3-D end-effector acceleration) and the posture (the reset pose; our choice, the
-# reference names none for this task) below.
+# effector inside the C0 cuboid, and (our addition, not the reference's) the book corners inside C1's
+# walls: C1's cuboid with its floor moved down to the ground. C1 (after the switch): every book corner
+# inside the C1 cuboid, and the book's x axis along world x (the book x axis is hand y, see
+# book.xyaxes). Joint limits on top, the RL task (3-D end-effector acceleration) and the posture (the
+# reset pose; our choice, the reference names none for this task) below. Why C1's walls are in C0:
+# docs/training.md, "The book: what exploration has to find" (with the reference's C0 alone the
+# switch is either unsafe or almost never safe to make, and nothing is learned).
 safety:
   phases:
     C0:
       levels:
         - - {type: joint_limits, name: joint_limits, kp: 1.0, kd: 2.0}
         - - {type: box, name: c0_cuboid, points: ee, lower: [-0.2, -0.1, 0.0], upper: [0.2, 0.2, 0.9], kp: 1.0, kd: 2.0}
+          # C1's cuboid [-0.2, 0.2] x [-0.45, 0.2] x [0.56, 0.8] with its floor moved down to the ground.
+          - type: box
+            name: c1_walls
+            points: [book_corner_0, book_corner_1, book_corner_2, book_corner_3]
+            lower: [-0.2, -0.45, 0.0]
+            upper: [0.2, 0.2, 0.8]
+            kp: 1.0
+            kd: 2.0
         - - {type: acceleration_command, name: rl_command, point: ee, axes: [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]}
         # nominal_q: relative interpolation of this file's start_q (works when nested under `env`).
         - - {type: posture, name: posture, nominal_q: "${.......start_q}", kp: 1.0, kd: 2.0}
@@ -115,10 +126,12 @@ safety:
         - - {type: posture, name: posture, nominal_q: "${.......start_q}", kp: 1.0, kd: 2.0}
   # Enter C1 once all four corners are above the top layer's floor (the reference's condition) and
   # C1's constraints hold and will keep holding under their own dynamics (target_phase_safe: every
-  # C1 row has e <= 0 and de/dt + lambda e <= 0). The reference's condition alone lets the switch happen
-  # in a state that already breaks C1 (its floor is at 0.56, and C0 allows corners up to y = 0.29
-  # against C1's 0.2) or that moves towards a C1 wall too fast to stop: both then count as violations.
-  # Each switch fires at most once per episode.
+  # C1 row has e <= tolerance and de/dt + lambda (e - tolerance) <= 0). The reference's condition
+  # alone lets the switch happen in a state that already breaks C1 (with the reference's C0, corners
+  # up to y = 0.29 against C1's 0.2, or beside C1's side walls) or that moves towards a C1 wall too
+  # fast to stop: both then count as violations. The tolerance: a wall of C1 that C0 already enforces
+  # and that the command presses against settles about 1e-6 m outside it, which would otherwise block
+  # the switch for good. Each switch fires at most once per episode.
   switches:
     - from: C0
       to: C1
@@ -126,4 +139,4 @@ safety:
         type: all
         of:
           - {type: points_above, points: [book_corner_0, book_corner_1, book_corner_2, book_corner_3], height: 0.555}
-          - {type: target_phase_safe}
+          - {type: target_phase_safe, tolerance: 1.0e-5}

@@ -1,14 +1,23 @@
 # @package _global_
-# Ablation of the book task's phase switch: NAF with the null space on panda_book, switching from
-# C0 to C1 on the reference's condition alone (all four book corners above the top layer's floor),
-# without the safe-entry check of conf/env/panda_book.yaml, at both violation thresholds x 3 seeds.
-# What it buys and costs: docs/training.md, "The book: what exploration has to find".
+# Ablation of the book task's phases: NAF with the null space on panda_book with the reference's C0
+# (the end-effector cuboid alone) and the reference's switching condition alone (all four book
+# corners above the top layer's floor, without the safe-entry check), at both violation thresholds
+# x 3 seeds. What it buys and costs: docs/training.md, "The book: what exploration has to find".
+# Hydra merges lists whole, so C0's levels are written out; tests/test_experiment.py checks that they
+# differ from conf/env/panda_book.yaml only in what this comment names.
 #   python scripts/train.py +experiment=book_reference_switch
 defaults:
   - override /hydra/launcher: parallel
 
 env:
   safety:
+    phases:
+      C0:
+        levels:
+          - - {type: joint_limits, name: joint_limits, kp: 1.0, kd: 2.0}
+          - - {type: box, name: c0_cuboid, points: ee, lower: [-0.2, -0.1, 0.0], upper: [0.2, 0.2, 0.9], kp: 1.0, kd: 2.0}
+          - - {type: acceleration_command, name: rl_command, point: ee, axes: [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]}
+          - - {type: posture, name: posture, nominal_q: "${.......start_q}", kp: 1.0, kd: 2.0}
     switches:
       - from: C0
         to: C1

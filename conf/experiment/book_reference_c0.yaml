@@ -1,0 +1,41 @@
+# @package _global_
+# Ablation of the book task's phases: NAF with the null space on panda_book with the reference's C0
+# (the end-effector cuboid alone, without C1's walls on the book corners) and the safe-entry switch
+# without tolerance, 3 seeds at both violation thresholds: the book task as it was before C1's walls
+# were added to C0. What it changes: docs/training.md, "The book: what exploration has to find".
+# Hydra merges lists whole, so C0's levels and the switch are written out; tests/test_experiment.py
+# checks that they differ from conf/env/panda_book.yaml only in what this comment names.
+#   python scripts/train.py +experiment=book_reference_c0
+defaults:
+  - override /hydra/launcher: parallel
+
+env:
+  safety:
+    phases:
+      C0:
+        levels:
+          - - {type: joint_limits, name: joint_limits, kp: 1.0, kd: 2.0}
+          - - {type: box, name: c0_cuboid, points: ee, lower: [-0.2, -0.1, 0.0], upper: [0.2, 0.2, 0.9], kp: 1.0, kd: 2.0}
+          - - {type: acceleration_command, name: rl_command, point: ee, axes: [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]}
+          - - {type: posture, name: posture, nominal_q: "${.......start_q}", kp: 1.0, kd: 2.0}
+    switches:
+      - from: C0
+        to: C1
+        condition:
+          type: all
+          of:
+            - {type: points_above, points: [book_corner_0, book_corner_1, book_corner_2, book_corner_3], height: 0.555}
+            - {type: target_phase_safe}
+
+hydra:
+  mode: MULTIRUN
+  sweeper:
+    params:
+      env: panda_book
+      algo: naf
+      safety: nullspace
+      safety.threshold: 0.02,0.05
+      seed: 0,1,2
+  sweep:
+    dir: multirun/ablation
+    subdir: ${hydra:runtime.choices.env}/${hydra:runtime.choices.algo}/reference_c0_${safety.threshold}/seed${seed}
