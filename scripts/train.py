@@ -4,7 +4,7 @@
     python scripts/train.py -m algo=ddpg,naf,reinforce safety=nullspace,baseline seed=0,1,2 hydra/launcher=parallel
 
 Each run's outputs stay in its Hydra run directory: ``episodes.jsonl``, ``logs/`` (CSV or
-TensorBoard), ``checkpoint.pt`` + ``replay/`` (for ``resume=true``), ``policy.pt`` and
+TensorBoard), ``checkpoint.pt`` + ``replay-<episodes>/`` (for ``resume=true``), ``policy.pt`` and
 ``summary.json``, ``run_info.json`` (the code each start of the run used); the last line of
 stdout is the summary as JSON.
 """

@@ -318,3 +318,39 @@ def test_resume_with_other_settings_is_refused_by_name(tmp_path):
         train(config("seed=4", "train.episodes=2", "resume=true"), tmp_path)
     assert [r["start_episode"] for r in read_run_info(tmp_path)] == [0]  # refused starts leave no record
     assert read_run_info(tmp_path)[0]["settings"]["algo"]["input_norm"] == "batch"
+
+
+def test_a_run_stopped_while_saving_a_checkpoint_resumes_from_the_previous_one(tmp_path, monkeypatch):
+    """The replay of the new checkpoint is written, then the process stops before checkpoint.pt is:
+    the previous checkpoint and its own replay are still there, and the run resumes from them."""
+    from omegaconf import OmegaConf
+
+    from nullspace_rl.experiment import OBSERVATION_KEY, make_experiment_env
+    from nullspace_rl.training import checkpoint, make_agent
+    from nullspace_rl.training.checkpoint import load_checkpoint, save_checkpoint
+
+    cfg = config("algo=naf", "train.episodes=2")
+    train(cfg, tmp_path)
+    env = make_experiment_env(cfg.env, cfg.safety, policy_rate_hz=cfg.episode.policy_rate_hz,
+                              max_policy_steps=cfg.episode.max_policy_steps)
+    obs_dim = env.observation_spec[OBSERVATION_KEY].shape[-1]
+    new_agent = lambda: make_agent(OmegaConf.to_container(cfg.algo), obs_dim, env.action_spec,  # noqa: E731
+                                   OmegaConf.to_container(cfg.train))
+    agent = new_agent()
+    assert load_checkpoint(tmp_path, agent) == 2
+    kept = len(agent.replay)
+    agent.replay.extend(agent.replay.storage[:3].clone())  # a third episode's transitions
+
+    def stopped(obj, path):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(checkpoint, "_atomic_save", stopped)
+    with pytest.raises(KeyboardInterrupt):
+        save_checkpoint(tmp_path, agent, 3)
+    monkeypatch.undo()
+    assert sorted(p.name for p in tmp_path.glob("replay-*")) == ["replay-2", "replay-3"]
+    fresh = new_agent()
+    assert load_checkpoint(tmp_path, fresh) == 2 and len(fresh.replay) == kept
+    train(config("algo=naf", "train.episodes=3", "resume=true"), tmp_path)
+    assert [p.name for p in tmp_path.glob("replay-*")] == ["replay-3"]
+    assert json.loads((tmp_path / "summary.json").read_text())["episodes"] == 3

@@ -1,7 +1,10 @@
 """Saving and restoring a training run, and the final policy file.
 
 - ``checkpoint.pt`` (written after every episode, atomically): the episode count, every module's and
-  optimizer's ``state_dict``, the torch RNG state; the replay buffer beside it in ``replay/``.
+  optimizer's ``state_dict``, the torch RNG state, and the name of the directory beside it that holds
+  the replay buffer of that episode, ``replay-<episodes>/``. That directory is written before the
+  checkpoint that names it and the previous one removed after it, so a run stopped at any moment
+  keeps a checkpoint and the replay that belongs to it.
 - ``policy.pt``: what evaluation needs to rebuild the greedy policy (algorithm, sizes, bounds,
   network width) and its weights.
 
@@ -31,22 +34,29 @@ def _atomic_save(obj, path: Path) -> None:
 
 
 def save_checkpoint(run_dir: Path, agent, episodes_done: int) -> None:
-    """State after ``episodes_done`` episodes; the replay buffer (if any) is written first."""
+    """State after ``episodes_done`` episodes; the replay buffer (if any) is written first, into a
+    directory of its own, and the replay directories of earlier checkpoints are removed last."""
     replay = getattr(agent, "replay", None)
+    replay_dir = None
     if replay is not None:
-        tmp = run_dir / "replay.tmp"
+        replay_dir = f"replay-{int(episodes_done)}"
+        tmp = run_dir / (replay_dir + ".tmp")
         shutil.rmtree(tmp, ignore_errors=True)
         replay.dumps(tmp)
-        shutil.rmtree(run_dir / "replay", ignore_errors=True)
-        os.replace(tmp, run_dir / "replay")
+        shutil.rmtree(run_dir / replay_dir, ignore_errors=True)
+        os.replace(tmp, run_dir / replay_dir)
     state = {
         "format": CHECKPOINT_FORMAT,
         "episodes_done": int(episodes_done),
         "modules": {name: m.state_dict() for name, m in agent.modules().items()},
         "torch_rng": torch.get_rng_state(),
         "replay_len": 0 if replay is None else len(replay),
+        "replay_dir": replay_dir,
     }
     _atomic_save(state, run_dir / "checkpoint.pt")
+    for old in [run_dir / "replay", *run_dir.glob("replay-*")]:  # "replay": runs saved before replay-<n>
+        if old.name != replay_dir and old.is_dir():
+            shutil.rmtree(old, ignore_errors=True)
 
 
 def load_checkpoint(run_dir: Path, agent) -> int:
@@ -62,9 +72,12 @@ def load_checkpoint(run_dir: Path, agent) -> int:
     torch.set_rng_state(state["torch_rng"])
     replay = getattr(agent, "replay", None)
     if replay is not None and state["replay_len"]:
-        replay.loads(run_dir / "replay")
+        directory = run_dir / (state.get("replay_dir") or "replay")  # "replay": checkpoints saved before replay-<n>
+        if not directory.is_dir():
+            raise CheckpointError(f"{path} names the replay buffer {directory}, which is missing")
+        replay.loads(directory)
         if len(replay) != state["replay_len"]:
-            raise CheckpointError(f"{run_dir / 'replay'}: holds {len(replay)} transitions, the checkpoint {state['replay_len']}")
+            raise CheckpointError(f"{directory}: holds {len(replay)} transitions, the checkpoint {state['replay_len']}")
     return int(state["episodes_done"])
 
 
