@@ -144,9 +144,10 @@ def test_multirun_with_submitit_local_keeps_each_run_in_its_own_directory(tmp_pa
     assert len({p.parent for p in summaries}) == 2
 
 
-def test_no_episodes_is_refused(tmp_path):
+@pytest.mark.parametrize("episodes", ["0", "2.7"])
+def test_no_or_fractional_episodes_are_refused(tmp_path, episodes):
     with pytest.raises(TrainingError, match="train.episodes"):
-        train(config("train.episodes=0"), tmp_path)
+        train(config(f"train.episodes={episodes}"), tmp_path)
 
 
 @pytest.mark.parametrize("algo", ["naf", "ddpg"])

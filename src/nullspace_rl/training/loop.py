@@ -58,8 +58,8 @@ def _resumable(settings: dict) -> dict:
 
 def train(cfg: DictConfig, run_dir: Path) -> dict:
     """Run (or resume) one training run in ``run_dir``; returns the summary printed as JSON."""
-    if int(cfg.train.episodes) < 1:
-        raise TrainingError(f"train.episodes must be >= 1, got {cfg.train.episodes}")
+    if isinstance(cfg.train.episodes, bool) or not isinstance(cfg.train.episodes, int) or cfg.train.episodes < 1:
+        raise TrainingError(f"train.episodes must be an integer >= 1, got {cfg.train.episodes!r}")
     torch.set_num_threads(int(cfg.torch_threads))
     torch.manual_seed(int(cfg.seed))
     env = make_experiment_env(cfg.env, cfg.safety, policy_rate_hz=cfg.episode.policy_rate_hz,
