@@ -285,3 +285,28 @@ def test_episode_stats_count_the_policy_steps_with_qp_failures_and_braking():
     assert (stats.qp_failed_steps, stats.braked_steps, stats.phase_switches) == (2, 1, 1)
     assert stats.constraint_max_error == {"a": -0.05, "b": -0.01}
     assert stats.final_constraint_error == {"b": -0.01}
+
+
+def test_inspect_switch_lists_the_rows_that_block_the_safe_entry(tmp_path):
+    """A book run whose greedy policy has not switched in its 5 steps: the script replays it and
+    every row it names really fails the entry check at the episode's last state."""
+    from nullspace_rl.control import build_levels
+    from nullspace_rl.envs import make_env
+    from nullspace_rl.transforms.phases import entry_rate
+
+    run = tmp_path / "run"
+    _script("train.py", "env=panda_book", "algo=naf", "train.episodes=1", "episode.max_policy_steps=5",
+            "train.batch_size=4", "progress_bar=false", f"hydra.run.dir={run}")
+    out = _script("inspect_switch.py", f"run={run}")
+    assert out["steps"] == 5 and out["final_phase"] == "C0" and out["phase_switches"] == 0
+    (switch,) = out["switches"]
+    assert switch["to"] == "C1" and switch["other_conditions_hold"] is False  # the book is not lifted yet
+    assert switch["unsafe_rows"], "at the reset pose the lower corners are below C1's floor"
+    book = cfg("panda_book", "nullspace").env
+    c1 = build_levels(make_env(cfg=book).robot, book.safety.phases.C1.levels, book.control_timestep)
+    tasks = {t.name: t for level in c1 for t in level}
+    for row in switch["unsafe_rows"]:
+        rate = entry_rate(tasks[row["task"]])
+        assert row["error"] - 1e-5 > 0 or row["rate"] + rate * (row["error"] - 1e-5) > 0, row
+    errors = [row["error"] for row in switch["unsafe_rows"]]
+    assert errors == sorted(errors, reverse=True)

@@ -86,6 +86,16 @@ def test_tolerance_moves_the_bounds_out_for_the_check():
     with pytest.raises(PhaseSpecError, match="tolerance"):
         target_phase_safe([just_outside], {"tolerance": -1e-5}, "c")
 
+    # The rows that block the entry, as unsafe_entry_rows lists them.
+    from nullspace_rl.transforms import unsafe_entry_rows
+
+    inside = PlaneConstraint(ee, [0, -1, 0], -(y + 0.05), name="inside")
+    assert unsafe_entry_rows([just_outside, inside], state) == [
+        {"task": just_outside.name, "row": 0, "error": pytest.approx(1e-6), "rate": pytest.approx(0.0, abs=1e-12)}]
+    assert unsafe_entry_rows([just_outside, inside], state, {"tolerance": 1e-5}) == []
+    blocked = unsafe_entry_rows([just_outside], moving, {"tolerance": 1e-5})
+    assert len(blocked) == 1 and blocked[0]["rate"] == pytest.approx(1e-4)
+
 
 def test_all_combines_conditions_and_unknown_types_are_named():
     robot = load_robot("planar3")

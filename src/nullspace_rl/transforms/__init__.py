@@ -25,6 +25,7 @@ from nullspace_rl.transforms.phases import (
     Switch,
     build_condition,
     register_condition,
+    unsafe_entry_rows,
 )
 from nullspace_rl.transforms.projection import JOINT_COMMANDS, NullSpaceProjection
 
@@ -45,4 +46,5 @@ __all__ = [
     "make_safe_env",
     "monitored_error",
     "register_condition",
+    "unsafe_entry_rows",
 ]

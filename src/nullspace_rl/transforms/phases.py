@@ -155,6 +155,30 @@ def entry_rate(task) -> float:
     return 0.5 * (task.kd + disc**0.5)
 
 
+def _entry_settings(spec: Mapping, path: str) -> tuple[float, float]:
+    """``(margin, tolerance)`` of a ``target_phase_safe`` spec, both ≥ 0."""
+    _check_keys(spec, {"margin", "tolerance"}, path)
+    values = []
+    for name in ("margin", "tolerance"):
+        value = float(spec.get(name, 0.0))
+        if not value >= 0:
+            raise PhaseSpecError(f"{path}.{name}: expected a number >= 0, got {spec.get(name)!r}")
+        values.append(value)
+    return values[0], values[1]
+
+
+def _checked_tasks(tasks: Sequence[Task]) -> list[tuple[Task, float]]:
+    """The PD inequality tasks among ``tasks`` with their :func:`entry_rate`."""
+    return [(t, entry_rate(t)) for t in tasks if not t.equality and isinstance(t, PDTask)]
+
+
+def _rows_safe(task: Task, rate: float, state, margin: float, tolerance: float):
+    """Per row of ``task`` at ``state``: ``(safe (N, m) bool, e (N, m), ė (N, m))``."""
+    k = task.kinematics(state)
+    error = k.error - tolerance
+    return (error <= -margin) & (k.rate + rate * error <= 0), k.error, k.rate
+
+
 def target_phase_safe(tasks: Sequence[Task], spec: Mapping, path: str) -> Condition:
     """Every constraint of the phase being entered holds and stays held under its own dynamics:
     ``e' ≤ −margin`` and ``ė + λ e' ≤ 0`` on every row, with ``e' = e − tolerance`` (``λ`` from
@@ -168,29 +192,37 @@ def target_phase_safe(tasks: Sequence[Task], spec: Mapping, path: str) -> Condit
     command presses against settles slightly outside its bound (by about the frozen-row band of
     :class:`~nullspace_rl.hqp.HierarchicalQP`, 1e-6 for unit-size rows), so with ``tolerance = 0`` a
     constraint of the entered phase that the current phase already enforces, and that the command
-    is pushing against, blocks the switch for good.
+    is pushing against, blocks the switch for good. :func:`unsafe_entry_rows` lists the rows that
+    fail the check at a state.
     """
-    _check_keys(spec, {"margin", "tolerance"}, path)
-    margin = float(spec.get("margin", 0.0))
-    if not margin >= 0:
-        raise PhaseSpecError(f"{path}.margin: expected a number >= 0, got {spec.get('margin')!r}")
-    tolerance = float(spec.get("tolerance", 0.0))
-    if not tolerance >= 0:
-        raise PhaseSpecError(f"{path}.tolerance: expected a number >= 0, got {spec.get('tolerance')!r}")
-    checked = [(t, entry_rate(t)) for t in tasks if not t.equality and isinstance(t, PDTask)]
+    margin, tolerance = _entry_settings(spec, path)
+    checked = _checked_tasks(tasks)
     if not checked:
         raise PhaseSpecError(f"{path}: the target phase has no PD constraint to check")
 
     def condition(state, tensordict) -> torch.Tensor:
         ok = None
         for task, rate in checked:
-            k = task.kinematics(state)
-            error = k.error - tolerance
-            row_ok = ((error <= -margin) & (k.rate + rate * error <= 0)).all(dim=-1)
+            row_ok = _rows_safe(task, rate, state, margin, tolerance)[0].all(dim=-1)
             ok = row_ok if ok is None else ok & row_ok
         return ok
 
     return condition
+
+
+def unsafe_entry_rows(tasks: Sequence[Task], state, spec: Mapping | None = None) -> list[dict]:
+    """The rows that keep :func:`target_phase_safe` (with the ``margin`` and ``tolerance`` of
+    ``spec``) from holding at the first element of ``state``: ``{"task", "row", "error", "rate"}``
+    (``e`` and ``ė`` of the row, the row's label when the task names its rows), largest error first."""
+    margin, tolerance = _entry_settings(dict(spec or {}), "spec")
+    out = []
+    for task, rate in _checked_tasks(tasks):
+        safe, error, rate_ = _rows_safe(task, rate, state, margin, tolerance)
+        labels = getattr(task, "row_labels", None)
+        for i in torch.nonzero(~safe[0]).reshape(-1).tolist():
+            out.append({"task": task.name, "row": labels[i] if labels else i,
+                        "error": float(error[0, i]), "rate": float(rate_[0, i])})
+    return sorted(out, key=lambda r: -r["error"])
 
 
 #: Condition types built from the target phase's tasks rather than from the robot.

@@ -1,0 +1,75 @@
+"""Why a run's greedy policy does or does not switch phase: the rows that block the safe entry.
+
+    python scripts/inspect_switch.py run=multirun/table3/panda_book/naf/nullspace_0.02/seed0
+
+Plays one episode of the run's saved greedy policy (``policy.pt``) on the run's own env (its
+``.hydra/config.yaml``, seeded with its seed) and prints, as its last line, JSON: the episode's
+steps, return, success and switches, the phase it ended in, and for every switch out of that phase
+whether its conditions other than the safe entry hold at the episode's last state, and the rows of
+the target phase's constraints that fail the safe-entry check there
+(:func:`nullspace_rl.transforms.unsafe_entry_rows` with the margin and tolerance of the switch's
+``target_phase_safe``, or none of either when it has no such part): ``{"task", "row", "error",
+"rate"}``, largest error first, at most ``max_rows``.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import hydra
+import torch
+from omegaconf import DictConfig, OmegaConf
+
+from nullspace_rl.control import build_levels
+from nullspace_rl.evaluation import run_episode
+from nullspace_rl.experiment import make_experiment_env
+from nullspace_rl.policies import load_policy
+from nullspace_rl.training.critic_fit import load_run_config
+from nullspace_rl.transforms import build_condition, unsafe_entry_rows
+
+ENTRY = "target_phase_safe"
+
+
+def switch_report(robot, phases: dict, switch: dict, state, tensordict, dt: float, max_rows: int) -> dict:
+    """The switch's other conditions at ``state`` and the rows that block its safe entry."""
+    condition = switch["condition"]
+    parts = condition["of"] if condition.get("type") == "all" else [condition]
+    entry = next((p for p in parts if p.get("type") == ENTRY), {})
+    others = [build_condition(robot, p, f"switch.condition[{i}]") for i, p in enumerate(parts) if p.get("type") != ENTRY]
+    tasks = [t for level in build_levels(robot, phases[switch["to"]]["levels"], dt) for t in level]
+    return {
+        "to": switch["to"],
+        "other_conditions_hold": all(bool(c(state, tensordict)[0]) for c in others),
+        "unsafe_rows": unsafe_entry_rows(tasks, state, {k: v for k, v in entry.items() if k != "type"})[:max_rows],
+    }
+
+
+@hydra.main(config_path="../conf", config_name="inspect_switch", version_base="1.3")
+def main(cfg: DictConfig) -> None:
+    run = Path(cfg.run)
+    if not (run / "policy.pt").is_file():
+        raise FileNotFoundError(f"{run}: no policy.pt (a run writes it when it finishes)")
+    run_cfg = load_run_config(run)
+    safety = OmegaConf.to_container(run_cfg.env.safety, resolve=True)
+    if not safety.get("switches"):
+        raise ValueError(f"{run}: the env {run_cfg.env.name!r} has no phase switches")
+    torch.manual_seed(int(run_cfg.seed))
+    env = make_experiment_env(run_cfg.env, run_cfg.safety, policy_rate_hz=run_cfg.episode.policy_rate_hz,
+                              max_policy_steps=run_cfg.episode.max_policy_steps)
+    env.set_seed(int(run_cfg.seed))
+    rollout, stats = run_episode(env, load_policy(str(run / "policy.pt"), env), int(run_cfg.episode.max_policy_steps))
+    last = rollout[-1]["next"]
+    robot = env.base_env.robot
+    state = robot.state(last["joint_position"].reshape(1, -1).double(), last["joint_velocity"].reshape(1, -1).double())
+    names = list(safety["phases"])
+    phase = names[int(last["phase"].reshape(-1)[0])]
+    dt = float(run_cfg.env.control_timestep)
+    switches = [switch_report(robot, safety["phases"], s, state, last, dt, int(cfg.max_rows))
+                for s in safety["switches"] if s["from"] == phase]
+    print(json.dumps({"run": str(run), "steps": stats.steps, "return": stats.episode_return, "success": stats.success,
+                      "phase_switches": stats.phase_switches, "final_phase": phase, "switches": switches}))
+
+
+if __name__ == "__main__":
+    main()
