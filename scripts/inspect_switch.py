@@ -4,7 +4,8 @@
 
 Plays one episode of the run's saved greedy policy (``policy.pt``) on the run's own env (its
 ``.hydra/config.yaml``, seeded with its seed) and prints, as its last line, JSON: the episode's
-steps, return, success and switches, the phase it ended in, and for every switch out of that phase
+steps, return, success and switches, the phase it ended in, its last command and the largest
+error of each active constraint over its last policy step, and for every switch out of that phase
 whether its conditions other than the safe entry hold at the episode's last state, and the rows of
 the target phase's constraints that fail the safe-entry check there
 (:func:`nullspace_rl.transforms.unsafe_entry_rows` with the margin and tolerance of the switch's
@@ -68,7 +69,8 @@ def main(cfg: DictConfig) -> None:
     switches = [switch_report(robot, safety["phases"], s, state, last, dt, int(cfg.max_rows))
                 for s in safety["switches"] if s["from"] == phase]
     print(json.dumps({"run": str(run), "steps": stats.steps, "return": stats.episode_return, "success": stats.success,
-                      "phase_switches": stats.phase_switches, "final_phase": phase, "switches": switches}))
+                      "phase_switches": stats.phase_switches, "final_phase": phase, "final_action": stats.final_action,
+                      "final_constraint_error": stats.final_constraint_error, "switches": switches}))
 
 
 if __name__ == "__main__":

@@ -128,17 +128,17 @@ def group(runs, threshold: float):
         if math.isclose(r["threshold"], threshold):
             out[(r["env"], r["algo"], r["safety"])].append(r)
     for rs in out.values():
+        for r in rs[1:]:
+            diff = first_difference(rs[0]["settings"], r["settings"])
+            if diff is not None:
+                raise SystemExit(f"report: runs {rs[0]['dir']} and {r['dir']} belong to one table cell but differ "
+                                 f"in {diff}; give the report the runs of one experiment")
         seeds = {}
         for r in rs:
             if r["seed"] in seeds:
                 raise SystemExit(f"report: runs {seeds[r['seed']]} and {r['dir']} belong to one table cell and have "
                                  f"the same seed {r['seed']}; give the report each seed of an experiment once")
             seeds[r["seed"]] = r["dir"]
-        for r in rs[1:]:
-            diff = first_difference(rs[0]["settings"], r["settings"])
-            if diff is not None:
-                raise SystemExit(f"report: runs {rs[0]['dir']} and {r['dir']} belong to one table cell but differ "
-                                 f"in {diff}; give the report the runs of one experiment")
     return out
 
 

@@ -39,7 +39,9 @@ def test_train_script_smoke(algo, tmp_path):
     proc = run_script(f"algo={algo}", *SMALL, f"hydra.run.dir={tmp_path}")
     summary = json.loads(proc.stdout.strip().splitlines()[-1])
     assert summary["algo"] == algo and summary["episodes"] == 3 and summary["env"] == "planar_reach"
-    assert set(summary) == {"env", "algo", "safety", "seed", "episodes", "success_rate_last20", "violation_rate", "wall_s"}
+    assert set(summary) == {"env", "algo", "safety", "seed", "episodes", "success_rate_last20", "violation_rate",
+                            "physics_errors", "qp_failed_steps", "wall_s"}
+    assert summary["physics_errors"] == 0 and summary["qp_failed_steps"] == 0
     records = read_episodes(tmp_path / "episodes.jsonl")
     assert [r["episode"] for r in records] == [0, 1, 2]
     assert all(not r["violated"] for r in records)  # null space: no violation even while exploring
