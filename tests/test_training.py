@@ -104,6 +104,9 @@ def test_non_finite_loss_stops_the_run_naming_the_episode(tmp_path, monkeypatch)
     monkeypatch.setattr(NAFLoss, "forward", poisoned)
     with pytest.raises(TrainingError, match=r"episode 0, update"):
         train(config(), tmp_path)
+    (logged,) = read_episodes(tmp_path / "episodes.jsonl")  # the episode that broke the update
+    assert logged["episode"] == 0 and logged["losses"] == {} and logged["steps"] == 8
+    assert not (tmp_path / "checkpoint.pt").exists() and not (tmp_path / "summary.json").exists()
 
 
 def test_non_finite_action_stops_the_run_naming_episode_and_step(tmp_path, monkeypatch):

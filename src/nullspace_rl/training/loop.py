@@ -102,6 +102,9 @@ def train(cfg: DictConfig, run_dir: Path) -> dict:
         try:
             losses = agent.update(rollout)
         except NonFiniteLossError as exc:
+            # The episode is logged (without losses) for the diagnosis; no checkpoint covers it, so
+            # a resumed run plays it again.
+            records.write(episode, episode_stats(rollout, names, time.perf_counter() - started).as_dict(), {})
             raise TrainingError(f"episode {episode}, update after step {rollout.shape[0]}: {exc}") from exc
         stats = episode_stats(rollout, names, time.perf_counter() - started)
         records.write(episode, stats.as_dict(), losses)
