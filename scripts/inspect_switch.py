@@ -22,33 +22,36 @@ import hydra
 import torch
 from omegaconf import DictConfig, OmegaConf
 
-from nullspace_rl.control import build_levels
 from nullspace_rl.evaluation import run_episode
 from nullspace_rl.experiment import make_experiment_env
 from nullspace_rl.policies import load_policy
 from nullspace_rl.training.critic_fit import load_run_config
-from nullspace_rl.transforms import build_condition, unsafe_entry_rows
+from nullspace_rl.transforms import ConstraintMonitor, build_condition, unsafe_entry_rows
 
 ENTRY = "target_phase_safe"
 
 
-def switch_report(robot, phases: dict, switch: dict, state, tensordict, dt: float, max_rows: int) -> dict:
-    """The switch's other conditions at ``state`` and the rows that block its safe entry."""
+def switch_report(monitor: ConstraintMonitor, switch: dict, state, tensordict, max_rows: int) -> dict:
+    """The switch's other conditions at ``state`` and the rows that block its safe entry (the target
+    phase's constraints as the env's monitor holds them)."""
     condition = switch["condition"]
     parts = condition["of"] if condition.get("type") == "all" else [condition]
     entry = next((p for p in parts if p.get("type") == ENTRY), {})
-    others = [build_condition(robot, p, f"switch.condition[{i}]") for i, p in enumerate(parts) if p.get("type") != ENTRY]
-    tasks = [t for level in build_levels(robot, phases[switch["to"]]["levels"], dt) for t in level]
+    others = [build_condition(monitor.robot, p, f"switch.condition[{i}]") for i, p in enumerate(parts)
+              if p.get("type") != ENTRY]
+    tasks = monitor.phase_tasks[monitor.phase_names.index(switch["to"])]
     return {
         "to": switch["to"],
         "other_conditions_hold": all(bool(c(state, tensordict)[0]) for c in others),
-        "unsafe_rows": unsafe_entry_rows(tasks, state, {k: v for k, v in entry.items() if k != "type"})[:max_rows],
+        "unsafe_rows": unsafe_entry_rows(tasks, state, entry)[:max_rows],
     }
 
 
 @hydra.main(config_path="../conf", config_name="inspect_switch", version_base="1.3")
 def main(cfg: DictConfig) -> None:
     run = Path(cfg.run)
+    if isinstance(cfg.max_rows, bool) or not isinstance(cfg.max_rows, int) or cfg.max_rows < 1:
+        raise ValueError(f"max_rows must be an integer >= 1, got {cfg.max_rows!r}")
     if not (run / "policy.pt").is_file():
         raise FileNotFoundError(f"{run}: no policy.pt (a run writes it when it finishes)")
     run_cfg = load_run_config(run)
@@ -61,13 +64,11 @@ def main(cfg: DictConfig) -> None:
     env.set_seed(int(run_cfg.seed))
     rollout, stats = run_episode(env, load_policy(str(run / "policy.pt"), env), int(run_cfg.episode.max_policy_steps))
     last = rollout[-1]["next"]
-    robot = env.base_env.robot
-    state = robot.state(last["joint_position"].reshape(1, -1).double(), last["joint_velocity"].reshape(1, -1).double())
-    names = list(safety["phases"])
-    phase = names[int(last["phase"].reshape(-1)[0])]
-    dt = float(run_cfg.env.control_timestep)
-    switches = [switch_report(robot, safety["phases"], s, state, last, dt, int(cfg.max_rows))
-                for s in safety["switches"] if s["from"] == phase]
+    monitor = next(t for t in env.transform if isinstance(t, ConstraintMonitor))
+    state = monitor.robot.state(last["joint_position"].reshape(1, -1).double(),
+                                last["joint_velocity"].reshape(1, -1).double())
+    phase = monitor.phase_names[int(last["phase"].reshape(-1)[0])]
+    switches = [switch_report(monitor, s, state, last, cfg.max_rows) for s in safety["switches"] if s["from"] == phase]
     print(json.dumps({"run": str(run), "steps": stats.steps, "return": stats.episode_return, "success": stats.success,
                       "phase_switches": stats.phase_switches, "final_phase": phase, "final_action": stats.final_action,
                       "final_constraint_error": stats.final_constraint_error, "switches": switches}))

@@ -95,6 +95,10 @@ def test_tolerance_moves_the_bounds_out_for_the_check():
     assert unsafe_entry_rows([just_outside, inside], state, {"tolerance": 1e-5}) == []
     blocked = unsafe_entry_rows([just_outside], moving, {"tolerance": 1e-5})
     assert len(blocked) == 1 and blocked[0]["rate"] == pytest.approx(1e-4)
+    with pytest.raises(PhaseSpecError, match="tolerance"):
+        unsafe_entry_rows([just_outside], state, {"tolerance": "small"})
+    with pytest.raises(PhaseSpecError, match="no PD constraint"):
+        unsafe_entry_rows([], state)
 
 
 def test_all_combines_conditions_and_unknown_types_are_named():

@@ -258,6 +258,8 @@ def test_configuration_errors():
         HoldCommand(0)
     with pytest.raises(TransformConfigError, match="reward"):
         HoldCommand(2, reward="mean")
+    with pytest.raises(TransformConfigError, match="masked_max_keys"):
+        HoldCommand(2, masked_max_keys=["constraint_errors"])
     base = ScriptEnv([0.0], [False], [1.0], [False])
     env = TransformedEnv(base, HoldCommand(1))
     env.step(env.reset().set("action", torch.tensor([1.0])))

@@ -100,14 +100,13 @@ def train(cfg: DictConfig, run_dir: Path) -> dict:
         started = time.perf_counter()
         rollout = env.rollout(int(cfg.episode.max_policy_steps), policy=explore, break_when_any_done=True)
         try:
-            losses = agent.update(rollout)
+            losses, failure = agent.update(rollout), None
         except NonFiniteLossError as exc:
-            # The episode is logged (without losses) for the diagnosis; no checkpoint covers it, so
-            # a resumed run plays it again.
-            records.write(episode, episode_stats(rollout, names, time.perf_counter() - started).as_dict(), {})
-            raise TrainingError(f"episode {episode}, update after step {rollout.shape[0]}: {exc}") from exc
+            losses, failure = {}, exc
         stats = episode_stats(rollout, names, time.perf_counter() - started)
         records.write(episode, stats.as_dict(), losses)
+        if failure is not None:  # logged for the diagnosis; no checkpoint covers it, a resume plays it again
+            raise TrainingError(f"episode {episode}, update after step {rollout.shape[0]}: {failure}") from failure
         save_checkpoint(run_dir, agent, episode + 1)
         bar.set_postfix(ret=f"{stats.episode_return:.0f}", success=stats.success, violated=stats.violated)
 

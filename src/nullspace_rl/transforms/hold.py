@@ -77,6 +77,8 @@ class HoldCommand(EnvStepTransform):
         self.any_keys = [unravel_key(k) for k in any_keys]
         self.max_keys = [unravel_key(k) for k in max_keys]
         masked = {"constraint_errors": "constraint_active"} if masked_max_keys is None else masked_max_keys
+        if not isinstance(masked, Mapping):
+            raise TransformConfigError(f"masked_max_keys must map entries to their mask entries, got {masked_max_keys!r}")
         self.masked_max_keys = {unravel_key(k): unravel_key(m) for k, m in masked.items()}
         self.penalty_key = None if penalty_key is None else unravel_key(penalty_key)
 
@@ -148,9 +150,7 @@ class HoldCommand(EnvStepTransform):
                 nxt_active = nxt
             if reward_sum is not None:
                 for k in reward_keys:
-                    r = nxt_active.get(k)
-                    live = active.reshape(*batch, *([1] * (r.ndim - len(batch))))
-                    reward_sum[k] = reward_sum[k] + torch.where(live, r, torch.zeros_like(r))
+                    reward_sum[k] = _add_executed(reward_sum[k], nxt_active.get(k), active, batch)
             for k in anys:
                 anys[k] = anys[k] | nxt.get(k)
             for k in maxes:
@@ -159,9 +159,7 @@ class HoldCommand(EnvStepTransform):
                 mask = nxt.get(self.masked_max_keys[k])
                 masked[k] = (torch.maximum(best, torch.where(mask, nxt.get(k), -torch.inf)), seen | mask)
             if penalty_sum is not None:
-                p = nxt_active.get(self.penalty_key)
-                live = active.reshape(*batch, *([1] * (p.ndim - len(batch))))
-                penalty_sum = penalty_sum + torch.where(live, p, torch.zeros_like(p))
+                penalty_sum = _add_executed(penalty_sum, nxt_active.get(self.penalty_key), active, batch)
             cur = nxt
         if reward_sum is not None:
             for k, v in reward_sum.items():
@@ -183,3 +181,10 @@ class HoldCommand(EnvStepTransform):
 
     def __repr__(self) -> str:
         return f"{type(self).__name__}(num_steps={self.num_steps}, reward={self.reward!r})"
+
+
+def _add_executed(total: torch.Tensor, value: torch.Tensor, executed: torch.Tensor, batch) -> torch.Tensor:
+    """``total + value`` for the elements that executed this sub-step (``executed``: ``(N,)`` bool
+    over the flattened ``batch``), ``total`` for the others."""
+    live = executed.reshape(*batch, *([1] * (value.ndim - len(batch))))
+    return total + torch.where(live, value, torch.zeros_like(value))

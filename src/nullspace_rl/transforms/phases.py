@@ -160,7 +160,10 @@ def _entry_settings(spec: Mapping, path: str) -> tuple[float, float]:
     _check_keys(spec, {"margin", "tolerance"}, path)
     values = []
     for name in ("margin", "tolerance"):
-        value = float(spec.get(name, 0.0))
+        try:
+            value = float(spec.get(name, 0.0))
+        except (TypeError, ValueError):
+            value = float("nan")
         if not value >= 0:
             raise PhaseSpecError(f"{path}.{name}: expected a number >= 0, got {spec.get(name)!r}")
         values.append(value)
@@ -215,8 +218,11 @@ def unsafe_entry_rows(tasks: Sequence[Task], state, spec: Mapping | None = None)
     ``spec``) from holding at the first element of ``state``: ``{"task", "row", "error", "rate"}``
     (``e`` and ``ė`` of the row, the row's label when the task names its rows), largest error first."""
     margin, tolerance = _entry_settings(dict(spec or {}), "spec")
+    checked = _checked_tasks(tasks)
+    if not checked:
+        raise PhaseSpecError("unsafe_entry_rows: the tasks hold no PD constraint to check")
     out = []
-    for task, rate in _checked_tasks(tasks):
+    for task, rate in checked:
         safe, error, rate_ = _rows_safe(task, rate, state, margin, tolerance)
         labels = getattr(task, "row_labels", None)
         for i in torch.nonzero(~safe[0]).reshape(-1).tolist():
