@@ -11,6 +11,7 @@ from torchrl.modules import IndependentNormal
 from torchrl.objectives import ReinforceLoss
 
 from nullspace_rl.objectives import (
+    DeterministicActor,
     EpisodicReinforceLoss,
     GaussianPolicyNet,
     ObjectiveConfigError,
@@ -145,6 +146,24 @@ def test_policy_is_the_reference_gaussian():
     torch.testing.assert_close(greedy["action"], greedy["loc"])
     entropy = policy.get_dist(td).entropy()
     torch.testing.assert_close(entropy, (0.5 * torch.log(2 * math.pi * math.e * variance)).sum(-1))
+
+
+def test_deterministic_actor_takes_the_mean_under_any_exploration_type():
+    torch.manual_seed(0)
+    policy = make_reinforce_policy(3, 2, -1.0, 1.0)
+    greedy = DeterministicActor(policy)
+    obs = torch.randn(64, 3)
+    sampled = policy(TensorDict({"observation": obs}, [64]))
+    for kind in (ExplorationType.RANDOM, ExplorationType.DETERMINISTIC):
+        with set_exploration_type(kind):
+            td = greedy(TensorDict({"observation": obs}, [64]))
+        torch.testing.assert_close(td["action"], td["loc"])
+        torch.testing.assert_close(td["loc"], sampled["loc"])
+    assert not torch.allclose(sampled["action"], sampled["loc"])  # the wrapped policy still samples
+    assert list(greedy.parameters()) == list(policy.parameters())  # shared, not copied
+    assert greedy.in_keys == policy.in_keys and greedy.out_keys == policy.out_keys
+    with pytest.raises(ObjectiveConfigError, match="probabilistic"):
+        DeterministicActor(torch.nn.Linear(3, 2))
 
 
 def test_torchrl_reinforce_loss_needs_a_critic(policy):

@@ -360,3 +360,26 @@ def test_a_run_stopped_while_saving_a_checkpoint_resumes_from_the_previous_one(t
     train(config("algo=naf", "train.episodes=3", "resume=true"), tmp_path)
     assert [p.name for p in tmp_path.glob("replay-*")] == ["replay-3"]
     assert json.loads((tmp_path / "summary.json").read_text())["episodes"] == 3
+
+
+def test_reinforce_greedy_is_its_mean_and_the_saved_policy_acts_the_same(tmp_path):
+    from omegaconf import OmegaConf
+    from tensordict import TensorDict
+    from torchrl.data import Bounded
+
+    from nullspace_rl.experiment import make_experiment_env
+    from nullspace_rl.training.agents import make_agent
+    from nullspace_rl.training.checkpoint import load_actor, save_policy
+
+    cfg = config("algo=reinforce")
+    env = make_experiment_env(cfg.env, cfg.safety, policy_rate_hz=cfg.episode.policy_rate_hz,
+                              max_policy_steps=cfg.episode.max_policy_steps)
+    obs_dim = env.observation_spec["observation"].shape[-1]
+    spec = Bounded(-1.0, 1.0, shape=env.action_spec.shape)
+    agent = make_agent(OmegaConf.to_container(cfg.algo), obs_dim, spec, OmegaConf.to_container(cfg.train))
+    td = TensorDict({"observation": torch.randn(16, obs_dim)}, [16])
+    first, second = agent.greedy(td.clone())["action"], agent.greedy(td.clone())["action"]
+    torch.testing.assert_close(first, second)  # no sampling without an exploration-type context
+    assert not torch.allclose(agent.explore(td.clone())["action"], first)  # exploring samples
+    save_policy(tmp_path / "policy.pt", "reinforce", agent, obs_dim, spec, cfg.algo.hidden)
+    torch.testing.assert_close(load_actor(tmp_path / "policy.pt", env)(td.clone())["action"], first)

@@ -6,7 +6,8 @@
   :func:`make_ddpg_actor_critic`.
 - REINFORCE: :class:`EpisodicReinforceLoss` (Monte-Carlo returns, entropy bonus, one update per
   episode; why not TorchRL's ``ReinforceLoss`` is explained in :mod:`.reinforce`),
-  :func:`make_reinforce_policy`, :func:`discounted_returns`.
+  :func:`make_reinforce_policy`, :func:`discounted_returns`; :class:`DeterministicActor` acts with
+  the policy's mean (the greedy policy evaluated and saved).
 - :class:`ObservationBatchNorm`: batch normalization of a network's input whose target copy
   ``SoftUpdate`` can move (NAF's ``input_norm="batch"``).
 - Helpers: :func:`make_target_updater` (``SoftUpdate`` with a checked ``tau``),
@@ -31,12 +32,13 @@ from .ddpg import DDPGActorNet, DDPGCriticNet, make_ddpg_actor_critic
 from .errors import NonFiniteLossError, ObjectiveConfigError
 from .normalization import ObservationBatchNorm
 from .naf import NAFHeads, NAFLoss, NAFQValueNetwork, make_naf_network, naf_q_value
-from .reinforce import EpisodicReinforceLoss, GaussianPolicyNet, discounted_returns, make_reinforce_policy
+from .reinforce import DeterministicActor, EpisodicReinforceLoss, GaussianPolicyNet, discounted_returns, make_reinforce_policy
 from .utils import check_finite_losses, make_target_updater
 
 __all__ = [
     "DDPGActorNet",
     "DDPGCriticNet",
+    "DeterministicActor",
     "EpisodicReinforceLoss",
     "GaussianPolicyNet",
     "NAFHeads",

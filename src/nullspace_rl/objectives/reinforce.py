@@ -42,7 +42,14 @@ from dataclasses import dataclass
 import torch
 import torch.nn.functional as F
 from tensordict import TensorDict, TensorDictBase, TensorDictParams
-from tensordict.nn import InteractionType, ProbabilisticTensorDictSequential, TensorDictModule, dispatch
+from tensordict.nn import (
+    InteractionType,
+    ProbabilisticTensorDictSequential,
+    TensorDictModule,
+    TensorDictModuleBase,
+    dispatch,
+    set_interaction_type,
+)
 from tensordict.utils import NestedKey, unravel_key
 from torch import nn
 from torchrl.modules import IndependentNormal, ProbabilisticActor
@@ -60,7 +67,13 @@ from ._common import (
 )
 from .errors import ObjectiveConfigError
 
-__all__ = ["EpisodicReinforceLoss", "GaussianPolicyNet", "discounted_returns", "make_reinforce_policy"]
+__all__ = [
+    "DeterministicActor",
+    "EpisodicReinforceLoss",
+    "GaussianPolicyNet",
+    "discounted_returns",
+    "make_reinforce_policy",
+]
 
 
 def discounted_returns(
@@ -147,6 +160,28 @@ def make_reinforce_policy(
         default_interaction_type=InteractionType.RANDOM,
         return_log_prob=return_log_prob,
     )
+
+
+class DeterministicActor(TensorDictModuleBase):
+    """A probabilistic actor that always takes its deterministic action, whatever exploration
+    type the caller sets: the mean for :func:`make_reinforce_policy`'s Normal.
+
+    ``actor`` is run under ``set_interaction_type(DETERMINISTIC)``; its parameters are shared, not
+    copied, so the wrapper follows the actor's training. ``in_keys``/``out_keys`` are the actor's.
+    """
+
+    def __init__(self, actor: ProbabilisticTensorDictSequential):
+        if not isinstance(actor, ProbabilisticTensorDictSequential):
+            raise ObjectiveConfigError(
+                f"actor must be a probabilistic TensorDict actor (e.g. make_reinforce_policy), got {type(actor).__name__}"
+            )
+        super().__init__()
+        self.actor = actor
+        self.in_keys, self.out_keys = list(actor.in_keys), list(actor.out_keys)
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        with set_interaction_type(InteractionType.DETERMINISTIC):
+            return self.actor(tensordict)
 
 
 class EpisodicReinforceLoss(LazyInKeys, LossModule):

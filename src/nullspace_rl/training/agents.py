@@ -1,8 +1,8 @@
 """The three learners behind one small interface, as the reference set them up.
 
 An agent has ``explore`` (the policy that acts during training), ``greedy`` (the deterministic
-policy that is evaluated and saved; REINFORCE's is its Gaussian policy, deterministic under
-``set_exploration_type(DETERMINISTIC)``), ``begin_episode(episode)`` (exploration schedule) and
+policy that is evaluated and saved; REINFORCE's is its Gaussian policy's mean, a
+:class:`~nullspace_rl.objectives.DeterministicActor`), ``begin_episode(episode)`` (exploration schedule) and
 ``update(replay, episode_data) -> dict`` (the learning step at the end of an episode, Algorithm 1
 line 16). ``modules()`` lists what a checkpoint must hold.
 
@@ -26,6 +26,7 @@ from torchrl.modules import OrnsteinUhlenbeckProcessModule
 from torchrl.objectives import DDPGLoss
 
 from nullspace_rl.objectives import (
+    DeterministicActor,
     EpisodicReinforceLoss,
     NAFLoss,
     check_finite_losses,
@@ -245,9 +246,7 @@ class ReinforceAgent:
         low, high = action_spec.space.low, action_spec.space.high
         self.policy = make_reinforce_policy(obs_dim, action_spec.shape[-1], low, high, hidden=cfg["hidden"])
         self.explore = self.policy  # samples (ExplorationType.RANDOM) during rollouts
-        # Samples unless called under set_exploration_type(DETERMINISTIC) (its mean then), as
-        # every evaluation does; a saved policy is loaded deterministic (checkpoint.load_actor).
-        self.greedy = self.policy
+        self.greedy = DeterministicActor(self.policy)  # its mean, whatever the caller's exploration type
         self.loss = EpisodicReinforceLoss(self.policy, gamma=cfg["gamma"], entropy_coeff=cfg["entropy_coeff"])
         self.optimizer = torch.optim.Adam(self.loss.parameters(), lr=cfg["lr"])
         self.grad_clip = _number("algo.grad_clip", cfg["grad_clip"], low=0.0)  # 0: no clipping

@@ -19,6 +19,13 @@ from pathlib import Path
 
 import torch
 
+from nullspace_rl.objectives import (
+    DeterministicActor,
+    make_ddpg_actor_critic,
+    make_naf_network,
+    make_reinforce_policy,
+)
+
 POLICY_FORMAT = "nullspace_rl.policy/1"
 CHECKPOINT_FORMAT = "nullspace_rl.checkpoint/1"
 
@@ -94,14 +101,18 @@ def save_policy(path: Path, algo: str, agent, obs_dim: int, action_spec, hidden:
         "action_high": action_spec.space.high.detach().clone(),
         "hidden": int(hidden),
         "input_norm": input_norm,
-        "state_dict": agent.greedy.state_dict(),
+        "state_dict": _unwrapped(agent.greedy).state_dict(),
     }, path)
+
+
+def _unwrapped(policy):
+    """The module whose parameters a policy file holds (a DeterministicActor's under its actor's keys)."""
+    return policy.actor if isinstance(policy, DeterministicActor) else policy
 
 
 def load_actor(path: Path, env):
     """The greedy policy saved in ``path``, checked against ``env``'s observation and action sizes."""
     from nullspace_rl.experiment import OBSERVATION_KEY
-    from nullspace_rl.objectives import make_ddpg_actor_critic, make_naf_network, make_reinforce_policy
 
     state = torch.load(path, weights_only=True)
     if not isinstance(state, dict) or state.get("format") != POLICY_FORMAT:
@@ -119,24 +130,10 @@ def load_actor(path: Path, env):
     elif state["algo"] == "ddpg":
         actor = make_ddpg_actor_critic(*args)[0]
     elif state["algo"] == "reinforce":
-        from tensordict.nn import InteractionType, set_interaction_type
-
         actor = make_reinforce_policy(*args)
         actor.load_state_dict(state["state_dict"])
-        return _Deterministic(actor, set_interaction_type, InteractionType.DETERMINISTIC)
+        return DeterministicActor(actor)
     else:
         raise CheckpointError(f"{path}: unknown algorithm {state['algo']!r}")
     actor.load_state_dict(state["state_dict"])
     return actor.eval()
-
-
-class _Deterministic(torch.nn.Module):
-    """Runs a probabilistic actor with its deterministic (mean) action."""
-
-    def __init__(self, actor, context, interaction):
-        super().__init__()
-        self.actor, self._context, self._interaction = actor, context, interaction
-
-    def forward(self, tensordict):
-        with self._context(self._interaction):
-            return self.actor(tensordict)
