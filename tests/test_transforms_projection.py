@@ -187,6 +187,23 @@ def test_phase_selects_the_controller_and_pads_slacks(robot):
         env.step(td.clone().exclude("phase"))
 
 
+def test_a_partial_step_solves_only_the_elements_it_advances(robot):
+    ctrl = table1(robot)
+    calls = spy(ctrl)
+    env = TransformedEnv(Planar3Env(batch_size=(3,)), NullSpaceProjection(ctrl))
+    td = env.reset().set("action", torch.tensor([[0.3, 0.1], [-0.2, 0.4], [0.5, -0.5]], dtype=torch.float64))
+    out = env.transform.project(td.clone().set("_step", torch.tensor([True, False, True])))
+    assert len(calls) == 1 and torch.equal(calls[0][0], td["joint_position"][[0, 2]])
+    full = env.transform.project(td.clone())  # every element advanced: all solved
+    assert torch.equal(calls[1][0], td["joint_position"])
+    for i in (0, 2):
+        assert torch.equal(out["nullspace", "qdd"][i], full["nullspace", "qdd"][i])
+        assert torch.equal(out["action"][i], full["action"][i])
+    assert torch.equal(out["nullspace", "qdd"][1], torch.zeros(3, dtype=torch.float64))
+    assert torch.equal(out["action"][1], td["joint_velocity"][1])  # q̇ + 0·dt
+    assert not out["nullspace", "qp_failed"][1] and out["nullspace", "failed_level"][1] == -1
+
+
 def test_configuration_errors(robot):
     no_command = HierarchicalController(robot, build_levels(robot, STACK[:2], DT), DT)
     with pytest.raises(TransformConfigError, match="acceleration_command"):

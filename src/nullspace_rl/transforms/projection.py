@@ -281,7 +281,11 @@ class NullSpaceProjection(EnvStepTransform):
 
     def project(self, tensordict: TensorDictBase) -> TensorDict:
         """Solve the stack for the step's input ``tensordict``; returns the output entries and the
-        base action as a TensorDict with the tensordict's batch size (keys as configured)."""
+        base action as a TensorDict with the tensordict's batch size (keys as configured).
+
+        Batch elements that a partial step leaves alone (``False`` in TorchRL's ``"_step"`` mask) are
+        not solved: their ``q̈`` and slacks are 0, no failure is flagged, and their joint command is
+        that of ``q̈ = 0`` (the base env does not execute it)."""
         batch = tensordict.batch_size
         command = self._read_command(tensordict)
         q, qd = read_joint_state(tensordict, self.joint_position_key, self.joint_velocity_key, self.dof, self.joint_indices)
@@ -294,9 +298,13 @@ class NullSpaceProjection(EnvStepTransform):
         slacks = [torch.zeros(n_rows, m, dtype=torch.float64) for m in self.slack_sizes]
         failed_level = torch.full((n_rows,), -1, dtype=torch.int64)
         braked = torch.zeros(n_rows, dtype=torch.bool)
+        stepped = _stepped_rows(tensordict, n_rows)
         with torch.no_grad():
-            for p in torch.unique(phase).tolist():
-                rows = None if len(self.controllers) == 1 else (phase == p).nonzero().squeeze(-1)
+            for p in torch.unique(phase if stepped is None else phase[stepped]).tolist():
+                if stepped is None:
+                    rows = None if len(self.controllers) == 1 else (phase == p).nonzero().squeeze(-1)
+                else:
+                    rows = ((phase == p) & stepped).nonzero().squeeze(-1)
                 pick = (lambda x: x) if rows is None else (lambda x: x.index_select(0, rows))
                 out = self.controllers[p].solve(pick(q), pick(qd), pick(command))
                 sel = slice(None) if rows is None else rows
@@ -384,3 +392,13 @@ class NullSpaceProjection(EnvStepTransform):
             f"action_key={self.action_key}, base_action_key={self.base_action_key}, "
             f"joint_command={self.joint_command if isinstance(self.joint_command, str) else 'callable'}, dt={self.dt})"
         )
+
+
+def _stepped_rows(tensordict: TensorDictBase, n_rows: int) -> torch.Tensor | None:
+    """``(N,)`` mask of the batch elements the step advances (TorchRL's ``"_step"`` entry of a partial
+    step), or ``None`` when it advances all of them."""
+    mask = tensordict.get("_step", None)
+    if mask is None:
+        return None
+    mask = mask.reshape(n_rows).to(torch.bool)
+    return None if bool(mask.all()) else mask
