@@ -57,6 +57,14 @@ def test_level_zero_failure_gives_no_solution(monkeypatch):
     assert qp.failure_count == 1
 
 
+def test_failure_below_only_empty_levels_gives_no_solution(monkeypatch):
+    """An empty level solves nothing: a failure right below it has no solution to fall back on."""
+    qp = HierarchicalQP(3)
+    fail_at(monkeypatch, 1, piqp.PIQP_NUMERICS)
+    res = qp.solve([Level(), *stack()])
+    assert res.x is None and res.failed_level == 1 and res.status[:2] == ("empty", "PIQP_NUMERICS")
+
+
 def test_non_finite_solution_is_a_failure(monkeypatch):
     qp = HierarchicalQP(3)
     original = LevelWorkspace.x

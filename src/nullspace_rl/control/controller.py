@@ -8,9 +8,9 @@
 2. every task's rows ``A q̈ ≤ b`` / ``A q̈ = b`` (eq. 2, 6), concatenated per priority level;
 3. :class:`~nullspace_rl.hqp.HierarchicalQP` solves the levels in order (eq. 5–7).
 
-When the QP fails on some level ``p > 0``, the solution of level ``p − 1`` is used: it is still
-optimal for every level above ``p``, so the safety levels are kept. When level 0 itself fails, the
-controller brakes: ``q̈ = clip(−q̇ / dt, −q̈_max, q̈_max)``, the largest deceleration the acceleration
+When the QP fails on some level ``p > 0``, the solution of the levels above it is used: it is still
+optimal for every level above ``p``, so the safety levels are kept. When no level with rows has
+solved (level 0 failed, or every level above the failed one is empty), the controller brakes: ``q̈ = clip(−q̇ / dt, −q̈_max, q̈_max)``, the largest deceleration the acceleration
 limits allow. Both cases are counted and logged; neither produces NaN.
 """
 
@@ -41,7 +41,8 @@ class ControlOutput:
     - ``qdd``: joint accelerations, ``(B, n)`` float64.
     - ``slacks``: one ``(B, m_p)`` tensor per level (inequality rows, then equality rows).
     - ``failed_level``: ``(B,)`` int64, −1 where every level solved, else the first failed level.
-    - ``braked``: ``(B,)`` bool, True where level 0 failed and the braking fallback was used.
+    - ``braked``: ``(B,)`` bool, True where no level with rows solved (level 0 failed, or a level
+      below only empty ones) and the braking fallback was used.
     """
 
     qdd: torch.Tensor
@@ -194,13 +195,14 @@ class HierarchicalController:
                 braked[i] = True
                 qdd[i] = np.clip(-qd_np[i] / self.dt, -acc_limit, acc_limit)
                 self.brake_count += 1
-                log.warning("hierarchical QP failed at level 0; braking (%d so far)", self.brake_count)
+                log.warning("hierarchical QP failed at level %d before any level with rows solved; braking (%d so far)",
+                            result.failed_level, self.brake_count)
             else:
                 qdd[i] = result.x
                 self.partial_failure_count += 1
                 log.warning(
-                    "hierarchical QP failed at level %d; using level %d's solution (%d so far)",
-                    result.failed_level, result.failed_level - 1, self.partial_failure_count,
+                    "hierarchical QP failed at level %d; using the solution of the levels above it (%d so far)",
+                    result.failed_level, self.partial_failure_count,
                 )
             for p, level in enumerate(levels):
                 w = result.slacks[p]

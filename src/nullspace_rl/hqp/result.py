@@ -18,7 +18,8 @@ class HQPResult:
 
     Attributes:
         x: Solution after the last level that solved, shape ``(n,)``. It satisfies every
-            level up to that one at its optimal slack. ``None`` only when level 0 failed.
+            level up to that one at its optimal slack. ``None`` when a level failed before
+            any level with rows solved (level 0, or one below only empty levels).
             With no levels (or only empty levels) it is ``0``, the minimiser of ``λ‖x‖²``.
         slacks: One entry per level, inequality rows first then equality rows, evaluated
             at that level's optimum ``x_p``: ``max(0, A_ineq x_p - b_ineq)`` and

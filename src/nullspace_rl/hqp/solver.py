@@ -68,7 +68,7 @@ class HierarchicalQP:
     One solver is kept per level and only updated while that level's row counts and
     those of the levels above are unchanged. A failed level (status not solved, or
     non-finite x) stops the solve: ``x`` is the last solved level's optimum, or ``None``
-    if level 0 failed; :attr:`failure_count` is incremented and one warning logged.
+    if no level with rows solved before it (level 0 failed, or every level above it is empty); :attr:`failure_count` is incremented and one warning logged.
 
     Args:
         n: Number of decision variables.
@@ -210,8 +210,8 @@ class HierarchicalQP:
             band_frozen = band_frozen or m_eq > 0
         if failed is not None:
             self.failure_count += 1
-            if failed == 0:
-                x = None
+            if all(s == EMPTY for s in status[:failed]):
+                x = None  # no level with rows solved: there is no safe solution to fall back on
             logger.warning(
                 "hierarchical QP: level %d of %d failed (%s after %d iterations); failure %d",
                 failed, num, status[failed], iterations[failed], self.failure_count,
