@@ -78,6 +78,15 @@ def test_column_mismatch_names_level_and_argument():
         (dict(n=3, solver="osqp"), "solver"),
         (dict(n=3, solver="daqp", solver_settings={"tau": 0.9}), "tau"),
         (dict(n=3, solver="daqp", solver_settings={"primal_tol": "tight"}), "primal_tol"),
+        (dict(n=3, solver="daqp", solver_settings={"primal_tol": np.nan}), "primal_tol"),
+        (dict(n=3, eps_abs=np.inf), "eps_abs"),
+        (dict(n=3, eps_rel="1e-9"), "eps_rel"),
+        (dict(n=3, regularization=True), "regularization"),
+        # PIQP accepts these on assignment and reports them invalid only when solving.
+        (dict(n=3, solver_settings={"max_iter": 0}), "max_iter=0.*refuses"),
+        (dict(n=3, solver_settings={"eps_abs": -1.0}), "eps_abs=-1.0.*refuses"),
+        (dict(n=3, solver_settings={"eps_abs": np.inf}), "eps_abs=inf.*not finite"),
+        (dict(n=3, retry_settings={"tau": 2.0}), "retry_settings: tau=2.0"),
     ],
 )
 def test_bad_solver_parameters_raise(kwargs, word):

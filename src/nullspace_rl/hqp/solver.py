@@ -21,8 +21,8 @@ logger = logging.getLogger(__name__)
 
 # A more cautious step and no Ruiz scaling: rescued every stalled level seen in testing.
 DEFAULT_RETRY_SETTINGS: Mapping[str, Any] = MappingProxyType({"tau": 0.95, "preconditioner_iter": 0})
-#: Backends: the workspace class of each.
-SOLVERS = {"piqp": LevelWorkspace, "daqp": DaqpWorkspace}
+#: The QP backends (``solver=``).
+SOLVERS = ("piqp", "daqp")
 
 
 class HierarchicalQP:
@@ -108,7 +108,7 @@ class HierarchicalQP:
         solver: str = "piqp",
     ):
         if solver not in SOLVERS:
-            raise HQPConfigError(f"HierarchicalQP: solver must be one of {sorted(SOLVERS)}, got {solver!r}")
+            raise HQPConfigError(f"HierarchicalQP: solver must be one of {list(SOLVERS)}, got {solver!r}")
         if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
             raise HQPConfigError(f"HierarchicalQP: n must be a positive integer, got {n!r}")
         for name, value in (
@@ -116,10 +116,11 @@ class HierarchicalQP:
             ("equality_band", equality_band),
             ("inequality_band", inequality_band),
         ):
-            if not isinstance(value, (int, float, np.floating, np.integer)) or not np.isfinite(value) or value < 0:
-                raise HQPConfigError(f"HierarchicalQP: {name} must be finite and >= 0, got {value!r}")
-        if not (eps_abs > 0 and eps_rel > 0):
-            raise HQPConfigError(f"HierarchicalQP: eps_abs and eps_rel must be > 0, got {eps_abs!r}, {eps_rel!r}")
+            if not _is_real(value) or value < 0:
+                raise HQPConfigError(f"HierarchicalQP: {name} must be a finite number >= 0, got {value!r}")
+        for name, value in (("eps_abs", eps_abs), ("eps_rel", eps_rel)):
+            if not _is_real(value) or value <= 0:
+                raise HQPConfigError(f"HierarchicalQP: {name} must be a finite number > 0, got {value!r}")
         if isinstance(max_iter, bool) or not isinstance(max_iter, (int, np.integer)) or max_iter < 1:
             raise HQPConfigError(f"HierarchicalQP: max_iter must be a positive integer, got {max_iter!r}")
         self.n = int(n)
@@ -245,8 +246,18 @@ class HierarchicalQP:
         return ws
 
 
+def _is_real(value) -> bool:
+    """A finite real number (``bool`` is not one)."""
+    return (not isinstance(value, bool) and isinstance(value, (int, float, np.integer, np.floating))
+            and bool(np.isfinite(value)))
+
+
 def _check_settings(solver: str, settings: Mapping[str, Any], what: str) -> None:
-    """Raise HQPConfigError unless every name is a setting of the backend accepting its value."""
+    """Raise HQPConfigError unless every name is a setting of the backend accepting its value.
+
+    PIQP checks its settings only when it solves: each setting (then all of them together) is tried
+    on a one-variable QP, and one PIQP reports invalid is refused by name. Non-finite numbers are
+    refused for either backend."""
     if solver == "daqp":
         import daqp
 
@@ -254,12 +265,26 @@ def _check_settings(solver: str, settings: Mapping[str, Any], what: str) -> None
         for name, value in settings.items():
             if name not in known:
                 raise HQPConfigError(f"HierarchicalQP: bad DAQP setting in {what}: {name}={value!r} (no such setting)")
-            if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+            if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)) or np.isnan(value):
                 raise HQPConfigError(f"HierarchicalQP: bad DAQP setting in {what}: {name}={value!r} (not a number)")
         return
-    probe = piqp.DenseSolver().settings
     for name, value in settings.items():
+        if isinstance(value, (float, np.floating)) and not np.isfinite(value):
+            raise HQPConfigError(f"HierarchicalQP: bad PIQP setting in {what}: {name}={value!r} (not finite)")
         try:
-            setattr(probe, name, value)
+            valid = _piqp_accepts({name: value})
         except (AttributeError, TypeError) as exc:
             raise HQPConfigError(f"HierarchicalQP: bad PIQP setting in {what}: {name}={value!r} ({exc})") from exc
+        if not valid:
+            raise HQPConfigError(f"HierarchicalQP: bad PIQP setting in {what}: {name}={value!r} (PIQP refuses the value)")
+    if settings and not _piqp_accepts(settings):
+        raise HQPConfigError(f"HierarchicalQP: PIQP refuses the settings of {what} together: {dict(settings)}")
+
+
+def _piqp_accepts(settings: Mapping[str, Any]) -> bool:
+    """Whether PIQP solves ``min ½x², -1 <= x <= 1`` with ``settings`` without reporting them invalid."""
+    probe = piqp.DenseSolver()
+    for name, value in settings.items():
+        setattr(probe.settings, name, value)
+    probe.setup(np.eye(1), np.zeros(1), None, None, np.ones((1, 1)), -np.ones(1), np.ones(1))
+    return probe.solve() != piqp.PIQP_INVALID_SETTINGS
