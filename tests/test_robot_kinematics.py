@@ -322,3 +322,20 @@ def test_prefetched_union_serves_each_set_as_a_slice(robot):
     other = load_robot("planar3") if robot.test_name != "planar3" else load_robot("panda")
     with pytest.raises(ValueError, match="another robot"):
         other.state(np.zeros(other.dof)).prefetch(union)
+
+
+def test_state_keeps_copies_of_q_and_qd_except_under_autograd():
+    robot = load_robot("planar3")
+    q = torch.tensor([[0.3, -0.8, -1.3]], dtype=torch.float64)
+    qd = torch.tensor([[0.1, 0.0, -0.2]], dtype=torch.float64)
+    state = robot.state(q, qd)
+    assert state.q is not q and state.qd is not qd
+    q += 1.0
+    qd += 1.0
+    assert float(state.q[0, 0]) == 0.3 and float(state.qd[0, 0]) == 0.1
+    tracked_q = q.clone().requires_grad_(True)
+    tracked_qd = qd.clone()
+    state = robot.state(tracked_q, tracked_qd)
+    assert state.q is tracked_q and state.qd is tracked_qd
+    state.points([robot.end_effector]).position.sum().backward()
+    assert tracked_q.grad is not None

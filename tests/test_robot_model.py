@@ -347,3 +347,59 @@ def test_bad_explicit_limits():
         Robot.from_mjcf(asset_path("planar3"), limits=JointLimits(_f64(3), _f64(3), _f64(2), _f64(3)))
     with pytest.raises(TypeError, match="limits must be"):
         Robot.from_mjcf(asset_path("planar3"), limits=3)
+
+
+_GOOD_LIMITS = dict(
+    position_lower=torch.full((3,), -1.0, dtype=torch.float64),
+    position_upper=torch.full((3,), 1.0, dtype=torch.float64),
+    velocity=torch.full((3,), 2.0, dtype=torch.float64),
+    acceleration=torch.full((3,), 3.0, dtype=torch.float64),
+)
+
+
+@pytest.mark.parametrize(
+    "field, value, message",
+    [
+        ("position_lower", [-1.0, 1.5, -1.0], r"^limits\.position_lower > position_upper for joints \['joint2'\]"),
+        ("velocity", [2.0, 2.0, -2.0], r"^limits\.velocity must be >= 0, is negative for joints \['joint3'\]"),
+        ("acceleration", [-3.0, 3.0, 3.0], r"^limits\.acceleration must be >= 0, is negative for joints \['joint1'\]"),
+        ("acceleration", [3.0, math.nan, 3.0], r"^limits\.acceleration is NaN for joints \['joint2'\]"),
+        ("position_upper", [math.nan, 1.0, 1.0], r"^limits\.position_upper is NaN for joints \['joint1'\]"),
+    ],
+)
+def test_explicit_limits_are_checked_like_limit_sets(field, value, message):
+    bad = JointLimits(**{**_GOOD_LIMITS, field: torch.tensor(value, dtype=torch.float64)})
+    with pytest.raises(RobotModelError, match=message):
+        load_robot("planar3", limits=bad)
+    load_robot("planar3", limits=JointLimits(**_GOOD_LIMITS))
+
+
+@pytest.mark.parametrize(
+    "numeric, data, message",
+    [
+        ("joint2:controller:range", [1.0, -1.0], r"^limit set 'controller': position_lower > position_upper for joints \['joint2'\]"),
+        ("joint3:controller:velocity_limit", [math.nan], r"^limit set 'controller': velocity is NaN for joints \['joint3'\]"),
+        ("joint1:controller:acceleration_limit", [-1.0], r"^limit set 'controller': acceleration must be >= 0"),
+    ],
+)
+def test_inconsistent_limit_set_names_the_field(numeric, data, message):
+    model = mujoco.MjModel.from_xml_path(asset_path("panda"))
+    nid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_NUMERIC, numeric)
+    adr = int(model.numeric_adr[nid])
+    model.numeric_data[adr : adr + len(data)] = data
+    with pytest.raises(RobotModelError, match=message):
+        Robot.from_model(model, limits="controller")
+
+
+def test_chain_inconsistencies_raise_robot_model_error(monkeypatch):
+    """Checks on the built chain raise RobotModelError (not assert, which ``python -O`` drops)."""
+    robot = load_robot("planar3")
+    robot._joint_ids = robot._joint_ids[::-1]
+    with pytest.raises(RobotModelError, match="not in chain order"):
+        robot._build_tables()
+    from nullspace_rl.robot import model as model_module
+
+    full_chain = model_module.serial_chain_from_model
+    monkeypatch.setattr(model_module, "serial_chain_from_model", lambda m, body, joints: full_chain(m, body))
+    with pytest.raises(RobotModelError, match=r"chain joints \['joint1', 'joint2', 'joint3'\] differ"):
+        Robot.from_mjcf(asset_path("planar3"), joint_names=["joint1", "joint3"])

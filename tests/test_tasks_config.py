@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import re
+
 import pytest
 import torch
 
@@ -106,6 +108,24 @@ def test_refused_with_the_parameter_named(case):
     with pytest.raises(TaskConfigError) as info:
         make()
     assert param in str(info.value), str(info.value)
+
+
+POSITIVE = {
+    "kp": lambda v: PlaneConstraint(EE, Z, 0.0, kp=v),
+    "dt": lambda v: JointLimits(_limits(), v),
+    "radius": lambda v: CylinderConstraint(EE, ORIGIN, Z, v),
+    "height": lambda v: CylinderConstraint(EE, ORIGIN, Z, 0.1, height=v),
+    "spacing": lambda v: spheres_along("link1", ORIGIN, Z, 0.05, v),
+    "spheres[0].radius": lambda v: SelfCollisionConstraint(EE, [LinkSphere("link1", ORIGIN, v)]),
+}
+
+
+@pytest.mark.parametrize("param", list(POSITIVE))
+@pytest.mark.parametrize("value", [0.0, -1.0, float("inf"), float("nan")])
+def test_positive_parameters_are_refused_alike(param, value):
+    """Gains, time steps and lengths go through one check: the same message for each."""
+    with pytest.raises(TaskConfigError, match=rf"^{re.escape(param)} must be a finite positive number, got"):
+        POSITIVE[param](value)
 
 
 def test_valid_parameters_are_normalised():

@@ -2,12 +2,15 @@
 
 from __future__ import annotations
 
+import gc
 import math
+import weakref
 
 import pytest
 import torch
 from test_tasks_harness import ROBOTS, check_task_kinematics, ee_position, get_robot, random_state
 
+from nullspace_rl.robot import load_robot
 from nullspace_rl.robot.kinematics import KinematicState
 from nullspace_rl.robot.types import PointRef
 from nullspace_rl.tasks import (
@@ -22,6 +25,7 @@ from nullspace_rl.tasks import (
     Quantity,
     SelfCollisionConstraint,
     SphereConstraint,
+    TaskStack,
     spheres_along,
 )
 
@@ -390,3 +394,39 @@ def test_replaced_parameters_are_used_on_the_next_call(robot_name):
         b = task.rows(robot.state(q, qd)).b
         torch.testing.assert_close(b, ref.rows(robot.state(q, qd)).b, atol=0, rtol=0)
         assert not torch.allclose(b, old)
+
+
+def test_a_robot_used_by_point_tasks_is_released():
+    """Point tasks share one robot PointSet per distinct set of points, and once the robot and its
+    tasks are unreferenced the robot is garbage-collected."""
+    robot = load_robot("planar3")
+    ee = robot.site("ee")
+    tasks = [
+        PlaneConstraint(ee, [0.0, 0.0, 1.0], 0.1),
+        PlaneConstraint(ee, [1.0, 0.0, 0.0], -0.5),
+        CylinderConstraint(ee, [0.3, 0.2, 0.0], [0.0, 0.0, 1.0], 0.1),
+        PointTarget(ee, [0.4, 0.0, 0.4]),
+        AccelerationCommand(ee, [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0]]),
+    ]
+    sets = [t.point_sets(robot) for t in tasks]
+    assert all(len(s) == 1 and s[0] is sets[0][0] for s in sets)
+    tasks[-1].set_command(torch.zeros(2, 2, dtype=F64))
+    state = robot.state(torch.zeros(2, robot.dof, dtype=F64))
+    TaskStack(tasks).rows(state)
+    for task in tasks:
+        task.rows(state)
+    alive = weakref.ref(robot)
+    del robot, ee, tasks, sets, state, task
+    gc.collect()
+    assert alive() is None
+
+
+@pytest.mark.parametrize("robot_name", ROBOTS)
+def test_empty_task_stack(robot_name):
+    robot, q, qd, _ = _setup(robot_name, batch=3, seed=26)
+    stack = TaskStack([])
+    A, b, counts = stack.rows(robot.state(q, qd))
+    assert A.shape == (3, 0, robot.dof) and b.shape == (3, 0) and counts == []
+    assert A.dtype == b.dtype == F64
+    errors, error_counts = stack.state_errors(robot.state(q, qd))
+    assert errors.shape == (3, 0) and error_counts == []

@@ -87,7 +87,10 @@ class KinematicState:
     and frames are then evaluated on demand. All tensors are float64, in the world frame of the model.
 
     Attributes:
-        q, qd: the joint positions and velocities, shape ``(B, n)`` (the tensors given, not copies).
+        q, qd: the joint positions and velocities, shape ``(B, n)``. :meth:`Robot.state` keeps copies
+            of the arguments (zeros for ``qd=None``), so the caller may write to theirs afterwards;
+            when ``q`` or ``qd`` requires grad they are the arguments themselves (a ``(B, n)`` view
+            of an ``(n,)`` one), so gradients flow back to them.
         link_transforms: world pose of every link, shape ``(B, L, 4, 4)`` in ``robot.link_names`` order.
         joint_axes, joint_origins: ``z_i`` and ``o_i`` in world, shape ``(B, n, 3)``.
     """

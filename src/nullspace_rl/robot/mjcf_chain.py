@@ -279,7 +279,3 @@ def _body_id(model: mujoco.MjModel, body: int | str) -> int:
 
 def _joint_id(model: mujoco.MjModel, joint: int | str) -> int:
     return _object_id(model, "joint", joint)
-    jid = int(joint)
-    if not 0 <= jid < model.njnt:
-        raise RobotModelError(f"joint id {jid} out of range [0, {model.njnt})")
-    return jid

@@ -130,7 +130,10 @@ class Robot:
         pk_joint_names = list(self.chain.get_joint_parameter_names())
         self._joint_ids = dof_joints
         self.joint_names: tuple[str, ...] = tuple(joint_name(model, j) for j in dof_joints)
-        assert pk_joint_names == list(self.joint_names), (pk_joint_names, self.joint_names)
+        if pk_joint_names != list(self.joint_names):
+            raise RobotModelError(
+                f"chain joints {pk_joint_names} differ from the requested joints {list(self.joint_names)}"
+            )
         self.link_names: tuple[str, ...] = tuple(body_name(model, b) for b in path)
         self._link_body_ids = dict(zip(self.link_names, path))
         self._link_to_index = {name: i for i, name in enumerate(self.link_names)}
@@ -211,7 +214,8 @@ class Robot:
         link_dofs = ancestors.sum(dim=1).to(torch.long)
         # Serial chain, joints in chain order: each link is moved by a prefix of the joints.
         prefix = (torch.arange(n).unsqueeze(0) < link_dofs.unsqueeze(1)).to(_DTYPE)
-        assert torch.equal(prefix, ancestors), "joints are not in chain order"
+        if not torch.equal(prefix, ancestors):
+            raise RobotModelError(f"joints {list(self.joint_names)} are not in chain order")
         revolute = torch.tensor(
             [1.0 if int(self.model.jnt_type[j]) == int(mujoco.mjtJoint.mjJNT_HINGE) else 0.0 for j in self._joint_ids],
             dtype=_DTYPE,
@@ -235,7 +239,7 @@ class Robot:
                 if tensor.shape != (n,):
                     raise RobotModelError(f"limits.{field} must have shape ({n},), got {tuple(tensor.shape)}")
                 fields[field] = tensor
-            return JointLimits(**fields)
+            return _checked_limits(JointLimits(**fields), self.joint_names, "limits.")
         if not isinstance(limits, str):
             raise TypeError(f"limits must be a limit-set name or a JointLimits, got {type(limits).__name__}")
         model = self.model
@@ -277,14 +281,13 @@ class Robot:
             raise RobotModelError(
                 f"limit set {limits!r} is incomplete: the model lacks custom numerics {missing}"
             )
-        if np.any(lower > upper) or np.any(vel < 0) or np.any(acc < 0):
-            raise RobotModelError(f"limit set {limits!r} is inconsistent (lower > upper or a negative bound)")
-        return JointLimits(
+        limits_read = JointLimits(
             position_lower=torch.as_tensor(lower, dtype=_DTYPE),
             position_upper=torch.as_tensor(upper, dtype=_DTYPE),
             velocity=torch.as_tensor(vel, dtype=_DTYPE),
             acceleration=torch.as_tensor(acc, dtype=_DTYPE),
         )
+        return _checked_limits(limits_read, self.joint_names, f"limit set {limits!r}: ")
 
     # ------------------------------------------------------------------------------------------- queries
     @property
@@ -487,6 +490,26 @@ class Robot:
         if x.ndim != 2 or x.shape[-1] != n:
             raise ValueError(f"{name} must have shape (B, {n}) or ({n},), got {tuple(x.shape)}")
         return x
+
+
+def _checked_limits(limits: JointLimits, joint_names: Sequence[str], prefix: str) -> JointLimits:
+    """``limits`` if no entry is NaN, ``position_lower ≤ position_upper`` and the velocity and
+    acceleration bounds are ``≥ 0``; else :class:`RobotModelError` naming the field and the joints."""
+
+    def joints(bad: torch.Tensor) -> list[str]:
+        return [name for name, b in zip(joint_names, bad.tolist()) if b]
+
+    for field, value in limits._asdict().items():
+        if torch.isnan(value).any():
+            raise RobotModelError(f"{prefix}{field} is NaN for joints {joints(torch.isnan(value))}")
+    bad = limits.position_lower > limits.position_upper
+    if bad.any():
+        raise RobotModelError(f"{prefix}position_lower > position_upper for joints {joints(bad)}")
+    for field in ("velocity", "acceleration"):
+        bad = getattr(limits, field) < 0
+        if bad.any():
+            raise RobotModelError(f"{prefix}{field} must be >= 0, is negative for joints {joints(bad)}")
+    return limits
 
 
 def _as_float64(x, name: str) -> torch.Tensor:

@@ -7,10 +7,10 @@ import math
 import torch
 
 from .base import CommandError, Rows, Task, TaskConfigError, TaskKinematics
-from .geometry import PointSet, as_axes
+from .geometry import OnPoints, PointSet, as_axes
 
 
-class AccelerationCommand(Task):
+class AccelerationCommand(OnPoints, Task):
     r"""Equality: make the point's acceleration along ``axes`` equal to a commanded ``a``.
 
     With the ``(d, 3)`` matrix ``S`` of ``axes`` (rows used as given, e.g. ``[[1, 0, 0], [0, 1, 0]]``
@@ -60,9 +60,6 @@ class AccelerationCommand(Task):
     def clear_command(self) -> None:
         """Forget the command; :meth:`rows` raises until a new one is set."""
         self.command = None
-
-    def point_sets(self, robot) -> tuple:
-        return (self.points.for_robot(robot),)
 
     def kinematics(self, state) -> TaskKinematics:
         """``S p``, ``S ṗ``, ``S J``, ``S J̇ q̇``, each ``(B, d[, n])``."""

@@ -96,7 +96,8 @@ class Task(ABC):
 
 
 def check_gain(name: str, value: float) -> float:
-    """Return ``value`` as a float if it is a finite positive number, else raise :class:`TaskConfigError`."""
+    """Return ``value`` as a float if it is a finite positive number (a gain, time step, radius, ...),
+    else raise :class:`TaskConfigError` naming ``name``."""
     try:
         v = float(value)
     except (TypeError, ValueError):

@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import torch
 
-from .geometry import DistancePointTask, PointSet, Quantity, as_positive, as_unit_vector, as_vector, cat, where
+from .base import check_gain
+from .geometry import DistancePointTask, PointSet, Quantity, as_unit_vector, as_vector, cat, where
 
 
 class CylinderConstraint(DistancePointTask):
@@ -65,8 +66,8 @@ class CylinderConstraint(DistancePointTask):
         self.points = PointSet(points)
         self.center = as_vector("center", center, 3)
         self.axis = as_unit_vector("axis", axis, 3)
-        self.radius = as_positive("radius", radius)
-        self.height = None if height is None else as_positive("height", height)
+        self.radius = check_gain("radius", radius)
+        self.height = None if height is None else check_gain("height", height)
         self._cached = None  # see _maps
 
     @property

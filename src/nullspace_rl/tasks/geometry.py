@@ -19,8 +19,6 @@ exact, including the second-order terms, so a task built from them has rows cons
 
 from __future__ import annotations
 
-import math
-import weakref
 from abc import abstractmethod
 from typing import Sequence
 
@@ -145,16 +143,6 @@ def where(mask: torch.Tensor, a: Quantity, b: Quantity) -> Quantity:
     return Quantity.from_data(torch.where(mask[..., None, None], a.data, b.data))
 
 
-def constant(value: torch.Tensor, like: Quantity) -> Quantity:
-    """A fixed quantity (e.g. a point in the world), shape ``(K, d)``, batched like ``like``."""
-    v = value.to(like.data)
-    bsz, c = like.data.shape[0], like.data.shape[-1]
-    k, d = v.shape
-    data = like.data.new_zeros(bsz, k, d, c)
-    data[..., _VALUE] = v
-    return Quantity.from_data(data)
-
-
 class QuantityTask(PDTask):
     """A PD task whose task function is a :class:`Quantity` (of the robot's points).
 
@@ -176,15 +164,23 @@ class QuantityTask(PDTask):
         return self.quantity(state).pd_rows(self.kp, self.kd, self.equality)
 
 
-class LinearPointTask(QuantityTask):
+class OnPoints:
+    """Mixin for a task on the points ``self.points`` (a :class:`PointSet`): :meth:`point_sets` is
+    their robot PointSet."""
+
+    points: "PointSet"
+
+    def point_sets(self, robot) -> tuple:
+        return (self.points.for_robot(robot),)
+
+
+class LinearPointTask(OnPoints, QuantityTask):
     """A PD task on a fixed affine map of its points: ``e_k = M p_k + c_k`` for each point ``k``.
 
     Subclasses set ``self.points`` (a :class:`PointSet`) and implement :meth:`linear_map`. Several
     such tasks on the same points are evaluated by :class:`~nullspace_rl.tasks.TaskStack` with a
     single matrix product.
     """
-
-    points: "PointSet"
 
     @abstractmethod
     def linear_map(self) -> tuple[torch.Tensor, torch.Tensor | float]:
@@ -193,15 +189,12 @@ class LinearPointTask(QuantityTask):
         The same objects are returned while the task's parameters are unchanged.
         """
 
-    def point_sets(self, robot) -> tuple:
-        return (self.points.for_robot(robot),)
-
     def quantity(self, state) -> Quantity:
         matrix, offset = self.linear_map()
         return self.points.quantity(state).linear(matrix, offset)
 
 
-class DistancePointTask(QuantityTask):
+class DistancePointTask(OnPoints, QuantityTask):
     """A PD task on distances: ``e = r_j − ‖M_j p_k + c_j‖`` for each point ``k`` and term ``j``
     (rows point by point, then term by term), e.g. spheres (``M = I``) or infinite cylinders
     (``M`` the projection across the axis).
@@ -210,16 +203,11 @@ class DistancePointTask(QuantityTask):
     same points are evaluated together by :class:`~nullspace_rl.tasks.TaskStack`.
     """
 
-    points: "PointSet"
-
     @abstractmethod
     def distance_terms(self) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor] | None:
         """``(M, c, r)``: ``(J, 3, 3)``, ``(J, 3)``, ``(J,)`` float64, the same objects while the
         task's parameters are unchanged; or None when the task is not of this form (then its rows
         are evaluated on their own)."""
-
-    def point_sets(self, robot) -> tuple:
-        return (self.points.for_robot(robot),)
 
 
 # --------------------------------------------------------------------------------------------------
@@ -255,12 +243,13 @@ class PointSet:
         """The points as ``robot.point_set(...)``: validated and laid out once, then reused.
 
         Point sets with the same links and offsets share one robot PointSet, so a state evaluates
-        them once (``state.point_data`` is memoized per PointSet). Assigning new ``links`` or
-        ``offsets`` is picked up; modifying the offsets tensor in place is not.
+        them once (``state.point_data`` is memoized per PointSet); the shared sets are stored on the
+        robot and released with it. Assigning new ``links`` or ``offsets`` is picked up; modifying
+        the offsets tensor in place is not.
         """
         cached = self._robot_set
         if cached is None or cached[2].robot is not robot or cached[0] is not self.links or cached[1] is not self.offsets:
-            shared = _SHARED_POINT_SETS.setdefault(robot, {})
+            shared = vars(robot).setdefault(_SHARED_POINT_SETS, {})
             key = (tuple(self.links), self.offsets.numpy().tobytes())
             ps = shared.get(key)
             if ps is None:
@@ -282,8 +271,9 @@ class PointSet:
         return point_quantity(state.points(self.links, self.offsets.to(state.q.device)))
 
 
-# robot -> {(links, offsets): robot PointSet}, see PointSet.for_robot.
-_SHARED_POINT_SETS: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
+# Attribute of a robot holding {(links, offsets): robot PointSet}, see PointSet.for_robot; kept on the
+# robot itself, so it is released together with the robot.
+_SHARED_POINT_SETS = "_task_point_sets"
 
 
 def point_quantity(pk) -> Quantity:
@@ -321,17 +311,6 @@ def as_unit_vector(param: str, value, dim: int = 3) -> torch.Tensor:
     if not length > 1e-12:
         raise TaskConfigError(f"{param} must have non-zero length, got {value!r}")
     return t / length
-
-
-def as_positive(param: str, value) -> float:
-    """A finite number ``> 0``."""
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise TaskConfigError(f"{param} must be a positive number, got {value!r}") from None
-    if not (v > 0.0 and math.isfinite(v)):
-        raise TaskConfigError(f"{param} must be a finite number > 0, got {value!r}")
-    return v
 
 
 def as_axes(param: str, value) -> torch.Tensor:

@@ -5,10 +5,10 @@ from __future__ import annotations
 import torch
 
 from .base import TaskConfigError
-from .geometry import PointSet, Quantity, QuantityTask, as_axes, as_tensor
+from .geometry import OnPoints, PointSet, Quantity, QuantityTask, as_axes, as_tensor
 
 
-class PointTarget(QuantityTask):
+class PointTarget(OnPoints, QuantityTask):
     r"""Equality: drive each point ``p_k`` to its goal ``g_k`` along selected world axes.
 
     ``e = S (p − g)`` with ``S`` the ``(d, 3)`` selection matrix ``axes`` (default ``I₃``; rows used
@@ -43,9 +43,6 @@ class PointTarget(QuantityTask):
     @property
     def dim(self) -> int:
         return len(self.points) * self.axes.shape[0]
-
-    def point_sets(self, robot) -> tuple:
-        return (self.points.for_robot(robot),)
 
     def quantity(self, state) -> Quantity:
         p = self.points.quantity(state)

@@ -35,7 +35,8 @@ class TaskStack:
         self._plan = None  # (key, [run, ...]) where a run is a task or a _LinearRun
 
     def rows(self, state) -> tuple[torch.Tensor, torch.Tensor, list[int]]:
-        """``A`` ``(B, m, n)``, ``b`` ``(B, m)`` and each task's number of rows (summing to ``m``)."""
+        """``A`` ``(B, m, n)``, ``b`` ``(B, m)`` and each task's number of rows (summing to ``m``);
+        ``m = 0`` for an empty stack."""
         robot = getattr(state, "robot", None)
         pieces_A, pieces_b, counts = [], [], []
         for run in self._runs(robot, state):
@@ -51,6 +52,9 @@ class TaskStack:
                 counts.append(r.b.shape[1])
         if len(pieces_A) == 1:
             return pieces_A[0], pieces_b[0], counts
+        if not pieces_A:
+            b, n = state.q.shape
+            return torch.zeros(b, 0, n, dtype=torch.float64), torch.zeros(b, 0, dtype=torch.float64), counts
         return torch.cat(pieces_A, dim=1), torch.cat(pieces_b, dim=1), counts
 
     def state_errors(self, state) -> tuple[torch.Tensor, list[int]]:
