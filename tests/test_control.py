@@ -206,6 +206,16 @@ def test_controller_config_errors(model):
         ({"type": "plane", "points": "ee", "normal": [0, 1, 0], "offset": 0.0, "kp": -1.0}, r"kp"),
         ({"type": "self_collision", "point": "ee", "capsules": [{"link": "link9", "start": [0, 0, 0], "end": [1, 0, 0],
                                                                  "radius": 0.1, "spacing": 0.1}]}, r"capsules\[0\]\.link"),
+        ({"type": "self_collision", "capsules": [{"link": "link1", "start": [0, 0, 0], "end": [1, 0, 0],
+                                                  "radius": 0.1, "spacing": 0.1}]}, r"levels\[0\]\[0\]\.point: give"),
+        ({"type": "self_collision", "point": "ee", "capsules": [{"link": "link1", "start": [0, 0, 0], "end": [1, 0, 0],
+                                                                 "radius": -0.1, "spacing": 0.1}]}, r"capsules\[0\]: .*radius"),
+        ({"type": "self_collision", "point": "ee", "capsules": ["link1"]}, r"capsules\[0\]: a capsule is a mapping"),
+        ({"type": "plane", "points": {"link": "link3", "offset": None}, "normal": [0, 1, 0], "offset": 0.0},
+         r"levels\[0\]\[0\]\.points\.offset: expected 3 finite numbers"),
+        ({"type": "posture", "nominal_q": [0.0, 0.0]}, r"levels\[0\]\[0\]\.nominal_q: expected 3 joint positions"),
+        ({"type": "axis_alignment", "link": "nolink", "local_axis": [1, 0, 0], "target_axis": [1, 0, 0]},
+         r"levels\[0\]\[0\]\.link: no link 'nolink'"),
     ],
 )
 def test_stack_spec_errors_name_the_entry(model, spec, match):
@@ -251,3 +261,41 @@ def test_closed_loop_random_commands_never_violate_a_constraint(model):
     assert -0.62 <= extremes["y"][0] and extremes["y"][1] <= 0.62, extremes
     q = data.qpos[robot.qpos_indices]
     assert np.all(np.abs(q) <= 2.0 + 0.02)
+
+
+def test_closed_loop_measures_the_state_its_last_command_led_to(model):
+    """One step: the log's largest errors are those of the start state and of the state after it."""
+    data = mujoco.MjData(model)
+    robot = Robot.from_model(model)
+    controller = HierarchicalController(robot, build_levels(robot, STACK, DT), DT)
+    data.qpos[robot.qpos_indices] = START
+    mujoco.mj_forward(model, data)
+
+    def errors():
+        state = controller.state(torch.from_numpy(data.qpos[robot.qpos_indices].copy()),
+                                 torch.from_numpy(data.qvel[robot.qvel_indices].copy()))
+        return {t.name: float(t.state_error(state).max()) for t in controller.tasks
+                if not t.equality and t.state_error(state).numel()}
+
+    before = errors()
+    log = run_closed_loop(model, data, controller, 1, DT, command=lambda k: np.array([2.0, 2.0]))
+    after = errors()
+    assert any(after[n] != before[n] for n in before)  # the arm moved
+    assert log.max_error == {n: max(before[n], after[n]) for n in before}
+
+
+def test_velocity_actuators_refuses_other_actuator_kinds():
+    from types import SimpleNamespace
+
+    from nullspace_rl.control import velocity_actuators
+
+    xml = ('<mujoco><worldbody><body><joint name="j" type="hinge"/><geom size="0.1"/></body></worldbody>'
+           '<actuator>{}</actuator></mujoco>')
+    robot = SimpleNamespace(joint_names=["j"])
+    assert velocity_actuators(mujoco.MjModel.from_xml_string(xml.format('<velocity joint="j" kv="10"/>')),
+                              robot).tolist() == [0]
+    for actuator in ('<position joint="j" kp="10"/>', '<position joint="j" kp="10" kv="1"/>', '<motor joint="j"/>'):
+        with pytest.raises(ValueError, match="'j' is not a velocity actuator"):
+            velocity_actuators(mujoco.MjModel.from_xml_string(xml.format(actuator)), robot)
+    with pytest.raises(ValueError, match="'j' needs exactly one actuator, found 0"):
+        velocity_actuators(mujoco.MjModel.from_xml_string(xml.format("")), robot)

@@ -2,8 +2,8 @@
 
 Each control step reads ``q, q̇`` from the simulator, solves the stack for ``q̈`` and commands the
 joints' velocity actuators with ``q̇_cmd = q̇ + q̈ · dt`` (the measured velocity integrated over one
-control period), then advances the physics by one control period. The task errors are measured at
-every control step from the simulator's joint state.
+control period), then advances the physics by one control period. The task errors are measured from
+the simulator's joint state at the start of every control step and once after the last one.
 """
 
 from __future__ import annotations
@@ -19,7 +19,11 @@ from nullspace_rl.control.controller import HierarchicalController
 
 
 def velocity_actuators(model: mujoco.MjModel, robot) -> np.ndarray:
-    """Index of the velocity actuator driving each of the robot's joints, in joint order."""
+    """Index of the velocity actuator driving each of the robot's joints, in joint order.
+
+    A velocity actuator (MJCF ``<velocity kv=...>``) applies ``kv (ctrl − q̇)``: fixed gain ``kv > 0``,
+    affine bias ``(0, 0, −kv)``, no activation dynamics. ``ValueError`` names a joint without exactly
+    one joint actuator, or whose actuator is of another kind (a position servo, a motor)."""
     joint_ids = [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, n) for n in robot.joint_names]
     out = []
     for name, j in zip(robot.joint_names, joint_ids):
@@ -29,7 +33,17 @@ def velocity_actuators(model: mujoco.MjModel, robot) -> np.ndarray:
         ]
         if len(hits) != 1:
             raise ValueError(f"joint {name!r} needs exactly one actuator, found {len(hits)}")
-        out.append(hits[0])
+        a = hits[0]
+        kv = model.actuator_gainprm[a, 0]
+        if not (
+            model.actuator_gaintype[a] == mujoco.mjtGain.mjGAIN_FIXED
+            and model.actuator_biastype[a] == mujoco.mjtBias.mjBIAS_AFFINE
+            and model.actuator_dyntype[a] == mujoco.mjtDyn.mjDYN_NONE
+            and kv > 0
+            and np.array_equal(model.actuator_biasprm[a, :3], [0.0, 0.0, -kv])
+        ):
+            raise ValueError(f"the actuator of joint {name!r} is not a velocity actuator (<velocity kv=...>)")
+        out.append(a)
     return np.asarray(out)
 
 
@@ -70,7 +84,7 @@ def run_closed_loop(
     tasks = [t for t in controller.tasks if not (constraints_only and t.equality)]
     log = ClosedLoopLog(max_error={t.name: -np.inf for t in tasks})
     failures0, brakes0 = controller.partial_failure_count, controller.brake_count
-    for step in range(steps):
+    def measure() -> tuple[torch.Tensor, torch.Tensor]:
         q = torch.from_numpy(data.qpos[robot.qpos_indices].copy())
         qd = torch.from_numpy(data.qvel[robot.qvel_indices].copy())
         state = controller.state(q, qd)
@@ -78,12 +92,18 @@ def run_closed_loop(
             e = t.state_error(state)
             if e.numel():
                 log.max_error[t.name] = max(log.max_error[t.name], float(e.max()))
+        return q, qd
+
+    for step in range(steps):
+        q, qd = measure()
         a = None if command is None else torch.as_tensor(command(step), dtype=torch.float64)
         out = controller.solve(q, qd, a)
         data.ctrl[actuators] = qd.numpy() + out.qdd[0].numpy() * control_dt
         for _ in range(substeps):
             mujoco.mj_step(model, data)
         log.steps += 1
+    if steps > 0:
+        measure()  # the state the last command led to
     log.partial_failures = controller.partial_failure_count - failures0
     log.brakes = controller.brake_count - brakes0
     return log

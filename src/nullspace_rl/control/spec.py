@@ -53,9 +53,12 @@ def resolve_points(robot: Robot, spec: Any, path: str) -> PointRef | list[PointR
             raise StackSpecError(f"{path}: a point is a site name or {{link, offset}}, got keys {sorted(spec)}")
         if spec["link"] not in robot.link_names:
             raise StackSpecError(f"{path}.link: no link {spec['link']!r}; links: {list(robot.link_names)}")
-        offset = torch.as_tensor(spec.get("offset", [0.0, 0.0, 0.0]), dtype=torch.float64)
-        if offset.shape != (3,):
-            raise StackSpecError(f"{path}.offset: expected 3 numbers, got {spec.get('offset')!r}")
+        try:
+            offset = torch.as_tensor(spec.get("offset", [0.0, 0.0, 0.0]), dtype=torch.float64)
+        except (TypeError, ValueError, RuntimeError):
+            offset = None
+        if offset is None or offset.shape != (3,) or not bool(torch.isfinite(offset).all()):
+            raise StackSpecError(f"{path}.offset: expected 3 finite numbers, got {spec.get('offset')!r}")
         return PointRef(str(spec["link"]), offset)
     if isinstance(spec, Sequence) and spec:
         return [resolve_points(robot, s, f"{path}[{i}]") for i, s in enumerate(spec)]
@@ -66,17 +69,24 @@ def _self_collision(robot: Robot, args: dict, path: str, dt: float) -> Task:
     capsules = args.pop("capsules", None)
     if not capsules:
         raise StackSpecError(f"{path}.capsules: give at least one {{link, start, end, radius, spacing}}")
+    if "point" not in args:
+        raise StackSpecError(f"{path}.point: give the point kept outside the capsules (a site name or {{link, offset}})")
     spheres = []
     for i, c in enumerate(capsules):
+        where = f"{path}.capsules[{i}]"
+        if not isinstance(c, Mapping):
+            raise StackSpecError(f"{where}: a capsule is a mapping {{link, start, end, radius, spacing}}, got {c!r}")
         c = dict(c)
         if c.get("link") not in robot.link_names:
-            raise StackSpecError(f"{path}.capsules[{i}].link: no link {c.get('link')!r}; links: {list(robot.link_names)}")
+            raise StackSpecError(f"{where}.link: no link {c.get('link')!r}; links: {list(robot.link_names)}")
         try:
             spheres += spheres_along(c.pop("link"), c.pop("start"), c.pop("end"), c.pop("radius"), c.pop("spacing"))
         except KeyError as exc:
-            raise StackSpecError(f"{path}.capsules[{i}]: missing {exc}") from None
+            raise StackSpecError(f"{where}: missing {exc}") from None
+        except (ValueError, TypeError) as exc:
+            raise StackSpecError(f"{where}: {exc}") from None
         if c:
-            raise StackSpecError(f"{path}.capsules[{i}]: unknown keys {sorted(c)}")
+            raise StackSpecError(f"{where}: unknown keys {sorted(c)}")
     return SelfCollisionConstraint(resolve_points(robot, args.pop("point"), f"{path}.point"), spheres, **args)
 
 
@@ -95,8 +105,24 @@ def _joint_limits(robot: Robot, args: dict, path: str, dt: float) -> Task:
     return JointLimits(robot.limits, dt, **args)
 
 
+def _posture(robot: Robot, args: dict, path: str, dt: float) -> Task:
+    nominal = args.get("nominal_q")
+    if isinstance(nominal, Sequence) and not isinstance(nominal, str) and len(nominal) != robot.dof:
+        raise StackSpecError(f"{path}.nominal_q: expected {robot.dof} joint positions (the robot's joints), "
+                             f"got {len(nominal)}")
+    return Posture(**args)
+
+
+def _axis_alignment(robot: Robot, args: dict, path: str, dt: float) -> Task:
+    if args.get("link") not in robot.link_names:
+        raise StackSpecError(f"{path}.link: no link {args.get('link')!r}; links: {list(robot.link_names)}")
+    return AxisAlignment(**args)
+
+
 _joint_limits.target = JointLimits
 _self_collision.target = SelfCollisionConstraint
+_posture.target = Posture
+_axis_alignment.target = AxisAlignment
 
 #: Task types a spec may name, and the builder of each.
 TASK_TYPES: dict[str, Callable[[Robot, dict, str, float], Task]] = {
@@ -108,8 +134,8 @@ TASK_TYPES: dict[str, Callable[[Robot, dict, str, float], Task]] = {
     "self_collision": _self_collision,
     "point_target": _with_points(PointTarget),
     "acceleration_command": _with_points(AccelerationCommand),
-    "posture": _with_points(Posture),
-    "axis_alignment": _with_points(AxisAlignment),
+    "posture": _posture,
+    "axis_alignment": _axis_alignment,
 }
 
 
