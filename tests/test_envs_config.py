@@ -12,12 +12,14 @@ from omegaconf import OmegaConf
 from nullspace_rl.envs import (
     CONF_DIR_ENV,
     EnvConfigError,
+    arm_reach,
     env_config_path,
     load_env_config,
     make_dm_env,
     make_env,
     rl_level_index,
 )
+from nullspace_rl.robot import RobotModelError
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -71,6 +73,29 @@ def test_config_mapping_and_hydra_style_node(tmp_path, monkeypatch):
         make_env("panda_book")
 
 
+def test_overrides_reach_interpolations_of_a_node_resolved_in_its_root():
+    """A node whose interpolations reach outside it: the overrides are merged before resolving."""
+    raw = OmegaConf.load(env_config_path("panda_reach"))
+    raw.control_timestep = "${sim.dt}"
+    root = OmegaConf.create({"env": raw, "sim": {"dt": 0.02}})
+    OmegaConf.set_struct(root, True)
+    OmegaConf.set_readonly(root, True)
+    q = [0.0, -1.0, 0.0, -2.6, 0.0, 1.8, 0.8]
+    cfg = load_env_config("panda_reach", root.env, {"start_q": q})
+    assert cfg["control_timestep"] == 0.02 and cfg["start_q"] == q
+    assert cfg["safety"]["phases"]["C0"]["levels"][3][0]["nominal_q"] == q
+    assert list(root.env.start_q) == [0.0, -1.17, 0.0, -2.85, 0.0, 1.82, 0.84]  # the root is left as it was
+
+
+def test_arm_reach_refuses_a_site_off_the_robot():
+    env = make_dm_env("planar_reach")
+    model = env.physics.model.ptr
+    with pytest.raises(RobotModelError, match="no site named 'tip'"):
+        arm_reach(model, env.robot, "tip")
+    with pytest.raises(RobotModelError, match="'goal' is on body 'world'"):
+        arm_reach(model, env.robot, "goal")
+
+
 def test_control_timestep_sets_the_substeps():
     env = make_dm_env("planar_reach", control_timestep=0.02)
     assert env.control_timestep() == pytest.approx(0.02)
@@ -105,6 +130,12 @@ BAD = {
     "planar goal out of reach": ("planar_reach", {"goal": [1.2, 0.0]}, "goal = [1.2, 0.0] is outside the reachable"),
     "panda goal out of reach": ("panda_reach", {"goal": [-1.2, 0.0, 0.72]}, "goal = [-1.2, 0.0, 0.72] is outside"),
     "goal of wrong size": ("planar_reach", {"goal": [0.1]}, "goal must be 2"),
+    "panda goal of the planar size": ("panda_reach", {"goal": [-0.2, 0.0]}, "goal must be 3"),
+    "planar goal of the panda size": ("planar_reach", {"goal": [-0.2, -0.5, 0.0]}, "goal must be 2"),
+    "goal of four numbers": ("panda_reach", {"goal": [-0.2, 0.0, 0.72, 0.0]}, "goal: expected at most 3"),
+    "end effector not in the model": ("planar_reach", {"robot": {"end_effector": "tip"}}, "robot.end_effector"),
+    "end effector a world site": ("planar_reach", {"robot": {"end_effector": "goal"}}, "robot.end_effector"),
+    "end effector a body (reaching)": ("panda_reach", {"robot": {"end_effector": "link7"}}, "robot.end_effector"),
     "book target line out of reach": (
         "panda_book", {"target_lines": [[-1.6, 0.78], [-0.25, 0.78], [-0.25, 0.58], [-0.39, 0.58]]}, "target_lines[0]"
     ),
@@ -133,6 +164,9 @@ BAD = {
     "unknown switch point": ("panda_book", {"safety": {"switches": [{
         "from": "C0", "to": "C1", "condition": {"type": "points_above", "points": ["book_corner_9"], "height": 0.5},
     }]}}, "safety.switches[0].condition.points"),
+    "unknown nested switch point": ("panda_book", {"safety": {"switches": [{"from": "C0", "to": "C1", "condition": {
+        "type": "all", "of": [{"type": "points_above", "points": ["book_corner_0", "book_corner_9"], "height": 0.5}],
+    }}]}}, "safety.switches[0].condition.of[0].points[1]"),
     "unknown switch key": ("panda_book", {"safety": {"switches": [{"from": "C0", "to": "C1", "condition": {},
                                                                    "once": True}]}}, "'safety.switches[0].once'"),
     "switches not a list": ("panda_book", {"safety": {"switches": {"from": "C0", "to": "C1"}}}, "safety.switches"),

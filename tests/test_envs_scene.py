@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
+import re
+
 import mujoco
 import numpy as np
 import pytest
 import torch
 
-from nullspace_rl.envs import build_phases, make_env
+from nullspace_rl.envs import EnvConfigError, build_phases, load_env_config, make_dm_env, make_env
 
 F64 = torch.float64
 
@@ -169,3 +171,44 @@ def test_book_reset_pose(envs):
         for task in level:
             if not task.equality:
                 assert task.error(state).max() <= 0.0, task.name
+
+
+def _with_task(name, phase, level, index, **values):
+    cfg = load_env_config(name)
+    cfg["safety"]["phases"][phase]["levels"][level][index].update(values)
+    return cfg
+
+
+def _with_extra_task(name, phase, level, task):
+    cfg = load_env_config(name)
+    cfg["safety"]["phases"][phase]["levels"][level].append(task)
+    return cfg
+
+
+BAD_SCENE = {
+    # case: (name, cfg, overrides, the config key the message must name)
+    "box lower above upper": ("panda_book", _with_task("panda_book", "C1", 1, 0, lower=[0.2, -0.45, 0.56],
+                                                       upper=[-0.2, 0.2, 0.8]), {}, "safety.phases.C1.levels[1][0]"),
+    "negative cylinder radius": ("planar_reach", _with_task("planar_reach", "C0", 1, 4, radius=-0.1), {},
+                                 "safety.phases.C0.levels[1][4].radius"),
+    "negative sphere radius": ("planar_reach", _with_extra_task("planar_reach", "C0", 1, {
+        "type": "sphere", "name": "ball", "points": "ee", "center": [0.3, 0.2, 0.0], "radius": -0.1}), {},
+        "safety.phases.C0.levels[1][7].radius"),
+    "negative table half size": ("panda_reach", None, {"scene": {"table": {"half_size": [0.35, -0.4, 0.25]}}},
+                                 "scene.table.half_size"),
+    "negative target line radius": ("panda_book", None, {"scene": {"target_line": {"radius": -0.004}}},
+                                    "scene.target_line.radius"),
+    "book mass not a number": ("panda_book", None, {"book": {"mass": "heavy"}}, "book.mass"),
+    "base yaw not a number": ("panda_book", None, {"robot": {"base": {"yaw_deg": "ninety"}}}, "robot.base.yaw_deg"),
+    "cabinet width not a number": ("panda_book", None, {"scene": {"cabinet": {"half_width": "wide"}}},
+                                   "scene.cabinet.half_width"),
+    "colour of an unknown phase": ("panda_book", None, {"scene": {"constraints": {"phase_rgba": {"C2": [1, 0, 0, 1]}}}},
+                                   "scene.constraints.phase_rgba.C2"),
+}
+
+
+@pytest.mark.parametrize("case", sorted(BAD_SCENE))
+def test_bad_scene_value_is_refused_naming_its_key(case):
+    name, cfg, overrides, key = BAD_SCENE[case]
+    with pytest.raises(EnvConfigError, match=re.escape(key)):
+        make_dm_env(name, cfg, **overrides)

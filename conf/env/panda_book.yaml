@@ -68,7 +68,7 @@ scene:
   # y = -0.72), open front at local y = -0.32 (world y = -0.08, facing the robot). Consistent with
   # the cuboids: C1 (x in [-0.2, 0.2], y >= -0.45, z in [0.56, 0.8]) lies inside the top layer
   # (floor 0.555, top board 0.83-0.85), the target lines (y in [-0.39, -0.25]) lie inside it, and
-  # C0 (y >= -0.1) keeps the end effector in front of it.
+  # C0 (y >= -0.1) lets the end effector reach at most 0.02 m past the open front (y = -0.08).
   cabinet:
     pos: [0.0, -0.4, 0.0]
     yaw_deg: 180.0

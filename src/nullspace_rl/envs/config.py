@@ -15,12 +15,14 @@ A configuration passed as ``cfg`` is used as given (it is not merged onto the fi
 are merged on top of either (nested mappings merge key by key, lists are replaced). Interpolations
 (``${...}``, e.g. the posture task's ``nominal_q: ${.......start_q}``, relative so that it works at the
 root of the file and nested under ``env`` in a Hydra config alike) are resolved after merging; a
-``DictConfig`` node whose interpolations reach outside it is resolved in its own root instead. The
-result is a plain ``dict``.
+``DictConfig`` node whose interpolations reach outside it is resolved where it sits in its root
+config (the overrides merged into a copy of the node, the root left unchanged). The result is a
+plain ``dict``.
 """
 
 from __future__ import annotations
 
+import copy
 import os
 from collections.abc import Mapping
 from pathlib import Path
@@ -92,11 +94,14 @@ def load_env_config(name: str, cfg: Any = None, overrides: Mapping | None = None
     except OmegaConfBaseException as exc:
         if not isinstance(cfg, DictConfig):
             raise EnvConfigError(f"configuration of {name!r}: cannot resolve an interpolation: {exc}") from None
-        # A node of a larger (e.g. Hydra) config whose interpolations reach outside it: resolve it
-        # where it sits, then merge the overrides.
+        # A node of a larger (e.g. Hydra) config whose interpolations reach outside it: a copy of a
+        # node keeps its parent, so the merged copy resolves where the node sits.
         try:
-            resolved = OmegaConf.create(OmegaConf.to_container(cfg, resolve=True))
-            out = OmegaConf.to_container(OmegaConf.merge(resolved, extra), resolve=True)
+            node = copy.deepcopy(cfg)
+            OmegaConf.set_readonly(node, False)
+            OmegaConf.set_struct(node, False)
+            node.merge_with(extra)
+            out = OmegaConf.to_container(node, resolve=True)
         except OmegaConfBaseException as exc2:
             raise EnvConfigError(f"configuration of {name!r}: cannot resolve an interpolation: {exc2}") from None
     if not isinstance(out, dict):
@@ -128,7 +133,7 @@ def check_keys(cfg: Any, schema: Any, path: str = "") -> None:
 def require(cfg: Mapping, dotted: str) -> Any:
     """``cfg[a][b]...`` for ``dotted = "a.b..."``, or an :class:`EnvConfigError` naming the missing key."""
     node: Any = cfg
-    for i, part in enumerate(dotted.split(".")):
+    for part in dotted.split("."):
         if not isinstance(node, Mapping) or part not in node or node[part] is None:
             raise EnvConfigError(f"missing config key {dotted!r}")
         node = node[part]

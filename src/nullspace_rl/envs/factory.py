@@ -7,9 +7,10 @@
 
 Construction refuses, with an :class:`~nullspace_rl.envs.EnvConfigError` naming the key or value:
 an unknown environment name, unknown config keys, a control timestep that is not a whole multiple
-of the physics timestep, a goal (or target line) out of the arm's reach, a start pose outside the
-robot limit set's joint limits, a start pose violating a constraint above the RL task (initial
-phase, at rest), and malformed stacks.
+of the physics timestep, an end effector that is not a site on the robot (reaching), a goal whose
+length is not the number of axes of the RL task (initial phase), a goal (or target line) out of the
+arm's reach, a start pose outside the robot limit set's joint limits, a start pose violating a
+constraint above the RL task (initial phase, at rest), and malformed stacks.
 
 Reach check: the arm cannot place a point farther from its first joint's anchor than
 ``R = Σ‖a_{i+1} − a_i‖ + ‖p − a_n‖`` (``a_i`` the joint anchors in chain order, ``p`` the point; each
@@ -36,6 +37,7 @@ from nullspace_rl.envs.errors import EnvConfigError
 from nullspace_rl.envs.tasks import BookTask, ReachTask, VelocityArmTask
 from nullspace_rl.envs.wrapper import NullspaceDMControlEnv
 from nullspace_rl.robot import Robot, RobotModelError
+from nullspace_rl.tasks import AccelerationCommand
 
 # ------------------------------------------------------------------------------------------- schemas
 _XYZ = {"pos": LEAF, "dir": LEAF}
@@ -122,12 +124,11 @@ def _book_scene(cfg: Mapping) -> tuple[mjcf.RootElement, dict]:
     return model, info
 
 
-def _reach_task(physics, robot: Robot, cfg: Mapping, info: dict) -> VelocityArmTask:
-    return ReachTask(physics, robot, cfg["start_q"], cfg["goal"], cfg["reward"],
-                     end_effector=cfg["robot"].get("end_effector", "ee"))
+def _reach_task(physics, robot: Robot, cfg: Mapping, info: dict, end_effector: str) -> VelocityArmTask:
+    return ReachTask(physics, robot, cfg["start_q"], cfg["goal"], cfg["reward"], end_effector=end_effector)
 
 
-def _book_task(physics, robot: Robot, cfg: Mapping, info: dict) -> VelocityArmTask:
+def _book_task(physics, robot: Robot, cfg: Mapping, info: dict, end_effector: str) -> VelocityArmTask:
     return BookTask(physics, robot, cfg["start_q"], info["corners"], cfg["target_lines"], cfg["reward"])
 
 
@@ -189,15 +190,10 @@ def _check_timestep(dt: float, physics) -> int:
 def _check_actuators(physics, robot: Robot) -> None:
     from nullspace_rl.control import velocity_actuators
 
-    model = physics.model.ptr
     try:
-        acts = velocity_actuators(model, robot)
+        velocity_actuators(physics.model.ptr, robot)  # one velocity actuator per joint
     except ValueError as exc:
         raise EnvConfigError(f"robot.asset: {exc}") from None
-    for j, a in zip(robot.joint_names, acts):
-        # A velocity actuator: force = kv (ctrl − q̇), i.e. gain kv, bias (0, 0, −kv).
-        if not (model.actuator_biasprm[a, 1] == 0 and model.actuator_biasprm[a, 2] < 0):
-            raise EnvConfigError(f"robot.asset: the actuator of joint {j!r} is not a velocity actuator")
 
 
 def _check_start(q, robot: Robot, limits_name: str) -> np.ndarray:
@@ -219,7 +215,11 @@ def _check_start(q, robot: Robot, limits_name: str) -> np.ndarray:
 
 
 def arm_reach(model: mujoco.MjModel, robot: Robot, site: str) -> tuple[np.ndarray, float]:
-    """``(first joint anchor, R)``: no configuration puts ``site`` farther than ``R`` from the anchor."""
+    """``(first joint anchor, R)``: no configuration puts ``site`` farther than ``R`` from the anchor.
+
+    Raises :class:`~nullspace_rl.robot.RobotModelError` if ``site`` is not a site on the robot.
+    """
+    robot.site(site)
     data = mujoco.MjData(model)
     mujoco.mj_kinematics(model, data)
     joint_ids = [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, n) for n in robot.joint_names]
@@ -230,13 +230,36 @@ def arm_reach(model: mujoco.MjModel, robot: Robot, site: str) -> tuple[np.ndarra
     return anchors[0].copy(), reach
 
 
-def _check_goal(cfg: Mapping, physics, robot: Robot) -> None:
+def _check_end_effector_site(robot: Robot, end_effector: str) -> None:
+    """The reach tasks track the end effector as a site: refuse a body name or a site off the robot."""
+    try:
+        robot.site(end_effector)
+    except RobotModelError as exc:
+        raise EnvConfigError(
+            f"robot.end_effector = {end_effector!r}: the reach tasks need a site on the robot ({exc})"
+        ) from None
+
+
+def _rl_dim(safety: Mapping, built: Mapping) -> int:
+    """Number of axes of the RL task of the initial phase."""
+    phase = safety_mod.initial_phase(safety)
+    level = built[phase][safety_mod.rl_level_index(safety_mod.phases(safety)[phase])]
+    return next(task.dim for task in level if isinstance(task, AccelerationCommand))
+
+
+def _check_goal(cfg: Mapping, physics, robot: Robot, end_effector: str, dim: int) -> None:
+    """A goal of ``dim`` finite numbers (the RL task's axes) within the arm's reach."""
     model = physics.model.ptr
-    ee = cfg["robot"].get("end_effector", "ee")
-    goal = np.asarray(require(cfg, "goal"), dtype=np.float64).reshape(-1)
-    if goal.shape[0] not in (2, 3) or not np.all(np.isfinite(goal)):
-        raise EnvConfigError(f"goal must be 2 (x, y) or 3 (x, y, z) finite numbers, got {cfg['goal']!r}")
-    anchor, reach = arm_reach(model, robot, ee)
+    value = require(cfg, "goal")
+    try:
+        goal = np.asarray(value, dtype=np.float64).reshape(-1)
+    except (TypeError, ValueError):
+        goal = None
+    if goal is None or goal.shape[0] != dim or not np.all(np.isfinite(goal)):
+        raise EnvConfigError(
+            f"goal must be {dim} finite numbers, one per axis of the RL task of the initial phase, got {value!r}"
+        )
+    anchor, reach = arm_reach(model, robot, end_effector)
     point = anchor.copy()
     point[: goal.shape[0]] = goal
     dist = float(np.linalg.norm(point - anchor))
@@ -315,22 +338,25 @@ def make_dm_env(name: str | None = None, cfg: Any = None, **overrides) -> ArmEnv
         raise EnvConfigError(f"{name}: the scene does not compile: {exc}") from None
     limits = config["robot"].get("limits", "hardware")
     end_effector = config["robot"].get("end_effector", "ee")
+    reach_task = "goal" in entry.schema
     try:
         robot = Robot.from_model(physics.model.ptr, end_effector=end_effector, limits=limits)
     except (RobotModelError, TypeError) as exc:
-        raise EnvConfigError(f"robot (end_effector {end_effector!r}, limits {limits!r}): {exc}") from None
+        raise EnvConfigError(f"robot.end_effector = {end_effector!r}, robot.limits = {limits!r}: {exc}") from None
+    if reach_task:
+        _check_end_effector_site(robot, end_effector)
     _check_timestep(dt, physics)
     _check_actuators(physics, robot)
     q0 = _check_start(config["start_q"], robot, str(limits))
-    if "goal" in entry.schema:
-        _check_goal(config, physics, robot)
+    built = safety_mod.build_phases(robot, config["safety"], dt)
+    if reach_task:
+        _check_goal(config, physics, robot, end_effector, _rl_dim(config["safety"], built))
     else:
         _check_lines(config, physics, robot, info["corners"])
-    built = safety_mod.build_phases(robot, config["safety"], dt)
     safety_mod.check_switches(robot, config["safety"])
     safety_mod.check_start_pose(robot, config["safety"], built, q0)
 
-    task = entry.task(physics, robot, config, info)
+    task = entry.task(physics, robot, config, info, end_effector)
     return ArmEnvironment(physics, task, name=name, config=config, robot=robot, scene_info=info,
                           time_limit=float("inf"), control_timestep=dt)
 

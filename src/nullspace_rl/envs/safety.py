@@ -82,7 +82,8 @@ def build_phases(robot: Robot, safety: Mapping, dt: float) -> dict[str, list]:
 
 def check_switches(robot: Robot, safety: Mapping) -> None:
     """``safety.switches``: a list of ``{from, to, condition[, name]}`` between known phases, with
-    resolvable condition points (the condition itself is the phase transform's to interpret)."""
+    resolvable condition points, also in the conditions nested in an ``of`` list (the condition
+    itself is the phase transform's to interpret)."""
     switches = safety.get("switches")
     if not switches:
         return
@@ -103,11 +104,21 @@ def check_switches(robot: Robot, safety: Mapping) -> None:
         condition = switch.get("condition")
         if not isinstance(condition, Mapping):
             raise EnvConfigError(f"{path}.condition: expected a mapping with a 'type', got {condition!r}")
-        if "points" in condition:
-            try:
-                resolve_points(robot, condition["points"], f"{path}.condition.points")
-            except StackSpecError as exc:
-                raise EnvConfigError(str(exc)) from None
+        _check_condition_points(robot, condition, f"{path}.condition")
+
+
+def _check_condition_points(robot: Robot, condition: Mapping, path: str) -> None:
+    """Resolve the ``points`` of ``condition`` and of the conditions in its ``of`` list, recursively."""
+    if "points" in condition:
+        try:
+            resolve_points(robot, condition["points"], f"{path}.points")
+        except StackSpecError as exc:
+            raise EnvConfigError(str(exc)) from None
+    parts = condition.get("of")
+    if isinstance(parts, Sequence) and not isinstance(parts, (str, Mapping)):
+        for i, part in enumerate(parts):
+            if isinstance(part, Mapping):
+                _check_condition_points(robot, part, f"{path}.of[{i}]")
 
 
 def check_start_pose(robot: Robot, safety: Mapping, built: Mapping, q, start_key: str = "start_q") -> None:

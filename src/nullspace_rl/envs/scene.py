@@ -47,14 +47,28 @@ def yaw_quat(yaw_deg: float) -> np.ndarray:
     return np.array([math.cos(half), 0.0, 0.0, math.sin(half)])
 
 
-def _vec(value, n: int, key: str) -> np.ndarray:
+def _vec(value, n: int, key: str, positive: bool = False) -> np.ndarray:
+    """``value`` as ``n`` finite floats (each ``> 0`` if ``positive``), or an error naming ``key``."""
     try:
         arr = np.asarray(value, dtype=np.float64).reshape(-1)
     except (TypeError, ValueError):
         raise EnvConfigError(f"{key}: expected {n} numbers, got {value!r}") from None
     if arr.shape != (n,) or not np.all(np.isfinite(arr)):
         raise EnvConfigError(f"{key}: expected {n} finite numbers, got {value!r}")
+    if positive and not np.all(arr > 0):
+        raise EnvConfigError(f"{key}: expected {n} positive numbers, got {value!r}")
     return arr
+
+
+def _scalar(value, key: str, positive: bool = False) -> float:
+    """``value`` as a finite float (``> 0`` if ``positive``), or an error naming ``key``."""
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise EnvConfigError(f"{key}: expected a number, got {value!r}") from None
+    if not np.isfinite(v) or (positive and not v > 0):
+        raise EnvConfigError(f"{key}: expected a finite{' positive' if positive else ''} number, got {value!r}")
+    return v
 
 
 def plane_frame(normal, offset: float, center) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -102,7 +116,7 @@ def place_base(model: mjcf.RootElement, base: Mapping | None) -> None:
     if "pos" in base:
         body.pos = _vec(base["pos"], 3, "robot.base.pos")
     if "yaw_deg" in base:
-        body.quat = yaw_quat(base["yaw_deg"])
+        body.quat = yaw_quat(_scalar(base["yaw_deg"], "robot.base.yaw_deg"))
         body.axisangle = None
         body.euler = None
 
@@ -131,15 +145,21 @@ def add_view(model: mjcf.RootElement, scene: Mapping) -> None:
 def add_box(parent, name: str, pos, half_size, rgba, key: str, **attrs):
     return parent.add(
         "geom", name=name, type="box", pos=_vec(pos, 3, f"{key}.pos"),
-        size=_vec(half_size, 3, f"{key}.half_size"), rgba=_vec(rgba, 4, f"{key}.rgba"), **_VISUAL, **attrs,
+        size=_vec(half_size, 3, f"{key}.half_size", positive=True), rgba=_vec(rgba, 4, f"{key}.rgba"),
+        **_VISUAL, **attrs,
     )
 
 
 def add_goal_marker(model: mjcf.RootElement, goal, radius: float, rgba) -> None:
     """Site ``goal``: a sphere of the success radius at the goal (a 2-D goal is drawn at z = 0)."""
     g = np.zeros(3)
-    goal = np.asarray(goal, dtype=np.float64)
-    g[: goal.shape[0]] = goal
+    try:
+        arr = np.asarray(goal, dtype=np.float64).reshape(-1)
+    except (TypeError, ValueError):
+        arr = None
+    if arr is None or arr.shape[0] > 3:
+        raise EnvConfigError(f"goal: expected at most 3 numbers (x, y, z), got {goal!r}")
+    g[: arr.shape[0]] = arr
     model.worldbody.add("site", name="goal", type="sphere", pos=g, size=[float(radius)],
                         rgba=_vec(rgba, 4, "scene.goal_rgba"))
 
@@ -149,11 +169,19 @@ def draw_constraints(model: mjcf.RootElement, safety: Mapping, drawing: Mapping)
     """Draw every plane / cylinder / box / sphere task of every phase; returns ``(phase, task) → geom names``."""
     center = _vec(drawing.get("center", [0.0, 0.0, 0.0]), 3, "scene.constraints.center")
     plane_half = _vec(drawing.get("plane_half_size", [0.5, 0.5]), 2, "scene.constraints.plane_half_size")
-    thickness = float(drawing.get("plane_half_thickness", 0.002))
-    cyl_half = float(drawing.get("cylinder_half_height", 0.05))
+    thickness = _scalar(drawing.get("plane_half_thickness", 0.002), "scene.constraints.plane_half_thickness",
+                        positive=True)
+    cyl_half = _scalar(drawing.get("cylinder_half_height", 0.05), "scene.constraints.cylinder_half_height",
+                       positive=True)
     colors = drawing.get("phase_rgba", {}) or {}
+    phase_specs = require(safety, "phases")
+    unknown = sorted(str(k) for k in colors if k not in phase_specs)
+    if unknown:
+        raise EnvConfigError(
+            f"scene.constraints.phase_rgba.{unknown[0]}: no such phase; phases: {[str(k) for k in phase_specs]}"
+        )
     drawn: dict[tuple[str, str], list[str]] = {}
-    for phase, spec in require(safety, "phases").items():
+    for phase, spec in phase_specs.items():
         rgba = _vec(colors.get(phase, _DEFAULT_RGBA), 4, f"scene.constraints.phase_rgba.{phase}")
         for p, level in enumerate(spec.get("levels", []) or []):
             for i, task in enumerate(level or []):
@@ -169,7 +197,7 @@ def draw_constraints(model: mjcf.RootElement, safety: Mapping, drawing: Mapping)
                         normal = _vec(task["normal"], 3, f"{key}.normal")
                         if not np.linalg.norm(normal) > 0:
                             raise EnvConfigError(f"{key}.normal: must be non-zero, got {task['normal']!r}")
-                        pos, u, v = plane_frame(normal, float(task["offset"]), center)
+                        pos, u, v = plane_frame(normal, _scalar(task["offset"], f"{key}.offset"), center)
                         model.worldbody.add("geom", name=name, type="box", pos=pos, xyaxes=[*u, *v],
                                             size=[*plane_half, thickness], rgba=rgba, **_VISUAL)
                     elif kind == "cylinder":
@@ -179,18 +207,24 @@ def draw_constraints(model: mjcf.RootElement, safety: Mapping, drawing: Mapping)
                         axis = axis / np.linalg.norm(axis)
                         c = _vec(task["center"], 3, f"{key}.center")
                         h = task.get("height")
-                        half = cyl_half if h is None else float(h) / 2.0
+                        half = cyl_half if h is None else _scalar(h, f"{key}.height", positive=True) / 2.0
                         pos = c if h is None else c + half * axis
+                        radius = _scalar(task["radius"], f"{key}.radius", positive=True)
                         model.worldbody.add("geom", name=name, type="cylinder", pos=pos, zaxis=axis,
-                                            size=[float(task["radius"]), half], rgba=rgba, **_VISUAL)
+                                            size=[radius, half], rgba=rgba, **_VISUAL)
                     elif kind == "box":
                         lo = _vec(task["lower"], 3, f"{key}.lower")
                         hi = _vec(task["upper"], 3, f"{key}.upper")
+                        if not np.all(lo < hi):
+                            raise EnvConfigError(f"{key}: lower must be < upper on every axis, got lower "
+                                                 f"{lo.tolist()}, upper {hi.tolist()}")
                         model.worldbody.add("geom", name=name, type="box", pos=(lo + hi) / 2,
                                             size=(hi - lo) / 2, rgba=rgba, **_VISUAL)
                     else:  # sphere
                         centers = np.asarray(task["center"], dtype=np.float64).reshape(-1, 3)
                         radii = np.broadcast_to(np.asarray(task["radius"], dtype=np.float64), (len(centers),))
+                        if not np.all(radii > 0):
+                            raise EnvConfigError(f"{key}.radius: must be positive, got {task['radius']!r}")
                         names = [f"{name}_{k}" for k in range(len(centers))]
                         for k, (c, r) in enumerate(zip(centers, radii)):
                             model.worldbody.add("geom", name=names[k], type="sphere", pos=c, size=[float(r)],
@@ -211,14 +245,17 @@ def add_cabinet(model: mjcf.RootElement, cab: Mapping) -> None:
     ``y = +half_depth`` (open front at ``y = −half_depth``), each shelf board's top surface at its
     height in ``shelf_heights`` (the highest is the cabinet's top).
     """
-    w = float(cab["half_width"])
-    d = float(cab["half_depth"])
-    t = float(cab["board_half_thickness"])
-    heights = [float(h) for h in cab["shelf_heights"]]
+    w = _scalar(cab["half_width"], "scene.cabinet.half_width", positive=True)
+    d = _scalar(cab["half_depth"], "scene.cabinet.half_depth", positive=True)
+    t = _scalar(cab["board_half_thickness"], "scene.cabinet.board_half_thickness", positive=True)
+    shelves = cab["shelf_heights"]
+    if isinstance(shelves, (str, Mapping)) or not isinstance(shelves, Sequence) or not shelves:
+        raise EnvConfigError(f"scene.cabinet.shelf_heights: expected a list of heights, got {shelves!r}")
+    heights = [_scalar(h, f"scene.cabinet.shelf_heights[{k}]", positive=True) for k, h in enumerate(shelves)]
     top = max(heights)
     rgba = _vec(cab["rgba"], 4, "scene.cabinet.rgba")
     body = model.worldbody.add("body", name="cabinet", pos=_vec(cab["pos"], 3, "scene.cabinet.pos"),
-                               quat=yaw_quat(cab.get("yaw_deg", 0.0)))
+                               quat=yaw_quat(_scalar(cab.get("yaw_deg", 0.0), "scene.cabinet.yaw_deg")))
     for side, sx in (("left", -1.0), ("right", 1.0)):
         body.add("geom", name=f"cabinet_side_{side}", type="box", pos=[sx * (w + t), 0.0, top / 2],
                  size=[t, d, top / 2], rgba=rgba, **_VISUAL)
@@ -234,12 +271,8 @@ def add_book(model: mjcf.RootElement, book: Mapping) -> list[str]:
     hand = model.find("body", book.get("attach_to", "hand"))
     if hand is None:
         raise EnvConfigError(f"book.attach_to: the robot has no body {book.get('attach_to', 'hand')!r}")
-    size = _vec(book["size"], 3, "book.size")
-    if np.any(size <= 0):
-        raise EnvConfigError(f"book.size must be positive, got {book['size']!r}")
-    mass = float(book["mass"])
-    if not mass > 0:
-        raise EnvConfigError(f"book.mass must be positive, got {book['mass']!r}")
+    size = _vec(book["size"], 3, "book.size", positive=True)
+    mass = _scalar(book["mass"], "book.mass", positive=True)
     body = hand.add("body", name="book", pos=_vec(book["pos"], 3, "book.pos"),
                     xyaxes=_vec(book["xyaxes"], 6, "book.xyaxes"), gravcomp=1)
     body.add("geom", name="book", type="box", size=size / 2, mass=mass, rgba=_vec(book["rgba"], 4, "book.rgba"),
@@ -259,8 +292,8 @@ def add_book(model: mjcf.RootElement, book: Mapping) -> list[str]:
 
 def add_target_lines(model: mjcf.RootElement, lines, style: Mapping) -> list[str]:
     """Capsules ``target_line_<i>`` along world x through each line's ``(y, z)``."""
-    half = float(style["half_length"])
-    radius = float(style["radius"])
+    half = _scalar(style["half_length"], "scene.target_line.half_length", positive=True)
+    radius = _scalar(style["radius"], "scene.target_line.radius", positive=True)
     rgba = _vec(style["rgba"], 4, "scene.target_line.rgba")
     names = []
     for i, yz in enumerate(lines):

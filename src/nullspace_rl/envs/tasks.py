@@ -109,8 +109,6 @@ class VelocityArmTask(base.Task):
 class ReachTask(VelocityArmTask):
     """Bring the end-effector site to ``goal`` (2 numbers: x, y in the plane; or 3 numbers: x, y, z)."""
 
-    error_key = "goal_error"
-
     def __init__(self, physics, robot: Robot, start_q, goal, reward: dict, end_effector: str = "ee", random=None):
         self.goal = np.asarray(goal, dtype=np.float64)
         self._ee = physics.model.name2id(end_effector, "site")
