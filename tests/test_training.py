@@ -223,8 +223,8 @@ def test_an_algo_override_that_the_task_schedule_shadows_is_refused():
     from nullspace_rl.training import AgentConfigError, check_overrides
 
     schedule = config("env=panda_reach").train
-    check_overrides(["algo.batch_size=64", "train.updates_per_episode=300", "seed=1"], schedule)  # not shadowed
-    with pytest.raises(AgentConfigError, match=r"algo.updates_per_episode=50: .*train.updates_per_episode=10"):
+    check_overrides(["algo.batch_size=64", "train.updates_per_episode=20", "seed=1"], schedule)  # not shadowed
+    with pytest.raises(AgentConfigError, match=r"algo.updates_per_episode=50: .*train.updates_per_episode=300"):
         check_overrides(["seed=1", "algo.updates_per_episode=50"], schedule)
     with pytest.raises(AgentConfigError, match=r"\+algo.batch_size=64: .*train.batch_size=1024"):
         check_overrides(["+algo.batch_size=64"], config("env=panda_book").train)
