@@ -13,7 +13,7 @@ Motion tasks (equality): :class:`PointTarget`, :class:`AccelerationCommand` (the
 
 from .acceleration_command import AccelerationCommand
 from .axis_alignment import AxisAlignment
-from .base import CommandError, PDTask, Rows, Task, TaskConfigError, TaskKinematics, check_gain
+from .base import CommandError, PDTask, Rows, Task, TaskConfigError, TaskKinematics, check_positive
 from .box import BoxConstraint
 from .cylinder import CylinderConstraint
 from .geometry import LinearPointTask, Quantity, QuantityTask
@@ -48,6 +48,6 @@ __all__ = [
     "TaskConfigError",
     "TaskKinematics",
     "TaskStack",
-    "check_gain",
+    "check_positive",
     "spheres_along",
 ]

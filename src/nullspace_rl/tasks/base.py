@@ -95,7 +95,7 @@ class Task(ABC):
         return f"{type(self).__name__}(name={self.name!r}, dim={self.dim})"
 
 
-def check_gain(name: str, value: float) -> float:
+def check_positive(name: str, value: float) -> float:
     """Return ``value`` as a float if it is a finite positive number (a gain, time step, radius, ...),
     else raise :class:`TaskConfigError` naming ``name``."""
     try:
@@ -116,8 +116,8 @@ class PDTask(Task):
 
     def __init__(self, name: str, kp: float, kd: float):
         super().__init__(name)
-        self.kp = check_gain("kp", kp)
-        self.kd = check_gain("kd", kd)
+        self.kp = check_positive("kp", kp)
+        self.kd = check_positive("kd", kd)
 
     @abstractmethod
     def kinematics(self, state) -> TaskKinematics:

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import torch
 
-from .base import check_gain
+from .base import check_positive
 from .geometry import DistancePointTask, PointSet, Quantity, as_unit_vector, as_vector, cat, where
 
 
@@ -66,8 +66,8 @@ class CylinderConstraint(DistancePointTask):
         self.points = PointSet(points)
         self.center = as_vector("center", center, 3)
         self.axis = as_unit_vector("axis", axis, 3)
-        self.radius = check_gain("radius", radius)
-        self.height = None if height is None else check_gain("height", height)
+        self.radius = check_positive("radius", radius)
+        self.height = None if height is None else check_positive("height", height)
         self._cached = None  # see _maps
 
     @property

@@ -9,7 +9,7 @@ import torch
 
 from nullspace_rl.robot.types import PointRef
 
-from .base import TaskConfigError, check_gain
+from .base import TaskConfigError, check_positive
 from .geometry import DistancePointTask, PointSet, Quantity, QuantityTask, as_tensor, as_vector
 
 
@@ -31,8 +31,8 @@ def spheres_along(link: str, start, end, radius: float, spacing: float) -> list[
     if not isinstance(link, str) or not link:
         raise TaskConfigError(f"link must be a non-empty link name, got {link!r}")
     a, b = as_vector("start", start, 3), as_vector("end", end, 3)
-    r = check_gain("radius", radius)
-    s = check_gain("spacing", spacing)
+    r = check_positive("radius", radius)
+    s = check_positive("spacing", spacing)
     length = float(torch.linalg.vector_norm(b - a))
     count = 1 if length == 0.0 else math.ceil(length / s - 1e-12) + 1
     t = torch.linspace(0.0, 1.0, count, dtype=torch.float64)
@@ -151,7 +151,7 @@ class SelfCollisionConstraint(QuantityTask):
                 raise TaskConfigError(f"spheres[{i}].link must be a non-empty link name, got {link!r}")
             links.append(link)
             centers.append(as_vector(f"spheres[{i}].center", center, 3))
-            radii.append(check_gain(f"spheres[{i}].radius", radius))
+            radii.append(check_positive(f"spheres[{i}].radius", radius))
         self.spheres = [LinkSphere(l, c, r) for l, c, r in zip(links, centers, radii)]
         # The point(s) and every centre, evaluated in one kinematics call.
         refs = [PointRef(l, o) for l, o in zip(self.points.links, self.points.offsets)]
