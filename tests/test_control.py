@@ -233,13 +233,19 @@ def test_build_task_accepts_link_points(model):
     assert e.shape == (2,) and torch.allclose(e[0], e[1])
 
 
-def test_closed_loop_random_commands_never_violate_a_constraint(model):
-    """1500 control steps (15 s) of random end-effector commands, held 0.1 s each, at 100 Hz."""
+def at_start(model):
+    """MuJoCo data at rest in the start pose, the robot and its Table I controller."""
     data = mujoco.MjData(model)
     robot = Robot.from_model(model)
     controller = HierarchicalController(robot, build_levels(robot, STACK, DT), DT)
     data.qpos[robot.qpos_indices] = START
     mujoco.mj_forward(model, data)
+    return data, robot, controller
+
+
+def test_closed_loop_random_commands_never_violate_a_constraint(model):
+    """1500 control steps (15 s) of random end-effector commands, held 0.1 s each, at 100 Hz."""
+    data, robot, controller = at_start(model)
     commands = np.random.default_rng(7).uniform(-2.0, 2.0, size=(200, 2))
     ee = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, "ee")
     extremes = {"x": [np.inf, -np.inf], "y": [np.inf, -np.inf]}
@@ -265,11 +271,7 @@ def test_closed_loop_random_commands_never_violate_a_constraint(model):
 
 def test_closed_loop_measures_the_state_its_last_command_led_to(model):
     """One step: the log's largest errors are those of the start state and of the state after it."""
-    data = mujoco.MjData(model)
-    robot = Robot.from_model(model)
-    controller = HierarchicalController(robot, build_levels(robot, STACK, DT), DT)
-    data.qpos[robot.qpos_indices] = START
-    mujoco.mj_forward(model, data)
+    data, robot, controller = at_start(model)
 
     def errors():
         state = controller.state(torch.from_numpy(data.qpos[robot.qpos_indices].copy()),

@@ -160,14 +160,7 @@ def available_envs() -> list[str]:
 
 # ------------------------------------------------------------------------------------------ checks
 def _number(cfg: Mapping, key: str, positive: bool = True) -> float:
-    value = require(cfg, key)
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise EnvConfigError(f"{key} must be a number, got {value!r}") from None
-    if not np.isfinite(v) or (positive and not v > 0):
-        raise EnvConfigError(f"{key} must be a finite{' positive' if positive else ''} number, got {value!r}")
-    return v
+    return scene_mod.scalar(require(cfg, key), key, positive)
 
 
 def _check_numbers(cfg: Mapping) -> float:

@@ -60,7 +60,7 @@ def _vec(value, n: int, key: str, positive: bool = False) -> np.ndarray:
     return arr
 
 
-def _scalar(value, key: str, positive: bool = False) -> float:
+def scalar(value, key: str, positive: bool = False) -> float:
     """``value`` as a finite float (``> 0`` if ``positive``), or an error naming ``key``."""
     try:
         v = float(value)
@@ -116,7 +116,7 @@ def place_base(model: mjcf.RootElement, base: Mapping | None) -> None:
     if "pos" in base:
         body.pos = _vec(base["pos"], 3, "robot.base.pos")
     if "yaw_deg" in base:
-        body.quat = yaw_quat(_scalar(base["yaw_deg"], "robot.base.yaw_deg"))
+        body.quat = yaw_quat(scalar(base["yaw_deg"], "robot.base.yaw_deg"))
         body.axisangle = None
         body.euler = None
 
@@ -169,9 +169,9 @@ def draw_constraints(model: mjcf.RootElement, safety: Mapping, drawing: Mapping)
     """Draw every plane / cylinder / box / sphere task of every phase; returns ``(phase, task) → geom names``."""
     center = _vec(drawing.get("center", [0.0, 0.0, 0.0]), 3, "scene.constraints.center")
     plane_half = _vec(drawing.get("plane_half_size", [0.5, 0.5]), 2, "scene.constraints.plane_half_size")
-    thickness = _scalar(drawing.get("plane_half_thickness", 0.002), "scene.constraints.plane_half_thickness",
+    thickness = scalar(drawing.get("plane_half_thickness", 0.002), "scene.constraints.plane_half_thickness",
                         positive=True)
-    cyl_half = _scalar(drawing.get("cylinder_half_height", 0.05), "scene.constraints.cylinder_half_height",
+    cyl_half = scalar(drawing.get("cylinder_half_height", 0.05), "scene.constraints.cylinder_half_height",
                        positive=True)
     colors = drawing.get("phase_rgba", {}) or {}
     phase_specs = require(safety, "phases")
@@ -197,7 +197,7 @@ def draw_constraints(model: mjcf.RootElement, safety: Mapping, drawing: Mapping)
                         normal = _vec(task["normal"], 3, f"{key}.normal")
                         if not np.linalg.norm(normal) > 0:
                             raise EnvConfigError(f"{key}.normal: must be non-zero, got {task['normal']!r}")
-                        pos, u, v = plane_frame(normal, _scalar(task["offset"], f"{key}.offset"), center)
+                        pos, u, v = plane_frame(normal, scalar(task["offset"], f"{key}.offset"), center)
                         model.worldbody.add("geom", name=name, type="box", pos=pos, xyaxes=[*u, *v],
                                             size=[*plane_half, thickness], rgba=rgba, **_VISUAL)
                     elif kind == "cylinder":
@@ -207,9 +207,9 @@ def draw_constraints(model: mjcf.RootElement, safety: Mapping, drawing: Mapping)
                         axis = axis / np.linalg.norm(axis)
                         c = _vec(task["center"], 3, f"{key}.center")
                         h = task.get("height")
-                        half = cyl_half if h is None else _scalar(h, f"{key}.height", positive=True) / 2.0
+                        half = cyl_half if h is None else scalar(h, f"{key}.height", positive=True) / 2.0
                         pos = c if h is None else c + half * axis
-                        radius = _scalar(task["radius"], f"{key}.radius", positive=True)
+                        radius = scalar(task["radius"], f"{key}.radius", positive=True)
                         model.worldbody.add("geom", name=name, type="cylinder", pos=pos, zaxis=axis,
                                             size=[radius, half], rgba=rgba, **_VISUAL)
                     elif kind == "box":
@@ -245,17 +245,17 @@ def add_cabinet(model: mjcf.RootElement, cab: Mapping) -> None:
     ``y = +half_depth`` (open front at ``y = −half_depth``), each shelf board's top surface at its
     height in ``shelf_heights`` (the highest is the cabinet's top).
     """
-    w = _scalar(cab["half_width"], "scene.cabinet.half_width", positive=True)
-    d = _scalar(cab["half_depth"], "scene.cabinet.half_depth", positive=True)
-    t = _scalar(cab["board_half_thickness"], "scene.cabinet.board_half_thickness", positive=True)
+    w = scalar(cab["half_width"], "scene.cabinet.half_width", positive=True)
+    d = scalar(cab["half_depth"], "scene.cabinet.half_depth", positive=True)
+    t = scalar(cab["board_half_thickness"], "scene.cabinet.board_half_thickness", positive=True)
     shelves = cab["shelf_heights"]
     if isinstance(shelves, (str, Mapping)) or not isinstance(shelves, Sequence) or not shelves:
         raise EnvConfigError(f"scene.cabinet.shelf_heights: expected a list of heights, got {shelves!r}")
-    heights = [_scalar(h, f"scene.cabinet.shelf_heights[{k}]", positive=True) for k, h in enumerate(shelves)]
+    heights = [scalar(h, f"scene.cabinet.shelf_heights[{k}]", positive=True) for k, h in enumerate(shelves)]
     top = max(heights)
     rgba = _vec(cab["rgba"], 4, "scene.cabinet.rgba")
     body = model.worldbody.add("body", name="cabinet", pos=_vec(cab["pos"], 3, "scene.cabinet.pos"),
-                               quat=yaw_quat(_scalar(cab.get("yaw_deg", 0.0), "scene.cabinet.yaw_deg")))
+                               quat=yaw_quat(scalar(cab.get("yaw_deg", 0.0), "scene.cabinet.yaw_deg")))
     for side, sx in (("left", -1.0), ("right", 1.0)):
         body.add("geom", name=f"cabinet_side_{side}", type="box", pos=[sx * (w + t), 0.0, top / 2],
                  size=[t, d, top / 2], rgba=rgba, **_VISUAL)
@@ -272,7 +272,7 @@ def add_book(model: mjcf.RootElement, book: Mapping) -> list[str]:
     if hand is None:
         raise EnvConfigError(f"book.attach_to: the robot has no body {book.get('attach_to', 'hand')!r}")
     size = _vec(book["size"], 3, "book.size", positive=True)
-    mass = _scalar(book["mass"], "book.mass", positive=True)
+    mass = scalar(book["mass"], "book.mass", positive=True)
     body = hand.add("body", name="book", pos=_vec(book["pos"], 3, "book.pos"),
                     xyaxes=_vec(book["xyaxes"], 6, "book.xyaxes"), gravcomp=1)
     body.add("geom", name="book", type="box", size=size / 2, mass=mass, rgba=_vec(book["rgba"], 4, "book.rgba"),
@@ -292,8 +292,8 @@ def add_book(model: mjcf.RootElement, book: Mapping) -> list[str]:
 
 def add_target_lines(model: mjcf.RootElement, lines, style: Mapping) -> list[str]:
     """Capsules ``target_line_<i>`` along world x through each line's ``(y, z)``."""
-    half = _scalar(style["half_length"], "scene.target_line.half_length", positive=True)
-    radius = _scalar(style["radius"], "scene.target_line.radius", positive=True)
+    half = scalar(style["half_length"], "scene.target_line.half_length", positive=True)
+    radius = scalar(style["radius"], "scene.target_line.radius", positive=True)
     rgba = _vec(style["rgba"], 4, "scene.target_line.rgba")
     names = []
     for i, yz in enumerate(lines):
