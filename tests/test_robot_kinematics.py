@@ -293,6 +293,26 @@ def test_point_data_is_the_points_side_by_side(robot):
         state.point_data(links)
 
 
+def test_positions_alone_are_the_point_data_positions(robot):
+    q, qd = _random_states(robot, 5, seed=17)
+    links, offsets = _body_points(robot, np.random.default_rng(18), 4)
+    ps = robot.point_set(links, offsets)
+    state = robot.state(q, qd)
+    p = state.positions(ps)
+    assert not state._data  # positions alone: no point data formed
+    assert state.positions(ps) is p  # once per state and point set
+    reference = robot.state(q, qd).point_data(ps)[..., -3]
+    torch.testing.assert_close(p, reference, atol=0, rtol=0)
+    evaluated = robot.state(q + 0.1, qd)
+    data = evaluated.point_data(ps)
+    assert evaluated.positions(ps).data_ptr() == data[..., -3].data_ptr()  # served from the point data
+    with pytest.raises(ValueError, match="PointSet"):
+        state.positions(links)
+    other = robot.point_set(links, np.broadcast_to(offsets, (3, *offsets.shape)).copy())
+    with pytest.raises(ValueError, match="per-batch"):
+        state.positions(other)
+
+
 def test_prefetched_union_serves_each_set_as_a_slice(robot):
     q, qd = _random_states(robot, 6, seed=15)
     rng = np.random.default_rng(16)

@@ -136,6 +136,7 @@ class KinematicState:
         self._z_rev = z_rev
         self._z_pris = z_pris  # None when every joint is revolute
         self._data: dict[int, tuple[PointSet, torch.Tensor]] = {}  # id(point set) -> its point_data
+        self._positions: dict[int, tuple[PointSet, torch.Tensor]] = {}  # id(point set) -> positions alone
         self._prefetched: dict[int, tuple[PointSet, torch.Tensor, slice | torch.Tensor]] = {}
 
     @property
@@ -178,6 +179,25 @@ class KinematicState:
         self._data[key] = (points, data)
         return data
 
+    def positions(self, points: PointSet) -> torch.Tensor:
+        """The points' world positions ``p`` ``(B, K, 3)``: the ``p`` column of :meth:`point_data`.
+
+        Served from the point data when it is already known for this state (evaluated or
+        prefetched); otherwise only ``p = T_link · [offset; 1]`` is computed (no Jacobian, no
+        velocities), once per state and point set. For measuring a state, where nothing else is needed.
+        """
+        key = id(points)
+        if key in self._data or key in self._prefetched:
+            return self.point_data(points)[..., -3]
+        hit = self._positions.get(key)
+        if hit is not None and hit[0] is points:
+            return hit[1]
+        if not isinstance(points, PointSet) or points.robot is not self.robot:
+            raise ValueError("positions needs a PointSet built by this state's robot (Robot.point_set)")
+        p = self._point_positions(points)
+        self._positions[key] = (points, p)
+        return p
+
     def points(
         self,
         links: Sequence[str] | Sequence[PointRef] | torch.Tensor | PointSet,
@@ -207,14 +227,18 @@ class KinematicState:
             ps = self.robot.point_set(links, offsets)
         return self._points(ps)
 
-    def _points(self, ps: PointSet) -> PointKinematics:
+    def _point_positions(self, ps: PointSet) -> torch.Tensor:
+        """``(B, K, 3)`` world positions of the points of ``ps``."""
         if ps.homogeneous.ndim == 4 and ps.homogeneous.shape[0] != self.batch_size:
             raise ValueError(
                 f"the point set's per-batch offsets are for batch {ps.homogeneous.shape[0]}, "
                 f"the state has batch {self.batch_size}"
             )
         tk = self.link_transforms.index_select(1, ps.index)  # (B, K, 4, 4)
-        p = (tk @ ps.homogeneous)[..., :3, 0]  # (B, K, 3)
+        return (tk @ ps.homogeneous)[..., :3, 0]
+
+    def _points(self, ps: PointSet) -> PointKinematics:
+        p = self._point_positions(ps)  # (B, K, 3)
 
         agg = self._prefix.index_select(1, ps.dofs)  # (B, K, 12)
         omega, lin, alpha, rest = agg.view(agg.shape[0], agg.shape[1], 4, 3).unbind(2)

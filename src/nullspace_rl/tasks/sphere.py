@@ -183,7 +183,7 @@ class SelfCollisionConstraint(QuantityTask):
     def error(self, state) -> torch.Tensor:
         """``e = r_j − ‖p − c_j‖`` of every row, from the positions alone."""
         robot = getattr(state, "robot", None)
-        if robot is None or not hasattr(state, "point_data"):
+        if robot is None or not hasattr(state, "positions"):
             return super().error(state)
-        p = state.point_data(self._all_points.for_robot(robot))[..., -3]  # (B, K, 3)
+        p = state.positions(self._all_points.for_robot(robot))  # (B, K, 3)
         return self._row_radii() - torch.linalg.vector_norm(p[:, self._pi] - p[:, self._ci], dim=-1)

@@ -156,12 +156,6 @@ class _Run:
     def _by_task(self, rows: torch.Tensor) -> torch.Tensor:
         return rows if self.order is None else rows[:, self.order]
 
-    @staticmethod
-    def _positions(state, point_set) -> torch.Tensor:
-        """The points' world positions ``(B, K, 3)`` (the ``p`` column of the point data)."""
-        data = state.point_data(point_set)
-        return data[..., -3]
-
     def _pd(self, data: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """``A``, ``b`` from ``[J_e | e | ė | J̇_e q̇]`` rows ``(B, R, n + 3)``."""
         return data[..., :-3], torch.linalg.vecdot(data[..., -3:], self.gains)
@@ -195,7 +189,7 @@ class _LinearRun(_Run):
 
     def errors(self, state) -> torch.Tensor:
         """``e = M p + c`` of every row, ``(B, R)``."""
-        p = self._positions(state, self.point_set)  # (B, K, 3)
+        p = state.positions(self.point_set)  # (B, K, 3)
         return self._by_task((p @ self.matrix.T).reshape(p.shape[0], -1)) + self.offsets
 
 
@@ -228,6 +222,6 @@ class _DistanceRun(_Run):
 
     def errors(self, state) -> torch.Tensor:
         """``e = r − ‖M p + c‖`` of every row, ``(B, R)``."""
-        p = self._positions(state, self.point_set)  # (B, K, 3)
+        p = state.positions(self.point_set)  # (B, K, 3)
         v = self._by_task((p @ self.matrix.T).reshape(p.shape[0], -1, 3)) + self.offsets  # (B, R, 3)
         return self.radii[:, 0] - torch.linalg.vector_norm(v, dim=-1)
