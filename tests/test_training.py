@@ -65,11 +65,18 @@ def test_resume_continues_without_losing_or_duplicating_episodes(tmp_path):
     # An interrupted episode 2 that logged but never checkpointed must not survive the resume.
     with open(part / "episodes.jsonl", "a") as f:
         f.write(json.dumps({"episode": 2, "stale": True}) + "\n")
+    scalars = sorted((part / "logs").glob("**/scalars/**/*.csv"))
+    assert any(csv.parent.name == "max_error" for csv in scalars)  # one CSV per constraint, a level deeper
+    for csv in scalars:
+        with open(csv, "a") as f:
+            f.write("2,-12345.0\n")
     with pytest.raises(TrainingError, match="resume=true"):
         train(config("seed=3", "train.episodes=4"), part)
     train(config("seed=3", "train.episodes=4", "resume=true"), part)
     a, b = read_episodes(full / "episodes.jsonl"), read_episodes(part / "episodes.jsonl")
     assert [r["episode"] for r in b] == [0, 1, 2, 3]
+    for csv in scalars:  # every scalar once per episode, the stale rows gone
+        assert [int(float(row.split(",")[0])) for row in csv.read_text().split()] == [0, 1, 2, 3], csv
     for ra, rb in zip(a, b):
         assert ra["episode_return"] == pytest.approx(rb["episode_return"], rel=1e-9, abs=1e-9)
         assert ra["losses"] == pytest.approx(rb["losses"], rel=1e-6, abs=1e-9)
@@ -107,6 +114,35 @@ def test_non_finite_loss_stops_the_run_naming_the_episode(tmp_path, monkeypatch)
     (logged,) = read_episodes(tmp_path / "episodes.jsonl")  # the episode that broke the update
     assert logged["episode"] == 0 and logged["losses"] == {} and logged["steps"] == 8
     assert not (tmp_path / "checkpoint.pt").exists() and not (tmp_path / "summary.json").exists()
+
+
+def test_a_step_that_leaves_parameters_non_finite_stops_the_run_before_its_checkpoint(tmp_path, monkeypatch):
+    """The loss was finite, the optimizer step was not: the checkpoint of the episode before stays."""
+    real = torch.optim.Adam.step
+
+    def poisoned(self, *args, **kwargs):  # episode 1's last step (of 3)
+        out = real(self, *args, **kwargs)
+        steps[0] += episodes_done[0] >= 1
+        if steps[0] == 3:
+            with torch.no_grad():
+                self.param_groups[0]["params"][0].fill_(float("inf"))
+        return out
+
+    from nullspace_rl.training import checkpoint
+
+    episodes_done, steps = [0], [0]
+    real_save = checkpoint.save_checkpoint
+
+    def counting_save(run_dir, agent, done):
+        real_save(run_dir, agent, done)
+        episodes_done[0] = done
+
+    monkeypatch.setattr(torch.optim.Adam, "step", poisoned)
+    monkeypatch.setattr("nullspace_rl.training.loop.save_checkpoint", counting_save)
+    with pytest.raises(TrainingError, match=r"episode 1, update .*non-finite parameters after the update"):
+        train(config("algo=naf"), tmp_path)
+    assert torch.load(tmp_path / "checkpoint.pt", weights_only=True)["episodes_done"] == 1
+    assert [r["episode"] for r in read_episodes(tmp_path / "episodes.jsonl")] == [0, 1]
 
 
 def test_non_finite_action_stops_the_run_naming_episode_and_step(tmp_path, monkeypatch):
@@ -201,6 +237,15 @@ def test_exploration_noise_is_the_reference_discrete_ou_process(algo):
     ("ddpg", "algo.noise.sigma=-0.2", "algo.noise.sigma"),
     ("naf", "train.exploration_end=-10", "train.exploration_end"),
     ("reinforce", "algo.grad_clip=-40", "algo.grad_clip"),
+    ("naf", "algo.lr=0", "algo.lr"),  # would train nothing
+    ("naf", "algo.lr=inf", "algo.lr"),
+    ("ddpg", "algo.actor_lr=0", "algo.actor_lr"),
+    ("ddpg", "algo.critic_lr=-1e-3", "algo.critic_lr"),
+    ("reinforce", "algo.lr=0", "algo.lr"),
+    ("naf", "algo.gamma=1.5", "algo.gamma"),
+    ("naf", "algo.tau=0", "algo.tau"),
+    ("reinforce", "algo.gamma=0", "algo.gamma"),
+    ("reinforce", "algo.entropy_coeff=-1", "algo.entropy_coeff"),
     ("naf", "env=panda_book", None),  # the task's schedule: train.batch_size 1024, not algo's 512
 ])
 def test_agent_settings_are_checked_by_name(algo, override, named):
@@ -383,3 +428,52 @@ def test_reinforce_greedy_is_its_mean_and_the_saved_policy_acts_the_same(tmp_pat
     assert not torch.allclose(agent.explore(td.clone())["action"], first)  # exploring samples
     save_policy(tmp_path / "policy.pt", "reinforce", agent, obs_dim, spec, cfg.algo.hidden)
     torch.testing.assert_close(load_actor(tmp_path / "policy.pt", env)(td.clone())["action"], first)
+
+
+class _ReplayOnly:
+    """An agent with a replay buffer and one module: what save_checkpoint and load_checkpoint touch."""
+
+    def __init__(self, capacity):
+        from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
+
+        self.replay = TensorDictReplayBuffer(storage=LazyTensorStorage(capacity), batch_size=2)
+        self.net = torch.nn.Linear(2, 1)
+
+    def modules(self):
+        return {"net": self.net}
+
+
+@pytest.mark.parametrize("stored", [3, 7])  # part of the capacity of 5; more than it (the writer has wrapped)
+def test_a_checkpoint_keeps_the_filled_replay_only_and_its_writer_position(tmp_path, stored):
+    from tensordict import TensorDict
+
+    from nullspace_rl.training.checkpoint import load_checkpoint, save_checkpoint
+
+    agent = _ReplayOnly(capacity=5)
+    agent.replay.extend(TensorDict({"x": torch.arange(stored, dtype=torch.float64)}, [stored]))
+    save_checkpoint(tmp_path, agent, 1)
+    saved = TensorDict.load_memmap(tmp_path / "replay-1" / "transitions")
+    assert saved.batch_size == (min(stored, 5),)  # the filled rows, not the whole capacity
+    fresh = _ReplayOnly(capacity=5)
+    assert load_checkpoint(tmp_path, fresh) == 1
+    for rb in (agent.replay, fresh.replay):
+        rb.extend(TensorDict({"x": torch.tensor([100.0], dtype=torch.float64)}, [1]))  # lands where the writer points
+    torch.testing.assert_close(fresh.replay.storage[: len(fresh.replay)]["x"],
+                               agent.replay.storage[: len(agent.replay)]["x"], atol=0, rtol=0)
+
+
+def test_a_replay_written_whole_by_earlier_versions_still_loads(tmp_path):
+    from tensordict import TensorDict
+
+    from nullspace_rl.training.checkpoint import load_checkpoint, save_checkpoint
+
+    agent = _ReplayOnly(capacity=5)
+    agent.replay.extend(TensorDict({"x": torch.arange(3, dtype=torch.float64)}, [3]))
+    save_checkpoint(tmp_path, agent, 1)
+    import shutil
+
+    shutil.rmtree(tmp_path / "replay-1")
+    agent.replay.dumps(tmp_path / "replay-1")  # the format of ReplayBuffer.dumps: the whole storage
+    fresh = _ReplayOnly(capacity=5)
+    assert load_checkpoint(tmp_path, fresh) == 1
+    torch.testing.assert_close(fresh.replay.storage[:3]["x"], agent.replay.storage[:3]["x"], atol=0, rtol=0)

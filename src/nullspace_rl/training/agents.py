@@ -3,10 +3,14 @@
 An agent has ``explore`` (the policy that acts during training), ``greedy`` (the deterministic
 policy that is evaluated and saved; REINFORCE's is its Gaussian policy's mean, a
 :class:`~nullspace_rl.objectives.DeterministicActor`), ``begin_episode(episode)`` (exploration schedule) and
-``update(replay, episode_data) -> dict`` (the learning step at the end of an episode, Algorithm 1
-line 16). ``modules()`` lists what a checkpoint must hold.
+``update(episode_data) -> dict`` (store the episode, then the learning step at the end of an
+episode, Algorithm 1 line 16; it returns the mean losses and raises :class:`NonFiniteUpdateError`
+when a step leaves a parameter non-finite). ``modules()`` lists what a checkpoint must hold.
 
 - DDPG: TorchRL's ``DDPGLoss``; Ornstein–Uhlenbeck noise whose scale decays linearly per episode.
+  Both losses of a step come from one ``DDPGLoss`` call and one ``backward``, so the actor's
+  gradient is taken through the critic as it was before that step's critic update (TorchRL's way;
+  the reference steps the critic first and then evaluates the actor's loss with it).
 - NAF: :class:`~nullspace_rl.objectives.NAFLoss`; the same noise around the greedy action μ(s).
   With ``algo.input_norm: batch`` the network is in training mode (batch statistics) only inside
   ``update`` and acts in evaluation mode (running statistics).
@@ -29,6 +33,7 @@ from nullspace_rl.objectives import (
     DeterministicActor,
     EpisodicReinforceLoss,
     NAFLoss,
+    NonFiniteLossError,
     check_finite_losses,
     make_ddpg_actor_critic,
     make_naf_network,
@@ -46,12 +51,37 @@ class AgentConfigError(ValueError):
     """An ``algo`` (or ``train``) setting is invalid; the message names it."""
 
 
+class NonFiniteUpdateError(NonFiniteLossError):
+    """A gradient step left a network parameter non-finite (its loss was finite)."""
+
+
+def check_finite_parameters(module: torch.nn.Module, what: str) -> None:
+    """Raise :class:`NonFiniteUpdateError` naming the parameters of ``module`` that are not finite."""
+    bad = [name for name, p in module.named_parameters() if not torch.isfinite(p).all()]
+    if bad:
+        raise NonFiniteUpdateError(f"{what}: non-finite parameters after the update: {bad[:5]}"
+                                   + (f" and {len(bad) - 5} more" if len(bad) > 5 else ""))
+
+
 def _number(name: str, value, **interval) -> float:
     """``value`` as a finite float in the interval of :func:`check_real`, else AgentConfigError naming ``name``."""
     try:
         return check_real(value, name, **interval)
     except ObjectiveConfigError as exc:
         raise AgentConfigError(str(exc)) from None
+
+
+def _rate(name: str, value) -> float:
+    """A learning rate: a finite number > 0 (0 would train nothing, silently)."""
+    return _number(name, value, low=0.0, low_inclusive=False)
+
+
+def _gamma(cfg: Mapping) -> float:
+    return _number("algo.gamma", cfg["gamma"], low=0.0, high=1.0, low_inclusive=False)
+
+
+def _tau(cfg: Mapping) -> float:
+    return _number("algo.tau", cfg["tau"], low=0.0, high=1.0, low_inclusive=False)
 
 
 def _count(name: str, value, minimum: int) -> int:
@@ -168,6 +198,7 @@ class _ReplayAgent:
             self.target_updater.step()
             for k in self.loss_names:
                 totals[k] = totals.get(k, 0.0) + float(losses[k].detach()) / self.updates_per_episode
+        check_finite_parameters(self.loss, f"{self.updates_per_episode} gradient steps")
         return totals
 
 
@@ -188,9 +219,9 @@ class NAFAgent(_ReplayAgent):
         self.greedy = self.qnet.greedy_actor()
         self.exploration = _OUExploration(self.greedy, action_spec, cfg["noise"], schedule)
         self.explore = self.exploration.explore
-        self.loss = NAFLoss(self.qnet, gamma=cfg["gamma"])
-        self.target_updater = make_target_updater(self.loss, tau=cfg["tau"])
-        self.optimizer = torch.optim.Adam(self.loss.parameters(), lr=cfg["lr"])
+        self.loss = NAFLoss(self.qnet, gamma=_gamma(cfg))
+        self.target_updater = make_target_updater(self.loss, tau=_tau(cfg))
+        self.optimizer = torch.optim.Adam(self.loss.parameters(), lr=_rate("algo.lr", cfg["lr"]))
 
     def begin_episode(self, episode: int) -> None:
         self.exploration.begin_episode(episode)
@@ -220,12 +251,12 @@ class DDPGAgent(_ReplayAgent):
         self.exploration = _OUExploration(self.actor, action_spec, cfg["noise"], schedule)
         self.explore = self.exploration.explore
         self.loss = DDPGLoss(self.actor, self.critic, delay_actor=True, delay_value=True)
-        self.loss.make_value_estimator(gamma=_number("algo.gamma", cfg["gamma"], low=0.0, high=1.0, low_inclusive=False))
-        self.target_updater = make_target_updater(self.loss, tau=cfg["tau"])
+        self.loss.make_value_estimator(gamma=_gamma(cfg))
+        self.target_updater = make_target_updater(self.loss, tau=_tau(cfg))
         self.actor_params = list(self.loss.actor_network_params.values(True, True))
         self.critic_params = list(self.loss.value_network_params.values(True, True))
-        self.actor_optimizer = torch.optim.Adam(self.actor_params, lr=cfg["actor_lr"])
-        self.critic_optimizer = torch.optim.Adam(self.critic_params, lr=cfg["critic_lr"])
+        self.actor_optimizer = torch.optim.Adam(self.actor_params, lr=_rate("algo.actor_lr", cfg["actor_lr"]))
+        self.critic_optimizer = torch.optim.Adam(self.critic_params, lr=_rate("algo.critic_lr", cfg["critic_lr"]))
 
     def begin_episode(self, episode: int) -> None:
         self.exploration.begin_episode(episode)
@@ -247,8 +278,9 @@ class ReinforceAgent:
         self.policy = make_reinforce_policy(obs_dim, action_spec.shape[-1], low, high, hidden=cfg["hidden"])
         self.explore = self.policy  # samples (ExplorationType.RANDOM) during rollouts
         self.greedy = DeterministicActor(self.policy)  # its mean, whatever the caller's exploration type
-        self.loss = EpisodicReinforceLoss(self.policy, gamma=cfg["gamma"], entropy_coeff=cfg["entropy_coeff"])
-        self.optimizer = torch.optim.Adam(self.loss.parameters(), lr=cfg["lr"])
+        self.loss = EpisodicReinforceLoss(self.policy, gamma=_gamma(cfg),
+                                          entropy_coeff=_number("algo.entropy_coeff", cfg["entropy_coeff"], low=0.0))
+        self.optimizer = torch.optim.Adam(self.loss.parameters(), lr=_rate("algo.lr", cfg["lr"]))
         self.grad_clip = _number("algo.grad_clip", cfg["grad_clip"], low=0.0)  # 0: no clipping
 
     def begin_episode(self, episode: int) -> None:
@@ -262,6 +294,7 @@ class ReinforceAgent:
         if self.grad_clip > 0:
             torch.nn.utils.clip_grad_norm_(self.loss.parameters(), self.grad_clip)
         self.optimizer.step()
+        check_finite_parameters(self.loss, "the REINFORCE step")
         return {k: float(losses[k].detach()) for k in self.loss_names}
 
     def modules(self) -> dict:

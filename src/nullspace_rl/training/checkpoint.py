@@ -1,10 +1,12 @@
 """Saving and restoring a training run, and the final policy file.
 
 - ``checkpoint.pt`` (written after every episode, atomically): the episode count, every module's and
-  optimizer's ``state_dict``, the torch RNG state, and the name of the directory beside it that holds
-  the replay buffer of that episode, ``replay-<episodes>/``. That directory is written before the
-  checkpoint that names it and the previous one removed after it, so a run stopped at any moment
-  keeps a checkpoint and the replay that belongs to it.
+  optimizer's ``state_dict``, the torch RNG state, the replay writer's state, and the name of the
+  directory beside it that holds the replay buffer of that episode, ``replay-<episodes>/``: the
+  filled part of its storage as a memory-mapped TensorDict (``transitions/``; the storage itself is
+  allocated at full capacity, 10⁶ transitions, and most of it is empty). That directory is written
+  before the checkpoint that names it and the previous one removed after it, so a run stopped at any
+  moment keeps a checkpoint and the replay that belongs to it.
 - ``policy.pt``: what evaluation needs to rebuild the greedy policy (algorithm, sizes, bounds,
   network width) and its weights.
 
@@ -18,6 +20,7 @@ import shutil
 from pathlib import Path
 
 import torch
+from tensordict import TensorDict
 
 from nullspace_rl.objectives import (
     DeterministicActor,
@@ -32,6 +35,9 @@ CHECKPOINT_FORMAT = "nullspace_rl.checkpoint/1"
 
 class CheckpointError(RuntimeError):
     """A checkpoint or policy file is missing, of another format, or does not fit the env."""
+
+
+_TRANSITIONS = "transitions"  # the filled part of the replay's storage, in a checkpoint's replay directory
 
 
 def _atomic_save(obj, path: Path) -> None:
@@ -49,7 +55,9 @@ def save_checkpoint(run_dir: Path, agent, episodes_done: int) -> None:
         replay_dir = f"replay-{int(episodes_done)}"
         tmp = run_dir / (replay_dir + ".tmp")
         shutil.rmtree(tmp, ignore_errors=True)
-        replay.dumps(tmp)
+        tmp.mkdir()
+        if len(replay):
+            replay.storage[: len(replay)].memmap(tmp / _TRANSITIONS)
         shutil.rmtree(run_dir / replay_dir, ignore_errors=True)
         os.replace(tmp, run_dir / replay_dir)
     state = {
@@ -58,6 +66,7 @@ def save_checkpoint(run_dir: Path, agent, episodes_done: int) -> None:
         "modules": {name: m.state_dict() for name, m in agent.modules().items()},
         "torch_rng": torch.get_rng_state(),
         "replay_len": 0 if replay is None else len(replay),
+        "replay_writer": None if replay is None else replay.writer.state_dict(),
         "replay_dir": replay_dir,
     }
     _atomic_save(state, run_dir / "checkpoint.pt")
@@ -82,7 +91,11 @@ def load_checkpoint(run_dir: Path, agent) -> int:
         directory = run_dir / (state.get("replay_dir") or "replay")  # "replay": checkpoints saved before replay-<n>
         if not directory.is_dir():
             raise CheckpointError(f"{path} names the replay buffer {directory}, which is missing")
-        replay.loads(directory)
+        if (directory / _TRANSITIONS).is_dir():
+            replay.extend(TensorDict.load_memmap(directory / _TRANSITIONS))
+            replay.writer.load_state_dict(state["replay_writer"])  # where the next transition goes
+        else:  # the whole buffer, written by ReplayBuffer.dumps (checkpoints of earlier versions)
+            replay.loads(directory)
         if len(replay) != state["replay_len"]:
             raise CheckpointError(f"{directory}: holds {len(replay)} transitions, the checkpoint {state['replay_len']}")
     return int(state["episodes_done"])

@@ -3,7 +3,9 @@
 Each line of ``episodes.jsonl`` is one episode: return, success, violated, largest error per
 constraint, phase switches, steps, wall time and the update's losses. Resuming after ``k`` episodes
 first drops anything logged for episodes ``≥ k`` (from the JSONL file and the CSV scalars), so an
-interrupted run never logs an episode twice.
+interrupted run never logs an episode twice there. TensorBoard event files are append-only and are
+not truncated: with ``logger=tensorboard`` a resumed run's events may repeat the episodes after its
+last checkpoint (``episodes.jsonl`` stays exact).
 """
 
 from __future__ import annotations
@@ -26,7 +28,7 @@ def _truncate_jsonl(path: Path, keep: int) -> None:
 
 
 def _truncate_csv_scalars(folder: Path, keep: int) -> None:
-    for csv in folder.glob("**/scalars/*.csv"):
+    for csv in folder.glob("**/scalars/**/*.csv"):  # with the nested ones, max_error/<constraint>.csv
         rows = [r for r in csv.read_text().splitlines() if r.strip()]
         csv.write_text("".join(r + "\n" for r in rows if int(float(r.split(",")[0])) < keep))
 
