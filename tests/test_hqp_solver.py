@@ -233,3 +233,21 @@ def test_update_path_matches_fresh_setup(n, make_qp):
     reused, fresh = qp.solve(levels), make_qp(n, shortcut=False).solve(levels)
     assert qp._workspaces[1] is not first_workspaces[1]
     np.testing.assert_allclose(reused.x, fresh.x, atol=1e-9)
+
+
+def test_a_solver_that_has_solved_can_be_pickled_and_copied(make_qp):
+    """Its levels' PIQP and DAQP objects cannot be pickled: a copy sets them up afresh and solves alike."""
+    import copy
+    import pickle
+
+    rng = np.random.default_rng(7)
+    qp = make_qp(4, shortcut=False)
+    levels = random_stack(rng, 4)
+    first = qp.solve(levels)
+    assert first.ok and qp._workspaces
+    for clone in (pickle.loads(pickle.dumps(qp)), copy.deepcopy(qp)):
+        assert clone.solver == qp.solver and clone.settings == qp.settings
+        again = clone.solve(levels)
+        assert again.ok
+        np.testing.assert_allclose(again.x, first.x, atol=1e-9)
+    assert qp.solve(levels).ok  # the original keeps its own solvers

@@ -226,6 +226,13 @@ class HierarchicalQP:
             iterations=tuple(iterations),
         )
 
+    def __getstate__(self) -> dict:
+        """For pickling and ``copy.deepcopy``: everything but the levels' solver objects (PIQP's and
+        DAQP's cannot be pickled), which a copy sets up afresh at its first solve."""
+        state = self.__dict__.copy()
+        state["_workspaces"] = []
+        return state
+
     def _check(self, levels: Sequence[Level]) -> None:
         n = self.n
         for p, level in enumerate(levels):
