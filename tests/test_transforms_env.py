@@ -6,6 +6,9 @@ reward ``−‖ee_xy − goal‖``; truncation after ``max_steps``; batch size `
 MjData per element; honours the ``"_reset"`` and ``"_step"`` masks). For each call of ``_step``,
 ``step_log`` records the joint positions of the stepped elements before stepping and ``action_log``
 the action received.
+
+``KinematicEnv``: the same arm as a kinematic integrator, for specs and batching corner cases
+(non-batch-locked envs, extra observations, other done flags).
 """
 
 from __future__ import annotations
@@ -128,9 +131,59 @@ class Planar3Env(EnvBase):
         return seed
 
 
+class KinematicEnv(EnvBase):
+    """The planar3 arm as a kinematic integrator without MuJoCo: action = joint velocity ``q̇``,
+    ``q ← q + q̇·dt``; reward 0, never done.
+
+    ``batch_locked=False`` lets an env of batch size ``[]`` reset and step tensordicts of any batch.
+    ``extra_obs`` adds float observations ``(1,)`` of those names (holding 7); ``done_keys`` are the
+    done flags declared and returned.
+    """
+
+    def __init__(self, batch_size=(), batch_locked=True, start_q=START_Q, extra_obs=(),
+                 done_keys=("done", "terminated", "truncated")):
+        super().__init__(batch_size=torch.Size(batch_size), device="cpu")
+        self._batch_locked = batch_locked
+        self.start_q = start_q
+        self.extra_obs = list(extra_obs)
+        self.returned_done_keys = list(done_keys)
+        b = tuple(self.batch_size)
+        self.action_spec = Bounded(-2.0, 2.0, shape=(*b, 3), dtype=torch.float64)
+        obs = {k: Unbounded(shape=(*b, 3), dtype=torch.float64) for k in ("joint_position", "joint_velocity")}
+        obs.update({k: Unbounded(shape=(*b, 1), dtype=torch.float64) for k in self.extra_obs})
+        self.observation_spec = Composite(obs, shape=b)
+        self.reward_spec = Unbounded(shape=(*b, 1), dtype=torch.float64)
+        flag = Categorical(2, shape=(*b, 1), dtype=torch.bool)
+        self.full_done_spec = Composite({k: flag.clone() for k in done_keys}, shape=b)
+
+    def _out(self, q, qd, batch, reward):
+        out = TensorDict(joint_position=q, joint_velocity=qd, batch_size=batch)
+        for k in self.extra_obs:
+            out[k] = torch.full((*batch, 1), 7.0, dtype=torch.float64)
+        for k in self.returned_done_keys:
+            out[k] = torch.zeros(*batch, 1, dtype=torch.bool)
+        if reward:
+            out["reward"] = torch.zeros(*batch, 1, dtype=torch.float64)
+        return out
+
+    def _reset(self, tensordict=None, **kwargs):
+        batch = self.batch_size if tensordict is None or self.batch_locked else tensordict.batch_size
+        q = torch.tensor(self.start_q, dtype=torch.float64).expand(*batch, 3).clone()
+        return self._out(q, torch.zeros_like(q), batch, reward=False)
+
+    def _step(self, tensordict):
+        qd = tensordict["action"].clone()
+        return self._out(tensordict["joint_position"] + qd * DT, qd, tensordict.batch_size, reward=True)
+
+    def _set_seed(self, seed):
+        return seed
+
+
 def test_planar3_env_specs():
     check_env_specs(Planar3Env())
     check_env_specs(Planar3Env(batch_size=(2,)))
+    check_env_specs(KinematicEnv())
+    check_env_specs(KinematicEnv(batch_size=(2,)))
 
 
 def test_planar3_env_follows_velocity_commands():

@@ -3,7 +3,7 @@
 
 import pytest
 import torch
-from torchrl.envs import DoubleToFloat
+from torchrl.envs import DoubleToFloat, StepCounter
 from torchrl.envs.utils import check_env_specs
 
 from test_transforms_env import DT, Planar3Env, STACK
@@ -64,6 +64,22 @@ def test_phases_from_a_mapping(robot):
         make_safe_env(Planar3Env(), robot, STACK, dt=DT, switches=[switch])
     with pytest.raises(TransformConfigError, match="safety"):
         make_safe_env(Planar3Env(), robot, STACK, dt=DT, safety="none")
+
+
+@pytest.mark.parametrize("steps", [0, -3, 2.5, True, "10"])
+def test_policy_steps_must_be_a_positive_integer(robot, steps):
+    with pytest.raises(TransformConfigError, match=r"policy_steps must be an integer ≥ 1, got " + repr(steps)):
+        make_safe_env(Planar3Env(), robot, STACK, dt=DT, policy_steps=steps)
+
+
+def test_batched_phases_and_hold_pass_the_spec_checks(robot):
+    switch = {"from": "C0", "to": "C1", "condition": {"type": "points_above", "points": "ee", "axis": [1, 0, 0], "height": 0.5}}
+    env = make_safe_env(Planar3Env(batch_size=(2,)), robot, {"C0": STACK, "C1": STACK[1:]}, dt=DT, switches=[switch],
+                        policy_steps=3, double_to_float=True)
+    check_env_specs(env)
+    env.append_transform(StepCounter(max_steps=4))
+    check_env_specs(env)
+    assert env.rollout(4).shape == (2, 4)
 
 
 def test_accepts_a_hydra_config(robot):

@@ -8,7 +8,7 @@ from torchrl.data import Categorical, Composite, Unbounded
 from torchrl.envs import Compose, EnvBase, TransformedEnv
 from torchrl.envs.utils import check_env_specs
 
-from test_transforms_env import DT, Planar3Env, STACK, table1
+from test_transforms_env import DT, KinematicEnv, Planar3Env, STACK, table1
 from nullspace_rl.control import HierarchicalController, build_levels
 from nullspace_rl.robot import Robot
 from nullspace_rl.transforms import ConstraintMonitor, HoldCommand, NullSpaceProjection, TransformConfigError, baseline_controller
@@ -264,3 +264,49 @@ def test_configuration_errors():
     env = TransformedEnv(base, HoldCommand(1))
     env.step(env.reset().set("action", torch.tensor([1.0])))
     assert base.t == 1
+
+
+def test_configured_entries_must_be_the_envs(robot):
+    """A monitor writing under other keys is aggregated once HoldCommand is given them; a configured
+    entry the env does not have is an error naming it (the defaults are used when present)."""
+    ctrl = table1(robot)
+
+    def reward(monitor_kwargs, hold_kwargs):
+        monitor = ConstraintMonitor.from_controllers(ctrl, terminate=False, **monitor_kwargs)
+        env = TransformedEnv(KinematicEnv(start_q=(3.0, -0.8, -1.3)),
+                             Compose(NullSpaceProjection(ctrl), monitor, HoldCommand(4, **hold_kwargs)))
+        return env.step(env.reset().set("action", torch.zeros(2, dtype=torch.float64)))["next", "reward"].item()
+
+    default = reward({}, {})
+    last_only = reward({}, dict(penalty_key=None))  # the last sub-step's penalty alone
+    assert default < 3 * last_only < 0  # the four sub-steps' penalties, each close to the last one's
+    assert reward(dict(penalty_key="pen"), dict(penalty_key="pen")) == default
+    for hold_kwargs, match in ((dict(penalty_key="pen"), "penalty_key 'pen'"),
+                               (dict(any_keys=["violation", "unsafe"]), "any_keys 'unsafe'"),
+                               (dict(max_keys=[("monitor", "max_error")]), r"max_keys \('monitor', 'max_error'\)"),
+                               (dict(masked_max_keys={"constraint_errors": "active"}), "masked_max_keys 'active'")):
+        env = TransformedEnv(KinematicEnv(), Compose(NullSpaceProjection(ctrl), ConstraintMonitor.from_controllers(ctrl),
+                                                     HoldCommand(4, **hold_kwargs)))
+        with pytest.raises(TransformConfigError, match=match + " is not among the environment's observations"):
+            env.observation_spec
+
+
+def test_must_come_after_the_transforms_it_repeats(robot):
+    ctrl = table1(robot)
+    env = TransformedEnv(KinematicEnv(), Compose(HoldCommand(3), NullSpaceProjection(ctrl)))
+    with pytest.raises(TransformConfigError, match="HoldCommand must come after NullSpaceProjection"):
+        env.reset()
+    env = TransformedEnv(KinematicEnv(), Compose(NullSpaceProjection(ctrl), HoldCommand(3), ConstraintMonitor.from_controllers(ctrl)))
+    with pytest.raises(TransformConfigError, match="HoldCommand must come after ConstraintMonitor"):
+        env.observation_spec
+
+
+def test_attributes_set_before_the_first_step_reach_every_repeat(robot):
+    """The documented way to change an earlier transform's settings (see the docstring)."""
+    ctrl = table1(robot)
+    env = TransformedEnv(KinematicEnv(start_q=(3.0, -0.8, -1.3)), Compose(
+        NullSpaceProjection(ctrl), ConstraintMonitor.from_controllers(ctrl, terminate=False), HoldCommand(4, reward="sum")))
+    td = env.reset()
+    env.transform[1].penalty_weight = 0.0
+    out = env.step(td.set("action", torch.zeros(2, dtype=torch.float64)))["next"]
+    assert out["violation"].item() and out["reward"].item() == 0.0

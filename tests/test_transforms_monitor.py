@@ -4,10 +4,10 @@
 import pytest
 import torch
 from tensordict import TensorDict
-from torchrl.envs import Compose, TransformedEnv
+from torchrl.envs import Compose, SerialEnv, StepCounter, TransformedEnv
 from torchrl.envs.utils import check_env_specs
 
-from test_transforms_env import DT, GOAL, Planar3Env, STACK, table1
+from test_transforms_env import DT, GOAL, KinematicEnv, Planar3Env, STACK, table1
 from nullspace_rl.control import HierarchicalController, build_levels
 from nullspace_rl.robot import Robot
 from nullspace_rl.tasks import JointLimits, PlaneConstraint
@@ -135,8 +135,68 @@ def test_joint_limit_acceleration_rows_are_not_monitored(robot):
 
 def test_missing_joint_state_names_the_key(robot):
     env = TransformedEnv(Planar3Env(), ConstraintMonitor.from_controllers(table1(robot), joint_velocity_key="qvel"))
-    with pytest.raises(KeyError, match="'qvel'"):
-        env.reset()
+    with pytest.raises(TransformConfigError, match="joint_velocity_key 'qvel' is not among the environment's observations"):
+        env.observation_spec
+    env = TransformedEnv(Planar3Env(), ConstraintMonitor.from_controllers(table1(robot), joint_indices=[0, 1, 3]))
+    with pytest.raises(TransformConfigError, match=r"joint_indices \[0, 1, 3\] are out of range"):
+        env.observation_spec
+    with pytest.raises(TransformConfigError, match="joint_indices must list the robot's 3 joints"):
+        ConstraintMonitor.from_controllers(table1(robot), joint_indices=[0, 1])
+    env = TransformedEnv(Planar3Env(), ConstraintMonitor.from_controllers(table1(robot)))
+    with pytest.raises(KeyError, match="'joint_velocity'"):
+        env.transform.measure(env.reset().exclude("joint_velocity"))
+
+
+VIOLATING_START = (3.0, -0.8, -1.3)  # joint 1 beyond its position limit
+
+
+@pytest.mark.parametrize("kwargs, match", [
+    (dict(terminated_key="termination"), "terminated_key 'termination' is not among the environment's done flags"),
+    (dict(done_key="dones"), "done_key 'dones' is not among the environment's done flags"),
+    (dict(reward_key="rew"), "reward_key 'rew' is not among the environment's rewards"),
+    (dict(reward_key="rew", terminate=False), "reward_key 'rew'"),
+])
+def test_reward_and_done_keys_must_be_the_envs(robot, kwargs, match):
+    ctrl = table1(robot)
+    env = TransformedEnv(KinematicEnv(start_q=VIOLATING_START),
+                         Compose(NullSpaceProjection(ctrl), ConstraintMonitor.from_controllers(ctrl, **kwargs)))
+    with pytest.raises(TransformConfigError, match=match):
+        env.output_spec
+
+
+@pytest.mark.parametrize("done_keys", [("done",), ("terminated",), ("done", "terminated", "truncated")])
+def test_a_violation_terminates_whatever_done_flags_the_env_declares(robot, done_keys):
+    """TorchRL completes a done spec with ``done`` and ``terminated``; a violation sets both."""
+    ctrl = table1(robot)
+    base = KinematicEnv(start_q=VIOLATING_START, done_keys=done_keys)
+    env = TransformedEnv(base, Compose(NullSpaceProjection(ctrl), ConstraintMonitor.from_controllers(ctrl)))
+    check_env_specs(env)
+    out = env.step(env.reset().set("action", torch.zeros(2, dtype=torch.float64)))["next"]
+    assert out["violation"].item() and out["done"].item() and out["terminated"].item()
+    # With terminate=False the done keys are not used, so they need not be the env's.
+    env = TransformedEnv(base, ConstraintMonitor.from_controllers(ctrl, terminate=False, done_key="dones"))
+    out = env.step(env.reset().set("action", torch.zeros(3, dtype=torch.float64)))["next"]
+    assert out["violation"].item() and not out["done"].item()
+
+
+def test_outputs_must_not_overwrite_the_envs_observations(robot):
+    ctrl = table1(robot)
+    env = TransformedEnv(KinematicEnv(extra_obs=["violation"]), ConstraintMonitor.from_controllers(ctrl))
+    with pytest.raises(TransformConfigError, match="violation_key 'violation' is already an observation"):
+        env.observation_spec
+    renamed = ConstraintMonitor.from_controllers(ctrl, violation_key=("monitor", "violation"))
+    env = TransformedEnv(KinematicEnv(extra_obs=["violation"]), renamed)
+    assert env.reset()["violation"].item() == 7.0
+    # The specs are built again from the base env's whenever TorchRL needs them (here after a
+    # transform is appended, and under a batched env), and every time they are the same.
+    spec = env.observation_spec.clone()
+    assert env.transform.transform_observation_spec(env.base_env.observation_spec) == spec
+    env.append_transform(StepCounter(max_steps=3))
+    check_env_specs(env)
+    batched = TransformedEnv(SerialEnv(2, lambda: KinematicEnv(extra_obs=["violation"])),
+                             Compose(NullSpaceProjection(ctrl), ConstraintMonitor.from_controllers(ctrl, violation_key="v")))
+    check_env_specs(batched)
+    assert batched.rollout(3)["next", "v"].shape == (2, 3, 1)
 
 
 def test_a_stack_without_constraints_measures_nothing():

@@ -6,7 +6,7 @@ import torch
 from torchrl.envs import Compose, TransformedEnv
 from torchrl.envs.utils import check_env_specs
 
-from test_transforms_env import DT, Planar3Env, STACK
+from test_transforms_env import DT, KinematicEnv, Planar3Env, STACK
 from nullspace_rl.control import HierarchicalController, build_levels
 from nullspace_rl.robot import Robot
 from nullspace_rl.transforms import (
@@ -15,6 +15,8 @@ from nullspace_rl.transforms import (
     ConstraintPhases,
     NullSpaceProjection,
     PhaseSpecError,
+    Switch,
+    TransformConfigError,
     baseline_controller,
     build_condition,
     register_condition,
@@ -162,8 +164,41 @@ def test_spec_errors_name_the_entry(robot):
         ConstraintPhases(["C0", "C0"], [], robot=robot)
     phases = ConstraintPhases(["C0", "C1"], [ok], robot=robot)
     assert phases.phase_index("C1") == 1
+    assert ConstraintPhases(["C0", "C1"], [Switch(0, 1, always, "go")], robot=robot).switches[0].name == "go"
     with pytest.raises(PhaseSpecError, match="unknown phase 'C9'"):
         phases.phase_index("C9")
+
+
+def test_construction_checks_the_robot_switch_objects_and_joint_indices(robot):
+    ok = {"from": "C0", "to": "C1", "condition": always}
+    with pytest.raises(PhaseSpecError, match="robot: switch conditions"):
+        ConstraintPhases(["C0", "C1"], [ok])
+    with pytest.raises(PhaseSpecError, match="robot: switch conditions"):
+        ConstraintPhases(["C0", "C1"], [Switch(0, 1, always, "go")])
+    with pytest.raises(PhaseSpecError, match="robot must be"):
+        ConstraintPhases(["C0", "C1"], [ok], robot="planar3")
+    assert ConstraintPhases(["C0", "C1"]).switches == []  # without switches the robot is not needed
+    for switch, match in ((Switch(0, 5, always, "x"), r"switches\[0\]\.target: unknown phase index 5"),
+                          (Switch(-1, 1, always, "x"), r"switches\[0\]\.source: unknown phase index -1"),
+                          (Switch(1, 1, always, "x"), r"switches\[0\]: source and target are the same phase 'C1'"),
+                          (Switch(0, 1, None, "x"), r"switches\[0\]\.condition: expected a callable")):
+        with pytest.raises(PhaseSpecError, match=match):
+            ConstraintPhases(["C0", "C1"], [switch], robot=robot)
+    with pytest.raises(TransformConfigError, match="joint_indices must list the robot's 3 joints"):
+        ConstraintPhases(["C0"], robot=robot, joint_indices=[0])
+
+
+def test_specs_check_the_joint_keys_and_that_outputs_are_new(robot):
+    switch = [{"from": "C0", "to": "C1", "condition": always}]
+    env = TransformedEnv(Planar3Env(), ConstraintPhases(["C0", "C1"], switch, robot=robot, joint_position_key="qpos"))
+    with pytest.raises(TransformConfigError, match="joint_position_key 'qpos' is not among the environment's observations"):
+        env.observation_spec
+    env = TransformedEnv(KinematicEnv(extra_obs=["phase"]), ConstraintPhases(["C0", "C1"], switch, robot=robot))
+    with pytest.raises(TransformConfigError, match="phase_key 'phase' is already an observation"):
+        env.observation_spec
+    env = TransformedEnv(KinematicEnv(extra_obs=["phase"]), ConstraintPhases(["C0", "C1"], switch, robot=robot, phase_key="stage"))
+    check_env_specs(env)
+    assert env.rollout(2)["next", "stage"].flatten().tolist() == [1, 1]
 
 
 def test_bad_phase_in_the_data_names_the_key(robot):

@@ -5,13 +5,13 @@ import pytest
 import torch
 from tensordict import TensorDict
 from torchrl.data import Bounded
-from torchrl.envs import TransformedEnv
+from torchrl.envs import Compose, TransformedEnv
 from torchrl.envs.utils import check_env_specs
 
-from test_transforms_env import DT, Planar3Env, STACK, table1
+from test_transforms_env import DT, KinematicEnv, Planar3Env, STACK, table1
 from nullspace_rl.control import HierarchicalController, build_levels
 from nullspace_rl.robot import Robot
-from nullspace_rl.transforms import NullSpaceProjection, TransformConfigError, baseline_controller
+from nullspace_rl.transforms import ConstraintMonitor, NullSpaceProjection, TransformConfigError, baseline_controller
 
 
 
@@ -140,10 +140,56 @@ def test_bad_actions_name_the_key(robot):
         env.step(td.clone().set("action", torch.tensor([float("nan"), 0.0], dtype=torch.float64)))
     with pytest.raises(ValueError, match=r"'action'.*shape \(2,\)"):
         env.step(td.clone().set("action", torch.zeros(3, dtype=torch.float64)))
-    env = TransformedEnv(Planar3Env(), NullSpaceProjection(table1(robot), joint_position_key="qpos"))
     td = env.reset().set("action", torch.zeros(2, dtype=torch.float64))
-    with pytest.raises(KeyError, match="'qpos'"):
-        env.step(td)
+    with pytest.raises(KeyError, match="'joint_position'"):
+        env.step(td.exclude("joint_position"))
+
+
+def test_bad_joint_commands_name_the_base_action_key(robot):
+    def env(fn, batch=(2,)):
+        return TransformedEnv(KinematicEnv(batch_size=batch), NullSpaceProjection(table1(robot), joint_command=fn))
+
+    nan = env(lambda qdd, q, qd, td: qdd * float("nan"))
+    with pytest.raises(ValueError, match=r"'action' contains NaN or inf"):
+        nan.step(nan.reset().set("action", torch.zeros(2, 2, dtype=torch.float64)))
+    # Same number of elements, wrong layout: the batch must come first.
+    for wrong in (lambda qdd, q, qd, td: qd.T.contiguous(), lambda qdd, q, qd, td: qd.reshape(-1)):
+        bad = env(wrong)
+        with pytest.raises(ValueError, match=r"'action' must have shape \(2, 3\)"):
+            bad.step(bad.reset().set("action", torch.zeros(2, 2, dtype=torch.float64)))
+    # The built-in commands check the QP's output too.
+    ctrl = table1(robot)
+    solve = ctrl.solve
+
+    def nan_solve(q, qd, command=None):
+        out = solve(q, qd, command)
+        out.qdd[:] = float("nan")
+        return out
+
+    ctrl.solve = nan_solve
+    inf = TransformedEnv(KinematicEnv(), NullSpaceProjection(ctrl))
+    with pytest.raises(ValueError, match=r"'action' contains NaN or inf"):
+        inf.step(inf.reset().set("action", torch.zeros(2, dtype=torch.float64)))
+
+
+def test_a_non_batch_locked_env_steps_any_batch(robot):
+    """An env of batch size [] that is not batch-locked takes tensordicts of batch [4]: the joint
+    command and the reset entries follow the tensordict's batch, as in a batch-locked env of batch [4]."""
+    ctrl = table1(robot)
+
+    def env(base):
+        return TransformedEnv(base, Compose(NullSpaceProjection(ctrl), ConstraintMonitor.from_controllers(ctrl)))
+
+    free, locked = env(KinematicEnv(batch_locked=False)), env(KinematicEnv(batch_size=(4,)))
+    check_env_specs(free)
+    td_f, td_l = free.reset(TensorDict(batch_size=[4])), locked.reset()
+    assert td_f["nullspace", "joint_command"].shape == (4, 3)
+    assert (td_f == td_l).all()
+    for cmd in commands(3, batch=(4,), seed=5):
+        out_f, out_l = free.step(td_f.set("action", cmd)), locked.step(td_l.set("action", cmd))
+        assert out_f["next", "nullspace", "joint_command"].shape == (4, 3)
+        assert (out_f["next"] == out_l["next"]).all()
+        td_f, td_l = out_f["next"], out_l["next"]
 
 
 def test_commands_outside_the_bound_are_clipped(robot):
@@ -220,6 +266,16 @@ def test_configuration_errors(robot):
     bad = TransformedEnv(Planar3Env(), NullSpaceProjection(table1(robot), base_action_key="missing"))
     with pytest.raises(KeyError, match="'missing'"):
         bad.full_action_spec
+    with pytest.raises(TransformConfigError, match="joint_indices"):
+        NullSpaceProjection(table1(robot), joint_indices=[-1, 0, 1])
+    # Joint keys and indices are checked against the env's observations, output keys against them too.
+    for kwargs, match in ((dict(joint_position_key="qpos"), "joint_position_key 'qpos'"),
+                          (dict(joint_velocity_key=("robot", "qvel")), r"joint_velocity_key \('robot', 'qvel'\)"),
+                          (dict(joint_indices=[0, 1, 7]), r"joint_indices \[0, 1, 7\] are out of range"),
+                          (dict(qdd_key="ee_position"), "qdd_key 'ee_position' is already an observation")):
+        bad = TransformedEnv(Planar3Env(), NullSpaceProjection(table1(robot), **kwargs))
+        with pytest.raises(TransformConfigError, match=match):
+            bad.observation_spec
 
 
 def test_projection_does_not_touch_the_input_tensordict(robot):
@@ -230,3 +286,21 @@ def test_projection_does_not_touch_the_input_tensordict(robot):
     assert (out.exclude("next") == before).all()
     assert "_nullspace_projection" not in out.keys() and "_nullspace_projection" not in out["next"].keys()
     assert isinstance(out, TensorDict)
+
+
+
+def test_the_transforms_pickle_and_copy_after_stepping(robot):
+    """The QP solvers' objects cannot be pickled: a copy leaves them out, sets up its own at its first
+    step and computes the same joint commands."""
+    import copy
+    import pickle
+
+    controller = table1(robot)
+    env = TransformedEnv(Planar3Env(), Compose(NullSpaceProjection(controller),
+                                               ConstraintMonitor.from_controllers(controller)))
+    cmds = commands(3, seed=4)
+    first = env.rollout(3, policy=replay(cmds))
+    for clone in (pickle.loads(pickle.dumps(env.transform)), copy.deepcopy(env.transform)):
+        again = TransformedEnv(Planar3Env(), clone).rollout(3, policy=replay(cmds))
+        torch.testing.assert_close(again["next", "nullspace", "qdd"], first["next", "nullspace", "qdd"],
+                                   atol=1e-6, rtol=0)

@@ -58,6 +58,59 @@ def get_entry(td: TensorDictBase, key: NestedKey, what: str) -> torch.Tensor:
     return value
 
 
+def joint_index_tensor(joint_indices: Sequence[int] | None, dof: int | None) -> torch.Tensor | None:
+    """``joint_indices`` as an int64 tensor (``None`` if not given); ``TransformConfigError`` unless
+    they are ``dof`` indices ≥ 0 (any number of them when ``dof`` is ``None``)."""
+    if joint_indices is None:
+        return None
+    indices = torch.as_tensor(list(joint_indices), dtype=torch.long)
+    if dof is not None and indices.shape != (dof,):
+        raise TransformConfigError(f"joint_indices must list the robot's {dof} joints, got {joint_indices!r}")
+    if bool((indices < 0).any()):
+        raise TransformConfigError(f"joint_indices must be indices ≥ 0, got {joint_indices!r}")
+    return indices
+
+
+def require_spec_key(spec: Composite, key: NestedKey, argument: str, owner: str, kind: str) -> None:
+    """``TransformConfigError`` naming ``argument`` and ``key`` unless ``key`` is an entry of ``spec``
+    (the environment's ``kind`` spec: observations, rewards, done flags)."""
+    if key not in spec.keys(True, True):
+        entries = ", ".join(sorted(key_name(k) for k in spec.keys(True, True)))
+        raise TransformConfigError(
+            f"{owner}: {argument} {key_name(key)} is not among the environment's {kind}; {kind}: {entries}"
+        )
+
+
+def check_joint_spec(
+    spec: Composite,
+    keys: Mapping[str, NestedKey],
+    indices: torch.Tensor | None,
+    owner: str,
+) -> None:
+    """``TransformConfigError`` unless every joint-state key (``argument -> key``) is an observation in
+    ``spec`` whose last dimension has room for every index of ``indices``."""
+    for argument, key in keys.items():
+        require_spec_key(spec, key, argument, owner, "observations")
+        shape = spec[key].shape
+        if indices is not None and indices.numel() and (not shape or int(indices.max()) >= shape[-1]):
+            raise TransformConfigError(
+                f"{owner}: joint_indices {indices.tolist()} are out of range for {argument} "
+                f"{key_name(key)} of shape {tuple(shape)}"
+            )
+
+
+def check_new_keys(spec: Composite, keys: Mapping[str, NestedKey], owner: str) -> None:
+    """``TransformConfigError`` naming the first output key (``argument -> key``) that is already an
+    entry of ``spec``: writing it would overwrite the environment's own entry."""
+    present = set(spec.keys(True))
+    for argument, key in keys.items():
+        if key in present:
+            raise TransformConfigError(
+                f"{owner}: {argument} {key_name(key)} is already an observation of the environment; "
+                f"pass another key so that it is not overwritten"
+            )
+
+
 def read_joint_state(
     td: TensorDictBase,
     position_key: NestedKey,

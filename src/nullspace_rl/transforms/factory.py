@@ -57,8 +57,8 @@ def make_safe_env(
             the RL task alone (:func:`baseline_controller`). The monitor measures the full stacks'
             constraints in both cases.
         dt: the controller period (the base env's control step).
-        policy_steps: control steps per policy step (:class:`HoldCommand`), e.g. 10 for a 10 Hz
-            policy over a 100 Hz controller.
+        policy_steps: control steps per policy step, an integer ≥ 1 (:class:`HoldCommand` when
+            above 1), e.g. 10 for a 10 Hz policy over a 100 Hz controller.
         switches: phase switches (see :class:`ConstraintPhases`), when ``stacks`` is a mapping.
         double_to_float: append ``DoubleToFloat`` (float32 networks over a float64 env).
         qp_solver: the hierarchical QP's solver, ``"piqp"`` or ``"daqp"`` (see ``docs/performance.md``).
@@ -67,6 +67,8 @@ def make_safe_env(
     """
     if safety not in SAFETY_MODES:
         raise TransformConfigError(f"safety must be one of {SAFETY_MODES}, got {safety!r}")
+    if isinstance(policy_steps, bool) or not isinstance(policy_steps, int) or policy_steps < 1:
+        raise TransformConfigError(f"policy_steps must be an integer ≥ 1, got {policy_steps!r}")
     phased = isinstance(stacks, Mapping) and "levels" not in stacks
     items = dict(stacks) if phased else {"default": stacks}
     full = {name: _controller(robot, s, dt, regularization, qp_solver, f"stacks[{name!r}]") for name, s in items.items()}

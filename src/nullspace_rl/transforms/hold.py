@@ -18,12 +18,25 @@ from collections.abc import Mapping, Sequence
 import torch
 from tensordict import TensorDictBase
 from tensordict.utils import NestedKey, unravel_key
+from torchrl.envs import Compose
 
-from nullspace_rl.transforms._common import EnvStepTransform, TransformConfigError
+from nullspace_rl.transforms._common import EnvStepTransform, TransformConfigError, require_spec_key
 
 _STASH = "_hold_command_action"
 
 REWARD_MODES = ("last", "sum")
+
+#: The entries aggregated by default: the outputs of the projection, monitor and phases under their
+#: default keys, each aggregated when the environment has it.
+DEFAULT_ANY_KEYS = ("violation", "phase_switched", ("nullspace", "qp_failed"), ("nullspace", "braked"))
+DEFAULT_MAX_KEYS = ("max_constraint_error", ("nullspace", "failed_level"))
+DEFAULT_MASKED_MAX_KEYS = {"constraint_errors": "constraint_active"}
+DEFAULT_PENALTY_KEY = "constraint_penalty"
+_OPTIONAL = {
+    unravel_key(k)
+    for k in (*DEFAULT_ANY_KEYS, *DEFAULT_MAX_KEYS, *DEFAULT_MASKED_MAX_KEYS, *DEFAULT_MASKED_MAX_KEYS.values(),
+              DEFAULT_PENALTY_KEY)
+}
 
 
 class HoldCommand(EnvStepTransform):
@@ -36,10 +49,10 @@ class HoldCommand(EnvStepTransform):
         reward: ``"last"`` — the reward of the last executed sub-step (default); ``"sum"`` — the
             sum over the executed sub-steps.
         action_keys: the policy's action entries to hold; default the environment's action keys.
-        any_keys: boolean entries OR-ed over the sub-steps when present (a violation, a phase
-            switch, a QP failure or a braking step in any sub-step shows at the policy step).
-        max_keys: entries maxed over the sub-steps when present (the largest constraint error; the
-            deepest QP level that failed, -1 for none).
+        any_keys: boolean entries OR-ed over the sub-steps (a violation, a phase switch, a QP
+            failure or a braking step in any sub-step shows at the policy step).
+        max_keys: entries maxed over the sub-steps (the largest constraint error; the deepest QP
+            level that failed, -1 for none).
         masked_max_keys: ``{entry: mask entry}``, the entry maxed over the sub-steps in which its
             mask is set, elementwise, and the mask OR-ed; 0 where the mask was never set (each
             constraint's error over the sub-steps in which its phase was active).
@@ -47,6 +60,25 @@ class HoldCommand(EnvStepTransform):
             constraint monitor's): summed over the sub-steps, and with ``reward="last"`` the
             penalties of the earlier sub-steps are subtracted from the policy step's reward too,
             so that no sub-step's penalty is lost. ``None``: no such entry.
+
+    The entries of the defaults (the outputs of the projection, monitor and phases under their
+    default keys: :data:`DEFAULT_ANY_KEYS`, :data:`DEFAULT_MAX_KEYS`, :data:`DEFAULT_MASKED_MAX_KEYS`,
+    :data:`DEFAULT_PENALTY_KEY`) are aggregated when the environment has them; any other entry given
+    here must be an observation of the environment (``TransformConfigError`` naming it when the specs
+    are built). When those transforms write under other keys, pass the keys here: with the defaults
+    their entries would not be aggregated, and their penalties would be lost from the reward.
+
+    **Order.** HoldCommand repeats the transforms placed before it in the ``Compose``; put it after
+    the projection, the monitor and the phases (a transform of this package placed after it raises
+    ``TransformConfigError`` when the specs are built). A projection placed after it would be solved
+    once per policy step and its joint command reused for every repeat.
+
+    **Attributes of the earlier transforms.** The repeats step TorchRL's ``parent`` env of this
+    transform, which TorchRL builds at the first step from shallow clones of the transforms before
+    it and keeps: an attribute assigned to one of those transforms afterwards (e.g.
+    ``monitor.penalty_weight = 0.0`` or ``monitor.terminate = True``) reaches the first control step
+    of each policy step only, not the repeats. Set the transforms' attributes before the first step,
+    or rebuild the env.
 
     The repeats stop early when the episode ends (any done entry), so a violation that terminates
     at a sub-step ends the policy step with ``terminated``. In a batch, elements that are done stop
@@ -60,11 +92,10 @@ class HoldCommand(EnvStepTransform):
         *,
         reward: str = "last",
         action_keys: Sequence[NestedKey] | None = None,
-        any_keys: Sequence[NestedKey] = ("violation", "phase_switched", ("nullspace", "qp_failed"),
-                                         ("nullspace", "braked")),
-        max_keys: Sequence[NestedKey] = ("max_constraint_error", ("nullspace", "failed_level")),
+        any_keys: Sequence[NestedKey] = DEFAULT_ANY_KEYS,
+        max_keys: Sequence[NestedKey] = DEFAULT_MAX_KEYS,
         masked_max_keys: Mapping[NestedKey, NestedKey] | None = None,
-        penalty_key: NestedKey | None = "constraint_penalty",
+        penalty_key: NestedKey | None = DEFAULT_PENALTY_KEY,
     ):
         if isinstance(num_steps, bool) or not isinstance(num_steps, int) or num_steps < 1:
             raise TransformConfigError(f"num_steps must be an integer ≥ 1, got {num_steps!r}")
@@ -76,7 +107,7 @@ class HoldCommand(EnvStepTransform):
         self.action_keys = None if action_keys is None else [unravel_key(k) for k in action_keys]
         self.any_keys = [unravel_key(k) for k in any_keys]
         self.max_keys = [unravel_key(k) for k in max_keys]
-        masked = {"constraint_errors": "constraint_active"} if masked_max_keys is None else masked_max_keys
+        masked = DEFAULT_MASKED_MAX_KEYS if masked_max_keys is None else masked_max_keys
         if not isinstance(masked, Mapping):
             raise TransformConfigError(f"masked_max_keys must map entries to their mask entries, got {masked_max_keys!r}")
         self.masked_max_keys = {unravel_key(k): unravel_key(m) for k, m in masked.items()}
@@ -89,6 +120,33 @@ class HoldCommand(EnvStepTransform):
         if parent is None:
             raise RuntimeError("HoldCommand must be attached to an environment (TransformedEnv)")
         return list(parent.action_keys)
+
+    def transform_observation_spec(self, observation_spec):
+        """``observation_spec`` unchanged, once the order of the transforms and the configured entries
+        are checked (``TransformConfigError`` naming the transform or the key)."""
+        self._check_order()
+        configured = [("any_keys", k) for k in self.any_keys] + [("max_keys", k) for k in self.max_keys]
+        configured += [("masked_max_keys", k) for pair in self.masked_max_keys.items() for k in pair]
+        if self.penalty_key is not None:
+            configured.append(("penalty_key", self.penalty_key))
+        for argument, key in configured:
+            if key not in _OPTIONAL:
+                require_spec_key(observation_spec, key, argument, type(self).__name__, "observations")
+        return observation_spec
+
+    def _check_order(self) -> None:
+        """``TransformConfigError`` if a transform of this package follows this one in its ``Compose``:
+        it would run once per policy step instead of at every repeat."""
+        compose = getattr(self.container, "transform", None)
+        transforms = list(compose) if isinstance(compose, Compose) else []
+        later = next((transforms[i + 1:] for i, t in enumerate(transforms) if t is self), [])
+        for t in later:
+            if isinstance(t, EnvStepTransform):
+                raise TransformConfigError(
+                    f"HoldCommand must come after {type(t).__name__} in the Compose: the transforms placed "
+                    f"after HoldCommand run once per policy step, not at every repeat (a projection's joint "
+                    f"command would be reused for all {self.num_steps} control steps)"
+                )
 
     def _inv_call(self, tensordict: TensorDictBase) -> TensorDictBase:
         # Runs before the inner transforms' inverse passes (Compose inverts last to first): keep the

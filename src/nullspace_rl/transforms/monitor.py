@@ -28,13 +28,17 @@ from nullspace_rl.transforms._common import (
     EnvStepTransform,
     TransformConfigError,
     by_phase,
+    check_joint_spec,
+    check_new_keys,
     flag_spec,
     float_spec,
     get_entry,
+    joint_index_tensor,
     key_name,
     mask_spec,
     read_joint_state,
     read_phase,
+    require_spec_key,
     set_spec,
 )
 
@@ -70,7 +74,10 @@ class ConstraintMonitor(EnvStepTransform):
             input (the phase under which the action was taken and the controller enforced), at reset
             from the reset output if present, else phase 0.
         reward_key, done_key, terminated_key: the environment's entries (``terminated_key`` is set
-            when the step's output has it; truncation is never touched).
+            when the step's output has it; truncation is never touched). ``reward_key`` must be in
+            the environment's reward spec and, with ``terminate=True``, ``done_key`` and
+            ``terminated_key`` in its done spec (TorchRL adds ``done`` and ``terminated`` to every
+            env's done spec).
         errors_key: ``(C,)`` error per constraint (max over its rows; 0 where inactive).
         active_key: ``(C,)`` bool, True for the constraints of the active phase.
         max_error_key: ``(1,)`` largest error over the active constraints (−inf if there are none).
@@ -78,6 +85,9 @@ class ConstraintMonitor(EnvStepTransform):
         penalty_key: ``(1,)`` the penalty added to the reward (≥ 0, subtracted); ``None`` to omit.
 
     Float outputs take the dtype of the joint position observation.
+
+    When the specs are built, keys that are not in the environment's specs (the joint state, reward
+    and done keys above) or output keys that already are raise ``TransformConfigError`` naming the key.
     """
 
     def __init__(
@@ -145,7 +155,7 @@ class ConstraintMonitor(EnvStepTransform):
         self.terminate = bool(terminate)
         self.joint_position_key = unravel_key(joint_position_key)
         self.joint_velocity_key = unravel_key(joint_velocity_key)
-        self.joint_indices = None if joint_indices is None else torch.as_tensor(list(joint_indices), dtype=torch.long)
+        self.joint_indices = joint_index_tensor(joint_indices, robot.dof)
         self.phase_key = None if phase_key is None else unravel_key(phase_key)
         self.reward_key = unravel_key(reward_key)
         self.done_key = unravel_key(done_key)
@@ -163,9 +173,7 @@ class ConstraintMonitor(EnvStepTransform):
         self._active = active
         self._stacks = [TaskStack(tasks) for tasks in phase_tasks]
         self._reductions: list = [None] * len(phase_tasks)  # per phase: (counts, row -> column, has rows)
-        outputs = [self.errors_key, self.active_key, self.max_error_key, self.violation_key]
-        if self.penalty_key is not None:
-            outputs.append(self.penalty_key)
+        outputs = list(self._outputs().values())
         super().__init__(in_keys=[self.joint_position_key, self.joint_velocity_key], out_keys=outputs)
 
     # ------------------------------------------------------------------------------ constructors
@@ -219,7 +227,18 @@ class ConstraintMonitor(EnvStepTransform):
                 return dtype
         return torch.float64
 
+    def _outputs(self) -> dict[str, NestedKey]:
+        outputs = {"errors_key": self.errors_key, "active_key": self.active_key,
+                   "max_error_key": self.max_error_key, "violation_key": self.violation_key}
+        if self.penalty_key is not None:
+            outputs["penalty_key"] = self.penalty_key
+        return outputs
+
     def transform_observation_spec(self, observation_spec):
+        owner = type(self).__name__
+        joint_keys = {"joint_position_key": self.joint_position_key, "joint_velocity_key": self.joint_velocity_key}
+        check_joint_spec(observation_spec, joint_keys, self.joint_indices, owner)
+        check_new_keys(observation_spec, self._outputs(), owner)
         observation_spec = observation_spec.clone()
         batch = tuple(observation_spec.shape)
         device = observation_spec.device
@@ -232,6 +251,18 @@ class ConstraintMonitor(EnvStepTransform):
         if self.penalty_key is not None:
             set_spec(observation_spec, self.penalty_key, float_spec((*batch, 1), dtype, device))
         return observation_spec
+
+    def transform_reward_spec(self, reward_spec):
+        require_spec_key(reward_spec, self.reward_key, "reward_key", type(self).__name__, "rewards")
+        return reward_spec
+
+    def transform_done_spec(self, done_spec):
+        if self.terminate:
+            keys = {"done_key": self.done_key, "terminated_key": self.terminated_key}
+            for argument, key in keys.items():
+                if key is not None:
+                    require_spec_key(done_spec, key, argument, type(self).__name__, "done flags")
+        return done_spec
 
     # ------------------------------------------------------------------------------ measurement
     def measure(self, tensordict: TensorDictBase, phase: torch.Tensor | None = None) -> TensorDict:

@@ -43,7 +43,10 @@ from nullspace_rl.tasks import PDTask, Task
 from nullspace_rl.transforms._common import (
     EnvStepTransform,
     TransformConfigError,
+    check_joint_spec,
+    check_new_keys,
     flag_spec,
+    joint_index_tensor,
     mask_spec,
     read_joint_state,
     read_phase,
@@ -308,13 +311,17 @@ class ConstraintPhases(EnvStepTransform):
             whose condition holds on the new state fires; at most one switch per step.
 
     Keyword Args:
-        robot: needed to resolve the points of ``points_*`` conditions and to compute the
-            kinematic state given to conditions.
+        robot: the :class:`~nullspace_rl.robot.Robot` that resolves the points of ``points_*``
+            conditions and computes the kinematic state given to conditions; required with switches.
         phase_key: observation with the active phase, int64 ``(1,)`` (Categorical spec).
         switched_key: ``(1,)`` bool, True at the step a switch fired.
         fired_key: ``(S,)`` bool, which switches have fired this episode (carried in the data so
             the transform keeps no state across steps).
         joint_position_key, joint_velocity_key, joint_indices: where ``q, q̇`` of the new state are read.
+
+    A :class:`Switch` given as is must name phase indices in range. When the specs are built, the
+    joint keys must be observations of the environment (with switches) and the output keys must not
+    be: ``TransformConfigError`` naming the key.
     """
 
     def __init__(
@@ -336,13 +343,15 @@ class ConstraintPhases(EnvStepTransform):
         if len(set(names)) != len(names):
             raise PhaseSpecError(f"phases: names must be unique, got {names}")
         self.phase_names = names
+        if robot is not None and not isinstance(robot, Robot):
+            raise PhaseSpecError(f"robot must be a nullspace_rl.robot.Robot, got {robot!r}")
         self.robot = robot
         phase_tasks = {n: c.tasks for n, c in phases.items() if hasattr(c, "tasks")} if isinstance(phases, Mapping) else {}
         built = []
         for i, s in enumerate(plain(list(switches))):
             path = f"switches[{i}]"
             if isinstance(s, Switch):
-                built.append(s)
+                built.append(self._checked_switch(s, path))
                 continue
             if not isinstance(s, Mapping):
                 raise PhaseSpecError(f"{path}: a switch is {{from, to, condition}}, got {s!r}")
@@ -355,13 +364,17 @@ class ConstraintPhases(EnvStepTransform):
                 raise PhaseSpecError(f"{path}: from and to are the same phase {names[source]!r}")
             condition = build_condition(robot, s["condition"], f"{path}.condition", phase_tasks.get(names[target]))
             built.append(Switch(source, target, condition, str(s.get("name", f"{names[source]}->{names[target]}"))))
+        if built and robot is None:
+            raise PhaseSpecError(
+                "robot: switch conditions are evaluated on the robot's state; pass robot= to ConstraintPhases"
+            )
         self.switches = built
         self.phase_key = unravel_key(phase_key)
         self.switched_key = unravel_key(switched_key)
         self.fired_key = unravel_key(fired_key)
         self.joint_position_key = unravel_key(joint_position_key)
         self.joint_velocity_key = unravel_key(joint_velocity_key)
-        self.joint_indices = None if joint_indices is None else torch.as_tensor(list(joint_indices), dtype=torch.long)
+        self.joint_indices = joint_index_tensor(joint_indices, None if robot is None else robot.dof)
         super().__init__(
             in_keys=[self.joint_position_key, self.joint_velocity_key],
             out_keys=[self.phase_key, self.switched_key, self.fired_key],
@@ -377,12 +390,31 @@ class ConstraintPhases(EnvStepTransform):
             return self.phase_names.index(str(value))
         raise PhaseSpecError(f"{path}: unknown phase {value!r}; phases: {self.phase_names}")
 
+    def _checked_switch(self, switch: Switch, path: str) -> Switch:
+        """``switch`` if its phase indices are in range and distinct and its condition is callable."""
+        for field in ("source", "target"):
+            value = getattr(switch, field)
+            if isinstance(value, bool) or not isinstance(value, int) or not 0 <= value < len(self.phase_names):
+                last = len(self.phase_names) - 1
+                raise PhaseSpecError(f"{path}.{field}: unknown phase index {value!r}; phases 0..{last}: {self.phase_names}")
+        if switch.source == switch.target:
+            raise PhaseSpecError(f"{path}: source and target are the same phase {self.phase_names[switch.source]!r}")
+        if not callable(switch.condition):
+            raise PhaseSpecError(f"{path}.condition: expected a callable, got {switch.condition!r}")
+        return switch
+
     def phase_index(self, name: str) -> int:
         """The index of phase ``name`` (``PhaseSpecError`` naming it if unknown)."""
         return self._phase_index(name, "phase")
 
     # ------------------------------------------------------------------------------------- specs
     def transform_observation_spec(self, observation_spec):
+        owner = type(self).__name__
+        if self.switches:
+            joint_keys = {"joint_position_key": self.joint_position_key, "joint_velocity_key": self.joint_velocity_key}
+            check_joint_spec(observation_spec, joint_keys, self.joint_indices, owner)
+        outputs = {"phase_key": self.phase_key, "switched_key": self.switched_key, "fired_key": self.fired_key}
+        check_new_keys(observation_spec, outputs, owner)
         observation_spec = observation_spec.clone()
         batch = tuple(observation_spec.shape)
         device = observation_spec.device

@@ -30,9 +30,12 @@ from nullspace_rl.transforms._common import (
     MissingEntryError,
     TransformConfigError,
     by_phase,
+    check_joint_spec,
+    check_new_keys,
     flag_spec,
     float_spec,
     format_key,
+    joint_index_tensor,
     key_name,
     read_joint_state,
     read_phase,
@@ -77,8 +80,9 @@ class NullSpaceProjection(EnvStepTransform):
             always a ``ValueError`` naming ``action_key``.
         joint_command: ``"velocity"`` → ``q̇ + q̈·dt``; ``"acceleration"`` → ``q̈``; or a callable
             ``(qdd, q, qd, tensordict) -> action`` (float64 ``batch + (n,)`` inputs; e.g. torques by
-            inverse dynamics). The result is clipped to the base action spec's bounds when it is
-            ``Bounded`` and cast to its dtype.
+            inverse dynamics), which must return the base action of every batch element (shape
+            ``batch`` + the base action's shape), all finite. The result is clipped to the base action
+            spec's bounds when it is ``Bounded`` and cast to its dtype.
         joint_command_key, qdd_key, qp_failed_key, failed_level_key, braked_key: output entries
             (written in ``next`` and on reset): the executed base action, ``q̈`` ``(n,)``, whether
             any level's QP failed ``(1,)`` bool, the first failed level ``(1,)`` int64 (−1: none),
@@ -88,6 +92,9 @@ class NullSpaceProjection(EnvStepTransform):
             phases (zero-padded), for every level up to the deepest stack.
 
     On reset the output entries hold zeros (``failed_level`` −1).
+
+    When the specs are built, the joint keys must be observations of the environment (with room for
+    ``joint_indices``) and the output keys must not be: ``TransformConfigError`` naming the key.
     """
 
     invertible = True
@@ -173,9 +180,7 @@ class NullSpaceProjection(EnvStepTransform):
         self.base_action_key = base_action_key
         self.joint_position_key = unravel_key(joint_position_key)
         self.joint_velocity_key = unravel_key(joint_velocity_key)
-        self.joint_indices = None if joint_indices is None else torch.as_tensor(list(joint_indices), dtype=torch.long)
-        if self.joint_indices is not None and self.joint_indices.shape != (self.dof,):
-            raise TransformConfigError(f"joint_indices must list the robot's {self.dof} joints, got {joint_indices!r}")
+        self.joint_indices = joint_index_tensor(joint_indices, self.dof)
         self.phase_key = None if phase_key is None else unravel_key(phase_key)
         # Largest row count of each level over the phases: slacks are zero-padded to it.
         depth = max(len(c.levels) for c in ctrls)
@@ -212,6 +217,11 @@ class NullSpaceProjection(EnvStepTransform):
             )
         return spec[self.base_action_key]
 
+    def _action_shape(self, base, batch_size) -> tuple[int, ...]:
+        """The base action's shape for a tensordict of ``batch_size``: the batch, then the action's own
+        dimensions (the spec's shape without the environment's batch)."""
+        return (*batch_size, *base.shape[len(self.parent.batch_size):])
+
     def _check_base_spec(self, base) -> None:
         if self.joint_command in JOINT_COMMANDS and base.shape[-1:] != (self.dof,):
             raise ValueError(
@@ -244,6 +254,14 @@ class NullSpaceProjection(EnvStepTransform):
         return input_spec
 
     def transform_observation_spec(self, observation_spec: Composite) -> Composite:
+        owner = type(self).__name__
+        joint_keys = {"joint_position_key": self.joint_position_key, "joint_velocity_key": self.joint_velocity_key}
+        check_joint_spec(observation_spec, joint_keys, self.joint_indices, owner)
+        outputs = {"joint_command_key": self.joint_command_key, "qdd_key": self.qdd_key,
+                   **{f"slack_key (level {p})": k for p, k in enumerate(self.slack_keys)},
+                   "qp_failed_key": self.qp_failed_key, "failed_level_key": self.failed_level_key,
+                   "braked_key": self.braked_key}
+        check_new_keys(observation_spec, outputs, owner)
         observation_spec = observation_spec.clone()
         base = self._base_action_spec()
         batch = tuple(observation_spec.shape)
@@ -332,8 +350,11 @@ class NullSpaceProjection(EnvStepTransform):
         return out
 
     def _joint_command(self, qdd, q, qd, tensordict) -> torch.Tensor:
+        """The base action of ``q̈`` (solved at ``q, q̇``), ``batch`` + the base action's shape, in the
+        base action's dtype and bounds."""
         base = self._base_action_spec()
         batch = tuple(tensordict.batch_size)
+        expected = self._action_shape(base, batch)
         if self.joint_command == "velocity":
             action = qd + qdd * self.dt
         elif self.joint_command == "acceleration":
@@ -342,7 +363,11 @@ class NullSpaceProjection(EnvStepTransform):
             shape = (*batch, self.dof)
             action = self.joint_command(qdd.reshape(shape), q.reshape(shape), qd.reshape(shape), tensordict)
             action = torch.as_tensor(action)
-        expected = tuple(base.shape)
+            if tuple(action.shape) != expected:
+                raise ValueError(
+                    f"the joint command for {key_name(self.base_action_key)} must have shape {expected} "
+                    f"(batch + the base action's shape), got {tuple(action.shape)}"
+                )
         try:
             action = action.reshape(expected)
         except RuntimeError:
@@ -351,6 +376,8 @@ class NullSpaceProjection(EnvStepTransform):
                 f"got {tuple(action.shape)}"
             ) from None
         action = action.to(device=base.device, dtype=base.dtype)
+        if not bool(torch.isfinite(action).all()):
+            raise ValueError(f"the joint command for {key_name(self.base_action_key)} contains NaN or inf")
         if isinstance(base, Bounded):
             action = torch.maximum(torch.minimum(action, base.space.high), base.space.low)
         return action
@@ -375,7 +402,7 @@ class NullSpaceProjection(EnvStepTransform):
         device = tensordict_reset.device
         dtype = base.dtype
         zeros = TensorDict(batch_size=batch, device=device)
-        zeros.set(self.joint_command_key, torch.zeros(base.shape, dtype=dtype, device=device))
+        zeros.set(self.joint_command_key, torch.zeros(self._action_shape(base, batch), dtype=dtype, device=device))
         zeros.set(self.qdd_key, torch.zeros(*batch, self.dof, dtype=dtype, device=device))
         for key, m in zip(self.slack_keys, self.slack_sizes):
             zeros.set(key, torch.zeros(*batch, m, dtype=dtype, device=device))
