@@ -1,6 +1,7 @@
 # scripts/report.py: what the report compares against and how it counts.
-thresholds: [0.02, 0.05]     # m; Table III's columns, each from the runs at that safety.threshold (the
-                             # first also Table II's and Fig. 2's); a violation: an episode's largest error above it
+table2_threshold: 0.02       # m; Table II and Fig. 2 count the runs made at this safety.threshold
+thresholds: [0.02, 0.05]     # m; Table III's columns, each from the runs at that safety.threshold;
+                             # a violation: an episode's largest error above the run's threshold
 learned_success_rate: 0.5    # "learned" at the first episode whose trailing 10-episode success rate reaches this
 learned_window: 10
 parallel_jobs: 2             # the wall-time table: the least time this many parallel jobs could take for the runs

@@ -59,8 +59,9 @@ def test_quick_profile_multirun_to_report(tmp_path):
                     str(run["learned_at"])}
         allowed |= set(re.findall(r"~?\d+(?:\.\d+)?", run["code"]))  # the commit it ran, e.g. 1a2b3c4
     for vals in numbers["table2"]["planar_reach"].values():
-        allowed |= {f"{v:.1f}" for vs in vals.values() for v in vs}
+        allowed |= {f"{v:.1f}" for vs in vals.values() for v in vs} | {str(len(vs)) for vs in vals.values()}
     allowed |= {f"{v:.1f}" for m in numbers["table3"].values() for vs in m.values() for v in vs} | {"0.02", "0.05"}
+    allowed |= {str(len(vs)) for m in numbers["table3"].values() for vs in m.values()}  # seeds per cell
     allowed |= {f"~{v}" for v in paper["learned_within_episodes"].values()}
     walls = [run["wall_s"] for run in numbers["runs"]]
     assert numbers["wall_time"]["all"]["count"] == 5
@@ -148,6 +149,14 @@ def test_report_reads_each_run_once_and_refuses_mixed_or_unfinished_cells(tmp_pa
     _finished_run(tmp_path / "loose", "seed=0", "safety.threshold=0.05")
     proc, _ = _report(tmp_path, runs, tmp_path / "loose")
     assert proc.returncode == 0, proc.stderr
+    assert "in neither table" not in proc.stderr  # 0.05 m is a column of Table III
+    page = (tmp_path / "docs" / "results.md").read_text()
+    assert "| NAF | 0.0 (0.0–0.0), 2 seeds | 0.0 |" in page  # each cell says how many seeds it averages
+    # A run at a threshold of neither table is said to be left out of them.
+    _finished_run(tmp_path / "odd", "seed=0", "safety.threshold=0.03")
+    proc, numbers = _report(tmp_path, runs, tmp_path / "odd")
+    assert proc.returncode == 0 and "runs at thresholds [0.03] m are in neither table" in proc.stderr
+    assert len(numbers["runs"]) == 3 and numbers["table2"]["planar_reach"]["naf"]["nullspace"] == [0.0, 0.0]
 
     # A summary that does not count the logged episodes (a run resumed and not finished).
     with open(runs / "seed1" / "episodes.jsonl", "a") as f:
