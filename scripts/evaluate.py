@@ -4,6 +4,12 @@
     python scripts/evaluate.py env=planar_reach policy=/path/to/policy.pt
     python scripts/evaluate.py env=planar_reach policy=constant command=[-1.0,-0.5] episodes=1
     python scripts/evaluate.py env=planar_reach policy=toward_goal episodes=1
+    python scripts/evaluate.py run=multirun/table3/panda_book/naf/nullspace_0.05/seed0 episodes=3
+
+``run=<training run directory>`` evaluates that run's ``policy.pt`` on the run's own env, safety
+and episode settings (from its ``.hydra/config.yaml``: its phases, its threshold), whatever
+``conf/`` says today; ``env``, ``safety``, ``episode``, ``policy`` and ``command`` are then not to
+be given.
 
 Writes ``episodes.jsonl`` (one line per episode) into the Hydra run directory and prints, as its
 last line, JSON ``{"env", "safety", "episodes", "violation_rate", "max_error", "success_rate", ...}``.
@@ -25,8 +31,27 @@ from omegaconf import DictConfig
 from nullspace_rl.evaluation import run_episode, summarize
 from nullspace_rl.experiment import make_experiment_env
 from nullspace_rl.policies import load_policy
+from nullspace_rl.training.critic_fit import load_run_config
 
 log = logging.getLogger(__name__)
+
+
+#: What ``run=`` takes from the run: settings that must not be given with it.
+RUN_SETTINGS = ("env", "safety", "episode", "policy", "command")
+
+
+def run_setup(run: Path) -> tuple[DictConfig, str]:
+    """The run's own configuration and its ``policy.pt``; ``ValueError`` naming an override of
+    :data:`RUN_SETTINGS` given with ``run=`` or a missing policy file."""
+    given = [o for o in HydraConfig.get().overrides.task
+             if o.split("=", 1)[0].lstrip("+~").split(".")[0] in RUN_SETTINGS]
+    if given:
+        raise ValueError(f"run={run}: its env, safety, episode settings and policy are the run's own; "
+                         f"drop {given}")
+    policy = run / "policy.pt"
+    if not policy.is_file():
+        raise FileNotFoundError(f"run={run}: no policy.pt (a run writes it when it finishes)")
+    return load_run_config(run), str(policy)
 
 
 @hydra.main(config_path="../conf", config_name="evaluate", version_base="1.3")
@@ -34,21 +59,22 @@ def main(cfg: DictConfig) -> None:
     if int(cfg.episodes) < 1:
         raise ValueError(f"episodes must be >= 1, got {cfg.episodes}")
     torch.manual_seed(cfg.seed)
-    env = make_experiment_env(cfg.env, cfg.safety, policy_rate_hz=cfg.episode.policy_rate_hz,
-                              max_policy_steps=cfg.episode.max_policy_steps)
+    setup, policy_spec = (cfg, cfg.policy) if cfg.run is None else run_setup(Path(cfg.run))
+    env = make_experiment_env(setup.env, setup.safety, policy_rate_hz=setup.episode.policy_rate_hz,
+                              max_policy_steps=setup.episode.max_policy_steps)
     env.set_seed(int(cfg.seed))
-    policy = load_policy(cfg.policy, env, command=cfg.command)
+    policy = load_policy(policy_spec, env, command=cfg.command)
     out = Path(HydraConfig.get().runtime.output_dir)
     stats = []
     with open(out / "episodes.jsonl", "w") as f:
         for i in range(int(cfg.episodes)):
-            _, s = run_episode(env, policy, int(cfg.episode.max_policy_steps))
+            _, s = run_episode(env, policy, int(setup.episode.max_policy_steps))
             stats.append(s)
             f.write(json.dumps({"episode": i, **s.as_dict()}) + "\n")
             f.flush()
             log.info("episode %d: return %.1f, %d steps, success %s, violated %s, max error %.4f",
                      i, s.episode_return, s.steps, s.success, s.violated, s.max_error)
-    summary = {"env": cfg.env.name, "safety": cfg.safety.mode, **summarize(stats), "policy": str(cfg.policy)}
+    summary = {"env": setup.env.name, "safety": setup.safety.mode, **summarize(stats), "policy": str(policy_spec)}
     print(json.dumps(summary))
 
 
