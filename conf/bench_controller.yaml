@@ -39,7 +39,8 @@ repeats: 300          # timed control steps per case at batch 1 (a tenth of that
 physics_repeats: 5000
 seed: 0
 torch_threads: 1      # one core, as the target is stated
-compile_kinematics: false   # also time the Panda kinematics under torch.compile (about a minute more)
+compile_kinematics: false   # also time the Panda kinematics (and with the rows) under torch.compile (minutes more)
+compile_options: {}         # inductor options of those compiles, e.g. +compile_options.cpp_wrapper=true
 breakdown: false            # also split a Panda step at batch 1 into its sections, with their torch calls
 
 hydra:

@@ -9,8 +9,10 @@ Prints a table and, as the last line, JSON:
 for the first backend, and the same keys with ``_<backend>`` appended for the others.
 
 With ``compile_kinematics=true`` it also times the kinematics part of a Panda control step (forward
-kinematics of every link, then ``[J | p | ṗ | J̇q̇]`` of every task point) eager and under
-``torch.compile`` (one graph), at batch 1 and ``batch``; keys ``kinematics_*_us``.
+kinematics of every link, then ``[J | p | ṗ | J̇q̇]`` of every task point), and that part together
+with every task's rows (the whole torch part of a step), eager and under ``torch.compile`` (one
+graph each, with ``compile_options`` as inductor options), at batch 1 and ``batch``; keys
+``kinematics_*`` and ``kinematics_rows_*``.
 
 With ``breakdown=true`` it also splits a Panda control step at batch 1, for each backend, into the
 robot's kinematics (``Robot.state``), the task points' kinematics (the prefetch of
@@ -38,6 +40,7 @@ from torch.overrides import TorchFunctionMode
 from nullspace_rl.control import HierarchicalController, build_levels
 from nullspace_rl.robot import asset_path, load_robot
 from nullspace_rl.robot.kinematics import KinematicState
+from nullspace_rl.tasks import TaskStack
 
 
 def _controller(case: DictConfig, cfg: DictConfig, solver: str) -> HierarchicalController:
@@ -82,25 +85,37 @@ def time_physics_step(robot_name: str, repeats: int) -> float:
 
 
 def time_kinematics(case: DictConfig, cfg: DictConfig, batch: int, rng: np.random.Generator) -> dict:
-    """µs of the kinematics of one control step at ``batch``, eager and ``torch.compile``d, and the
-    seconds the first compiled call took (compilation); both give the same tensor (checked)."""
+    """Per timed part (``kinematics``; ``kinematics_rows``: the same and every task's rows ``A``,
+    ``b``), µs at ``batch`` eager and ``torch.compile``d, and the seconds the first compiled call
+    took (compilation); both give the same tensors (checked)."""
     controller = _controller(case, cfg, cfg.qp_solvers[0])
     robot = controller.robot
     states = _states(case, batch, max(cfg.repeats // (10 if batch > 1 else 1), 5), rng)
-    points = robot.point_union([ps for task in controller.tasks for ps in task.point_sets(robot)]).points
+    union = robot.point_union([ps for task in controller.tasks for ps in task.point_sets(robot)])
+    stack = TaskStack(controller.tasks)
+    controller.command_task.set_command(states[0][2])  # the command is an input of the rows, set outside
 
     def kinematics(q, qd):
-        return KinematicState(robot, q, qd, *robot.transforms(q)).point_data(points)
+        return (KinematicState(robot, q, qd, *robot.transforms(q)).point_data(union.points),)
 
-    compiled = torch.compile(kinematics, dynamic=False, fullgraph=True)
+    def kinematics_rows(q, qd):
+        state = KinematicState(robot, q, qd, *robot.transforms(q))
+        state.prefetch(union)
+        return stack.rows(state)[:2]
+
+    options = dict(cfg.compile_options) or None
+    out = {}
     with torch.inference_mode():
-        start = time.perf_counter()
-        first = compiled(*states[0][:2])
-        compile_s = time.perf_counter() - start
-        if not torch.allclose(first, kinematics(*states[0][:2]), rtol=1e-12, atol=1e-12):
-            raise RuntimeError("torch.compile changed the kinematics")
         pairs = [(q, qd) for q, qd, _ in states]
-        return {"compile_s": compile_s, "eager": mean_us(kinematics, pairs), "compiled": mean_us(compiled, pairs)}
+        for name, fn in (("kinematics", kinematics), ("kinematics_rows", kinematics_rows)):
+            compiled = torch.compile(fn, dynamic=False, fullgraph=True, options=options)
+            start = time.perf_counter()
+            first = compiled(*pairs[0])
+            compile_s = time.perf_counter() - start
+            if not all(torch.allclose(a, b, rtol=1e-12, atol=1e-12) for a, b in zip(first, fn(*pairs[0]))):
+                raise RuntimeError(f"torch.compile changed the result of {name}")
+            out[name] = {"compile_s": compile_s, "eager": mean_us(fn, pairs), "compiled": mean_us(compiled, pairs)}
+    return out
 
 
 class _CountTorchCalls(TorchFunctionMode):
@@ -186,9 +201,11 @@ def main(cfg: DictConfig) -> None:
     ):
         print(f"{label:<40}" + "".join(f"{r[key]:>14.1f}" for r in results.values()))
     print(f"{'MuJoCo physics step (planar3)':<40}{physics_us:>14.1f}")
-    for b, k in kin.items():
-        print(f"{f'panda kinematics, batch {b}, eager / compiled':<40}{k['eager']:>14.1f}{k['compiled']:>14.1f}"
-              f"   (compiled in {k['compile_s']:.1f} s)")
+    for b, parts in kin.items():
+        for name, k in parts.items():
+            label = "kinematics" if name == "kinematics" else "kinematics + rows"
+            print(f"{f'panda {label}, batch {b}, eager / compiled':<40}{k['eager']:>14.1f}{k['compiled']:>14.1f}"
+                  f"   (compiled in {k['compile_s']:.1f} s)")
     for solver, parts in breakdown.items():
         print(f"panda step at batch 1 by section ({solver}): "
               + ", ".join(f"{k} {v['us']:.0f} µs" + (f" / {v['torch_calls']:.0f} torch calls" if "torch_calls" in v else "")
@@ -201,10 +218,11 @@ def main(cfg: DictConfig) -> None:
             out[key + suffix] = round(r[key], 1)
         if i == 0:
             out["physics_us_per_step"] = round(physics_us, 2)
-    for b, k in kin.items():
-        out[f"kinematics_batch{b}_eager_us"] = round(k["eager"], 1)
-        out[f"kinematics_batch{b}_compiled_us"] = round(k["compiled"], 1)
-        out[f"kinematics_batch{b}_compile_s"] = round(k["compile_s"], 1)
+    for b, parts in kin.items():
+        for name, k in parts.items():
+            out[f"{name}_batch{b}_eager_us"] = round(k["eager"], 1)
+            out[f"{name}_batch{b}_compiled_us"] = round(k["compiled"], 1)
+            out[f"{name}_batch{b}_compile_s"] = round(k["compile_s"], 1)
     for solver, parts in breakdown.items():
         for k, v in parts.items():
             for figure, value in v.items():

@@ -28,6 +28,7 @@ import matplotlib
 import numpy as np
 from omegaconf import OmegaConf
 
+from nullspace_rl.training.agents import IGNORED_SCHEDULE
 from nullspace_rl.training.provenance import code_info, first_difference, read_run_info, run_settings
 
 matplotlib.use("Agg")
@@ -64,6 +65,8 @@ def load_runs(dirs: list[Path]) -> list[dict]:
             settings = run_settings(cfg, SETTINGS)
             for name, keys in GROUPED_BY.items():
                 settings[name] = {k: v for k, v in settings[name].items() if k not in keys}
+            ignored = IGNORED_SCHEDULE.get(cfg.algo.name, ())  # e.g. REINFORCE's runs made before a schedule change
+            settings["train"] = {k: v for k, v in settings["train"].items() if k not in ignored}
             runs.append({"dir": run_dir, "summary": finished, "episodes": episodes,
                          "env": cfg.env.name, "algo": cfg.algo.name, "safety": cfg.safety.mode, "seed": int(cfg.seed),
                          "threshold": float(cfg.safety.threshold), "code": code_label(read_run_info(run_dir)),

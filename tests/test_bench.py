@@ -56,6 +56,7 @@ def test_bench_controller_reports_every_figure(tmp_path):
                 "planar_us_per_step_daqp", "panda_us_per_step_daqp", "panda_batch2_us_per_env_daqp",
                 "kinematics_batch1_eager_us", "kinematics_batch1_compiled_us", "kinematics_batch2_eager_us",
                 "kinematics_batch2_compiled_us", "kinematics_batch1_compile_s", "kinematics_batch2_compile_s"}
+    expected |= {f"kinematics_rows_{k.removeprefix('kinematics_')}" for k in expected if k.startswith("kinematics_")}
     sections = ("robot_kinematics", "point_kinematics", "task_rows", "step")
     breakdown = {f"breakdown_{s}_{k}_{f}" for s in ("piqp", "daqp") for k in sections for f in ("us", "torch_calls")}
     breakdown |= {"breakdown_piqp_qp_and_rest_us", "breakdown_daqp_qp_and_rest_us"}

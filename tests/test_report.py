@@ -164,3 +164,15 @@ def test_report_reads_each_run_once_and_refuses_mixed_or_unfinished_cells(tmp_pa
                             "wall_s": 1.0}) + "\n")
     proc, _ = _report(tmp_path, runs)
     assert proc.returncode != 0 and "counts 2 episodes, its episodes.jsonl 3" in proc.stderr
+
+
+def test_seeds_may_differ_in_settings_their_algorithm_does_not_read(tmp_path):
+    _finished_run(tmp_path / "a", "algo=reinforce", "seed=0", "+train.updates_per_episode=10")
+    _finished_run(tmp_path / "b", "algo=reinforce", "seed=1")
+    proc, numbers = _report(tmp_path, tmp_path / "a", tmp_path / "b")
+    assert proc.returncode == 0, proc.stderr  # REINFORCE makes one update per episode whatever the setting
+    assert numbers["table2"]["planar_reach"]["reinforce"]["nullspace"] == [0.0, 0.0]
+    _finished_run(tmp_path / "c", "algo=naf", "seed=0", "+train.updates_per_episode=10")
+    _finished_run(tmp_path / "d", "algo=naf", "seed=1")
+    proc, _ = _report(tmp_path, tmp_path / "c", tmp_path / "d")
+    assert proc.returncode != 0 and "train.updates_per_episode" in proc.stderr

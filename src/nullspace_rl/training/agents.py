@@ -104,6 +104,9 @@ def noise_scale(episode: int, start: float, end: float, episodes: int) -> float:
 
 #: ``algo`` settings that a task's schedule (``conf/train/<env>.yaml``) may set in their place.
 SCHEDULED_SETTINGS = ("batch_size", "updates_per_episode")
+#: ``train`` settings an algorithm does not read (REINFORCE: no replay, no exploration noise).
+IGNORED_SCHEDULE = {"reinforce": ("batch_size", "updates_per_episode", "noise_scale", "noise_scale_end",
+                                  "exploration_end")}
 
 
 def check_overrides(overrides: Sequence[str], schedule: Mapping) -> None:
