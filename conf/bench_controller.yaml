@@ -41,6 +41,7 @@ seed: 0
 torch_threads: 1      # one core, as the target is stated
 compile_kinematics: false   # also time the Panda kinematics (and with the rows) under torch.compile (minutes more)
 compile_options: {}         # inductor options of those compiles, e.g. +compile_options.cpp_wrapper=true
+compiled_controller: false  # also time every backend with HierarchicalController(compile=True)
 breakdown: false            # also split a Panda step at batch 1 into its sections, with their torch calls
 
 hydra:

@@ -14,6 +14,10 @@ with every task's rows (the whole torch part of a step), eager and under ``torch
 graph each, with ``compile_options`` as inductor options), at batch 1 and ``batch``; keys
 ``kinematics_*`` and ``kinematics_rows_*``.
 
+With ``compiled_controller=true`` every backend is also timed with ``HierarchicalController(...,
+compile=True)`` (kinematics and rows as one compiled graph, compiled before the timing); keys with
+``_<backend>_compiled`` appended.
+
 With ``breakdown=true`` it also splits a Panda control step at batch 1, for each backend, into the
 robot's kinematics (``Robot.state``), the task points' kinematics (the prefetch of
 ``controller.state``), the rows of every task (``level_rows``) and the rest of ``solve`` (the QP
@@ -43,10 +47,11 @@ from nullspace_rl.robot.kinematics import KinematicState
 from nullspace_rl.tasks import TaskStack
 
 
-def _controller(case: DictConfig, cfg: DictConfig, solver: str) -> HierarchicalController:
+def _controller(case: DictConfig, cfg: DictConfig, solver: str, compiled: bool = False) -> HierarchicalController:
     robot = load_robot(case.robot, limits=case.limits)
     levels = build_levels(robot, case.stack.levels, cfg.control_dt)
-    return HierarchicalController(robot, levels, cfg.control_dt, regularization=cfg.regularization, solver=solver)
+    return HierarchicalController(robot, levels, cfg.control_dt, regularization=cfg.regularization, solver=solver,
+                                  compile=compiled)
 
 
 def _states(case: DictConfig, batch: int, count: int, rng: np.random.Generator):
@@ -178,9 +183,13 @@ def main(cfg: DictConfig) -> None:
     batch_states = _states(cfg.panda, cfg.batch, max(cfg.repeats // 10, 5), rng)
     batch_key = f"panda_batch{cfg.batch}_us_per_env"
     results = {}
-    for solver in cfg.qp_solvers:
-        planar, panda = _controller(cfg.planar, cfg, solver), _controller(cfg.panda, cfg, solver)
-        results[solver] = {
+    variants = [(s, False) for s in cfg.qp_solvers] + [(s, True) for s in cfg.qp_solvers if cfg.compiled_controller]
+    for solver, compiled in variants:
+        planar, panda = _controller(cfg.planar, cfg, solver, compiled), _controller(cfg.panda, cfg, solver, compiled)
+        if compiled:  # compiled at the first step of each batch size, before the timing
+            for controller, states in ((planar, planar_states), (panda, panda_states), (panda, batch_states)):
+                controller.solve(*states[0])
+        results[f"{solver}_compiled" if compiled else solver] = {
             "planar_us_per_step": time_control_step(planar, planar_states),
             "panda_us_per_step": time_control_step(panda, panda_states),
             batch_key: time_control_step(panda, batch_states) / cfg.batch,
@@ -193,13 +202,13 @@ def main(cfg: DictConfig) -> None:
 
     print(f"torch threads: {torch.get_num_threads()}; QP failures during the run: "
           + ", ".join(f"{s} {r['failures']}" for s, r in results.items()))
-    print(f"{'case':<40}" + "".join(f"{f'µs ({s})':>14}" for s in results))
+    print(f"{'case':<40}" + "".join(f"{f'µs ({s})':>20}" for s in results))
     for key, label in (
         ("planar_us_per_step", "planar3 Table I stack, batch 1"),
         ("panda_us_per_step", "panda reaching stack, batch 1"),
         (batch_key, f"panda reaching stack, batch {cfg.batch}, per env"),
     ):
-        print(f"{label:<40}" + "".join(f"{r[key]:>14.1f}" for r in results.values()))
+        print(f"{label:<40}" + "".join(f"{r[key]:>20.1f}" for r in results.values()))
     print(f"{'MuJoCo physics step (planar3)':<40}{physics_us:>14.1f}")
     for b, parts in kin.items():
         for name, k in parts.items():

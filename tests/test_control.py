@@ -75,6 +75,28 @@ def test_batch_equals_single_solves(controller):
     torch.testing.assert_close(batch, single, atol=1e-9, rtol=0)
 
 
+def test_compiled_rows_give_the_eager_solution_and_follow_changed_parameters(model):
+    """``compile=True``: the same q̈ as the eager controller (the rows agree to rounding, DAQP is exact),
+    a task parameter assigned anew is picked up (Dynamo's guards recompile), a bad flag is refused."""
+    robot = Robot.from_model(model)
+    eager, compiled = (HierarchicalController(robot, build_levels(robot, STACK, DT), DT, solver="daqp", compile=c)
+                       for c in (False, True))
+    rng = np.random.default_rng(3)
+    q = torch.as_tensor(START + rng.uniform(-0.2, 0.2, (6, 3)))
+    qd = torch.as_tensor(rng.uniform(-0.5, 0.5, (6, 3)))
+    a = torch.as_tensor(rng.uniform(-1, 1, (6, 2)))
+    for i in range(6):  # batch 1, each command new
+        torch.testing.assert_close(compiled.solve(q[i], qd[i], a[i]).qdd, eager.solve(q[i], qd[i], a[i]).qdd,
+                                   atol=1e-9, rtol=0)
+    planes = [next(t for t in c.tasks if isinstance(t, PlaneConstraint)) for c in (eager, compiled)]
+    for plane in planes:
+        plane.offset = plane.offset + 0.3  # a plane much closer: other rows, another optimum
+    before = eager.solve(q[0], qd[0], a[0]).qdd
+    torch.testing.assert_close(compiled.solve(q[0], qd[0], a[0]).qdd, before, atol=1e-9, rtol=0)
+    with pytest.raises(ControllerConfigError, match="compile"):
+        HierarchicalController(robot, build_levels(robot, STACK, DT), DT, compile="yes")
+
+
 def test_level_rows_are_each_levels_task_rows_in_order(controller):
     """The controller's rows (points of all tasks evaluated at once, one numpy conversion) are the
     tasks' own rows on a plain state, inequality tasks first within a level, in task order."""

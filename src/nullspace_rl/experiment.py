@@ -80,6 +80,8 @@ def make_experiment_env(env_cfg: Mapping, safety_cfg: Mapping, *, policy_rate_hz
         terminate=safety_cfg["terminate"],
         regularization=safety_cfg["regularization"],
         qp_solver=safety_cfg["qp_solver"],
+        # Not a key of conf/safety (runs recorded without it stay comparable): +safety.compile_controller=true
+        compile_controller=safety_cfg.get("compile_controller", False),
         command_bound=safety_cfg["command_bound"],
     )
     env.append_transform(StepCounter(max_steps=int(max_policy_steps)))

@@ -8,6 +8,12 @@
 2. every task's rows ``A q̈ ≤ b`` / ``A q̈ = b`` (eq. 2, 6), concatenated per priority level;
 3. :class:`~nullspace_rl.hqp.HierarchicalQP` solves the levels in order (eq. 5–7).
 
+With ``compile=True`` step 1 and 2 run as one ``torch.compile``d graph of ``(q, q̇)`` (inductor with
+its C++ wrapper, which needs a C++ compiler): the same rows up to rounding (≈ 1e-13), for a fraction
+of the eager cost at batch 1, after a compilation of several seconds at the first step of each batch
+size (and again when a task's Python parameters change, e.g. a gain or a plane's offset assigned
+anew).
+
 When the QP fails on some level ``p > 0``, the solution of the levels above it is used: it is still
 optimal for every level above ``p``, so the safety levels are kept. When no level with rows has
 solved (level 0 failed, or every level above the failed one is empty), the controller brakes: ``q̈ = clip(−q̇ / dt, −q̈_max, q̈_max)``, the largest deceleration the acceleration
@@ -24,7 +30,7 @@ import numpy as np
 import torch
 
 from nullspace_rl.hqp import HierarchicalQP, Level
-from nullspace_rl.robot import Robot
+from nullspace_rl.robot import KinematicState, Robot
 from nullspace_rl.tasks import AccelerationCommand, Task, TaskStack
 
 log = logging.getLogger(__name__)
@@ -60,6 +66,8 @@ class HierarchicalController:
         dt: control period in seconds (used by the braking fallback).
         regularization: λ of the objective ``½(‖w‖² + λ‖q̈‖²)``.
         solver: the QP backend of :class:`~nullspace_rl.hqp.HierarchicalQP`, ``"piqp"`` or ``"daqp"``.
+        compile: evaluate the kinematics and the rows of :meth:`solve` as one ``torch.compile``d graph
+            (see the module docstring); :meth:`state`, :meth:`level_rows` and :meth:`errors` stay eager.
     """
 
     def __init__(
@@ -70,7 +78,10 @@ class HierarchicalController:
         regularization: float = 5e-5,
         *,
         solver: str = "piqp",
+        compile: bool = False,
     ):
+        if not isinstance(compile, bool):
+            raise ControllerConfigError(f"compile must be True or False, got {compile!r}")
         if not levels:
             raise ControllerConfigError("levels must hold at least one priority level")
         self.levels = [list(level) for level in levels]
@@ -96,6 +107,8 @@ class HierarchicalController:
         self.brake_count = 0
         self._points = None  # (robot PointSets of the tasks, their PointUnion), built on first use
         self._stack: TaskStack | None = None  # every task in row order, see level_rows
+        self.compile = compile
+        self._compiled = None  # (TaskStack, PointUnion, compiled rows of (q, q̇)), built on first use
 
     @property
     def tasks(self) -> list[Task]:
@@ -105,6 +118,13 @@ class HierarchicalController:
     def state(self, q, qd=None):
         """:meth:`Robot.state` at ``(q, q̇)`` with the points of every task evaluated in one call."""
         state = self.robot.state(q, qd)
+        union = self._point_union()
+        if union is not None:
+            state.prefetch(union)
+        return state
+
+    def _point_union(self):
+        """The :class:`PointUnion` of every task's point sets (None without points), rebuilt when they change."""
         robot = self.robot
         sets = [ps for task in self.tasks for ps in task.point_sets(robot)]
         if self._points is None or len(sets) != len(self._points[0]) or any(
@@ -112,9 +132,7 @@ class HierarchicalController:
         ):
             with torch.inference_mode(False):  # kept across calls: never an inference tensor
                 self._points = (sets, robot.point_union(sets) if sets else None)
-        if self._points[1] is not None:
-            state.prefetch(self._points[1])
-        return state
+        return self._points[1]
 
     def level_rows(self, state) -> list[tuple[np.ndarray | None, ...]]:
         """Per level, the stacked ``(A_ineq, b_ineq, A_eq, b_eq)`` as numpy arrays with a batch axis.
@@ -124,18 +142,64 @@ class HierarchicalController:
         """
         return self._level_rows(state)[0]
 
-    def _level_rows(self, state) -> tuple[list[tuple[np.ndarray | None, ...]], bool]:
-        """:meth:`level_rows`, and whether every entry is finite."""
-        # All rows in the order level 0 inequalities, level 0 equalities, level 1 ..., evaluated by
-        # one TaskStack and converted to numpy once; each level's blocks are views of the arrays.
+    def _ordered_stack(self) -> tuple[list[list[Task]], TaskStack]:
+        """The tasks grouped as level 0 inequalities, level 0 equalities, level 1 ..., and one
+        TaskStack of all of them in that order (rebuilt when the tasks change)."""
         groups = [[t for t in level if t.equality == eq] for level in self.levels for eq in (False, True)]
         ordered = [t for group in groups for t in group]
         stack = self._stack
         if stack is None or len(stack.tasks) != len(ordered) or any(a is not b for a, b in zip(stack.tasks, ordered)):
             stack = self._stack = TaskStack(ordered)
-        if not ordered:
+        return groups, stack
+
+    def _level_rows(self, state) -> tuple[list[tuple[np.ndarray | None, ...]], bool]:
+        """:meth:`level_rows`, and whether every entry is finite."""
+        groups, stack = self._ordered_stack()
+        if not stack.tasks:
             return [(None, None, None, None) for _ in self.levels], True
         A, b, counts = stack.rows(state)
+        return self._split_levels(groups, A, b, counts)
+
+    def _compiled_level_rows(self, q: torch.Tensor, qd: torch.Tensor):
+        """:meth:`_level_rows` at checked ``(q, q̇)``, kinematics and rows from the compiled graph."""
+        groups, stack = self._ordered_stack()
+        if not stack.tasks:
+            return [(None, None, None, None) for _ in self.levels], True
+        union = self._point_union()
+        compiled = self._compiled
+        if compiled is None or compiled[0] is not stack or compiled[1] is not union:
+            robot = self.robot
+
+            def rows(q, qd):
+                state = KinematicState(robot, q, qd, *robot.transforms(q))
+                if union is not None:
+                    state.prefetch(union)
+                return stack.rows(state)[:2]
+
+            # Once eagerly first: the stack's plan and the robot's point sets are built outside the
+            # graph, so that tracing finds them (and guards on them) instead of creating them.
+            with torch.inference_mode(False):
+                rows(q.detach().clone(), qd.detach().clone())
+            graph = torch.compile(rows, dynamic=False, fullgraph=True, options={"cpp_wrapper": True})
+            compiled = self._compiled = (stack, union, graph)
+        try:
+            A, b = compiled[2](q, qd)
+        except torch._dynamo.exc.FailOnRecompileLimitHit:
+            # Dynamo keeps at most recompile_limit graphs of one function per process (here every
+            # controller's stacks and batch sizes together): beyond, these rows are evaluated eagerly.
+            log.warning("compiled rows: Dynamo's recompile limit reached in this process; evaluating them "
+                        "eagerly (the same rows, at the eager cost)")
+            self.compile = False
+            return self._level_rows(self.state(q, qd))
+        counts = [t.dim for t in stack.tasks]
+        if sum(counts) != A.shape[1]:
+            raise RuntimeError(f"the compiled rows have {A.shape[1]} rows, the tasks {sum(counts)}")
+        return self._split_levels(groups, A, b, counts)
+
+    def _split_levels(self, groups, A: torch.Tensor, b: torch.Tensor, counts):
+        """Per level the ``(A_ineq, b_ineq, A_eq, b_eq)`` views of the stacked rows, and whether
+        every entry is finite."""
+        # Converted to numpy once; each level's blocks are views of the arrays.
         A, b = _numpy(A), _numpy(b)
         finite = bool(np.isfinite(A).all() and np.isfinite(b).all())
         blocks, start, t = [], 0, 0
@@ -162,9 +226,14 @@ class HierarchicalController:
             raise ValueError("a command was given but the stack has no AccelerationCommand task")
         # Nothing here is differentiated and every result leaves as numpy: no autograd bookkeeping.
         with torch.inference_mode():
-            state = self.state(q, qd)
-            rows, finite = self._level_rows(state)
-        batch, n = state.q.shape
+            if self.compile:
+                q, qd = self.robot.joint_state(q, qd)
+                rows, finite = self._compiled_level_rows(q, qd)
+            else:
+                state = self.state(q, qd)
+                q, qd = state.q, state.qd
+                rows, finite = self._level_rows(state)
+        batch, n = q.shape
         qdd = np.zeros((batch, n))
         slacks = [np.zeros((batch, _rows_count(r))) for r in rows]
         failed_level = np.full(batch, -1, dtype=np.int64)
@@ -191,7 +260,7 @@ class HierarchicalController:
             failed_level[i] = result.failed_level
             if result.x is None:
                 if qd_np is None:
-                    qd_np, acc_limit = _numpy(state.qd), _numpy(self.robot.limits.acceleration)
+                    qd_np, acc_limit = _numpy(qd), _numpy(self.robot.limits.acceleration)
                 braked[i] = True
                 qdd[i] = np.clip(-qd_np[i] / self.dt, -acc_limit, acc_limit)
                 self.brake_count += 1

@@ -445,6 +445,22 @@ class Robot:
         the constraint monitor measures the new state and the next control step starts from it; they
         share one evaluation this way.
         """
+        q, qd = self.joint_state(q, qd)
+        if q.requires_grad or qd.requires_grad:  # a graph to differentiate: never shared
+            self._last_state = None
+            return KinematicState(self, q, qd, *self.transforms(q))
+        last = self._last_state
+        if last is not None and last[0].shape == q.shape and torch.equal(last[0], q) and torch.equal(last[1], qd):
+            return last[2]
+        q, qd = q.clone(), qd.clone()  # the kept state owns its joint state: the caller may write to theirs
+        state = KinematicState(self, q, qd, *self.transforms(q))
+        self._last_state = (q, qd, state)
+        return state
+
+    def joint_state(self, q, qd=None) -> tuple[torch.Tensor, torch.Tensor]:
+        """``(q, q̇)`` checked as :meth:`state` takes them: ``(B, n)`` float64 tensors (views of the
+        arguments where possible; zeros for ``qd=None``). ``TypeError``/``ValueError`` name a
+        wrong dtype, shape, or a non-finite entry."""
         q = self._joint_input(q, "q")
         if qd is None:
             qd = torch.zeros_like(q)
@@ -458,16 +474,7 @@ class Robot:
                 if not bool(torch.isfinite(x).all()):
                     raise ValueError(f"{name} contains NaN or inf")
             raise ValueError("q or qd is too large (its sum overflows)")
-        if q.requires_grad or qd.requires_grad:  # a graph to differentiate: never shared
-            self._last_state = None
-            return KinematicState(self, q, qd, *self.transforms(q))
-        last = self._last_state
-        if last is not None and last[0].shape == q.shape and torch.equal(last[0], q) and torch.equal(last[1], qd):
-            return last[2]
-        q, qd = q.clone(), qd.clone()  # the kept state owns its joint state: the caller may write to theirs
-        state = KinematicState(self, q, qd, *self.transforms(q))
-        self._last_state = (q, qd, state)
-        return state
+        return q, qd
 
     def transforms(self, q: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """World transforms ``(links (B, L, 4, 4), joint frames (B, n, 4, 4))`` at validated ``q`` (B, n).
