@@ -97,22 +97,6 @@ def test_policy_rate_must_divide_into_controller_steps():
         policy_steps_per_decision(0.01, 0)
 
 
-@pytest.mark.parametrize("safety", ["nullspace", "baseline"])
-def test_compiled_controllers_are_an_option_of_the_safety_settings(safety):
-    from nullspace_rl.transforms import NullSpaceProjection
-
-    def controllers(*overrides):
-        c = cfg("panda_book", safety, *overrides)
-        env = make_experiment_env(c.env, c.safety, policy_rate_hz=c.episode.policy_rate_hz, max_policy_steps=10)
-        projection = next(t for t in env.transform if isinstance(t, NullSpaceProjection))
-        return projection.controllers
-
-    assert not any(c.compile for c in controllers())  # the default: eager, and no key in conf/safety
-    assert all(c.compile for c in controllers("+safety.compile_controller=true"))
-    with pytest.raises(ExperimentConfigError, match="safety.compile_controller must be true or false"):
-        controllers("+safety.compile_controller=maybe")
-
-
 def test_unknown_safety_mode_is_refused():
     c = cfg("planar_reach", "nullspace")
     c.safety.mode = "shielded"

@@ -63,10 +63,6 @@ def make_experiment_env(env_cfg: Mapping, safety_cfg: Mapping, *, policy_rate_hz
         raise ExperimentConfigError(f"max_policy_steps must be >= 1, got {max_policy_steps!r}")
     if isinstance(num_envs, bool) or not isinstance(num_envs, int) or num_envs < 1:
         raise ExperimentConfigError(f"num_envs must be an integer >= 1, got {num_envs!r}")
-    # Not a key of conf/safety (+safety.compile_controller=true): the settings recorded by runs stay comparable.
-    compile_controller = safety_cfg.get("compile_controller", False)
-    if not isinstance(compile_controller, bool):
-        raise ExperimentConfigError(f"safety.compile_controller must be true or false, got {compile_controller!r}")
     task = make_env(cfg=env_cfg)
     base = task if num_envs == 1 else SerialEnv(num_envs, functools.partial(make_env, cfg=env_cfg))
     dt = float(task.config["control_timestep"])
@@ -84,7 +80,6 @@ def make_experiment_env(env_cfg: Mapping, safety_cfg: Mapping, *, policy_rate_hz
         terminate=safety_cfg["terminate"],
         regularization=safety_cfg["regularization"],
         qp_solver=safety_cfg["qp_solver"],
-        compile_controller=compile_controller,
         command_bound=safety_cfg["command_bound"],
     )
     env.append_transform(StepCounter(max_steps=int(max_policy_steps)))

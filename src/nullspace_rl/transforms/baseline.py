@@ -16,7 +16,6 @@ def baseline_controller(
     *,
     regularization: float | None = None,
     solver: str | None = None,
-    compile: bool | None = None,
 ) -> HierarchicalController:
     """A controller whose stack is the RL task alone: no constraint is enforced.
 
@@ -26,8 +25,8 @@ def baseline_controller(
 
     Call as ``baseline_controller(controller)`` with a full :class:`HierarchicalController`, or as
     ``baseline_controller(robot, levels, dt)`` with a stack spec (``conf/stack/*.yaml``'s ``levels``,
-    or already built task levels). ``regularization``, ``solver`` (the QP backend) and ``compile``
-    default to the full controller's (5e-5, ``"piqp"`` and False for a stack spec).
+    or already built task levels). ``regularization`` and ``solver`` (the QP backend) default to the
+    full controller's (5e-5 and ``"piqp"`` for a stack spec).
     """
     if isinstance(robot_or_controller, HierarchicalController):
         full = robot_or_controller
@@ -36,7 +35,6 @@ def baseline_controller(
         robot, dt = full.robot, full.dt if dt is None else dt
         lam = full.qp.regularization if regularization is None else regularization
         solver = full.qp.solver if solver is None else solver
-        compile = full.compile if compile is None else compile
         command = full.command_task
     else:
         robot = robot_or_controller
@@ -52,8 +50,7 @@ def baseline_controller(
         lam = 5e-5 if regularization is None else regularization
     if command is None:
         raise TransformConfigError("the stack has no acceleration_command task: there is no RL task to keep")
-    return HierarchicalController(robot, [[command]], dt, regularization=lam, solver=solver or "piqp",
-                                  compile=bool(compile))
+    return HierarchicalController(robot, [[command]], dt, regularization=lam, solver=solver or "piqp")
 
 
 def _is_built(levels) -> bool:

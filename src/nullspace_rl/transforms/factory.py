@@ -33,7 +33,6 @@ def make_safe_env(
     terminate: bool = True,
     regularization: float = 5e-5,
     qp_solver: str = "piqp",
-    compile_controller: bool = False,
     joint_position_key="joint_position",
     joint_velocity_key="joint_velocity",
     action_key="action",
@@ -63,8 +62,6 @@ def make_safe_env(
         switches: phase switches (see :class:`ConstraintPhases`), when ``stacks`` is a mapping.
         double_to_float: append ``DoubleToFloat`` (float32 networks over a float64 env).
         qp_solver: the hierarchical QP's solver, ``"piqp"`` or ``"daqp"`` (see ``docs/performance.md``).
-        compile_controller: the controllers' kinematics and rows as one ``torch.compile``d graph
-            (``HierarchicalController(compile=True)``; needs a C++ compiler, compiles at the first step).
 
     The remaining keywords are passed to the transforms of the same name.
     """
@@ -74,8 +71,7 @@ def make_safe_env(
         raise TransformConfigError(f"policy_steps must be an integer ≥ 1, got {policy_steps!r}")
     phased = isinstance(stacks, Mapping) and "levels" not in stacks
     items = dict(stacks) if phased else {"default": stacks}
-    full = {name: _controller(robot, s, dt, regularization, qp_solver, compile_controller, f"stacks[{name!r}]")
-            for name, s in items.items()}
+    full = {name: _controller(robot, s, dt, regularization, qp_solver, f"stacks[{name!r}]") for name, s in items.items()}
     if switches and not phased:
         raise TransformConfigError("switches need several phases: pass stacks as a mapping phase name -> stack")
     used = {n: (c if safety == "nullspace" else baseline_controller(c)) for n, c in full.items()}
@@ -100,7 +96,7 @@ def make_safe_env(
     return TransformedEnv(base_env, Compose(*transforms))
 
 
-def _controller(robot: Robot, stack: Any, dt: float, regularization: float, qp_solver: str, compile: bool,
+def _controller(robot: Robot, stack: Any, dt: float, regularization: float, qp_solver: str,
                 path: str) -> HierarchicalController:
     if isinstance(stack, HierarchicalController):
         return stack
@@ -109,4 +105,4 @@ def _controller(robot: Robot, stack: Any, dt: float, regularization: float, qp_s
             raise TransformConfigError(f"{path}: a stack spec is a list of levels or {{levels: [...]}}")
         stack = stack["levels"]
     levels = build_levels(robot, stack, dt, f"{path}.levels")
-    return HierarchicalController(robot, levels, dt, regularization=regularization, solver=qp_solver, compile=compile)
+    return HierarchicalController(robot, levels, dt, regularization=regularization, solver=qp_solver)
