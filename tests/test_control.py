@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import copy
+
 import mujoco
 import numpy as np
 import pytest
@@ -93,6 +95,8 @@ def test_compiled_rows_give_the_eager_solution_and_follow_changed_parameters(mod
         plane.offset = plane.offset + 0.3  # a plane much closer: other rows, another optimum
     before = eager.solve(q[0], qd[0], a[0]).qdd
     torch.testing.assert_close(compiled.solve(q[0], qd[0], a[0]).qdd, before, atol=1e-9, rtol=0)
+    copied = copy.deepcopy(compiled)  # without its graph, which the copy compiles again
+    assert copied._compiled is None and copied.compile
     with pytest.raises(ControllerConfigError, match="compile"):
         HierarchicalController(robot, build_levels(robot, STACK, DT), DT, compile="yes")
 

@@ -112,6 +112,13 @@ class HierarchicalController:
         self.compile = compile
         self._compiled = None  # (TaskStack, PointUnion, compiled rows of (q, q̇)), built on first use
 
+    def __getstate__(self) -> dict:
+        """For pickling and ``copy.deepcopy``: without the compiled graph (``compile=True``), which a
+        copy compiles again at its first step."""
+        state = self.__dict__.copy()
+        state["_compiled"] = None
+        return state
+
     @property
     def tasks(self) -> list[Task]:
         """All tasks, highest priority first."""
