@@ -19,8 +19,8 @@ from nullspace_rl.control import (
     run_closed_loop,
 )
 from nullspace_rl.hqp import HQPResult
-from nullspace_rl.robot import Robot, asset_path
-from nullspace_rl.tasks import AccelerationCommand, PlaneConstraint, Posture
+from nullspace_rl.robot import KinematicState, Robot, asset_path
+from nullspace_rl.tasks import AccelerationCommand, CommandError, PlaneConstraint, Posture
 
 STACK = OmegaConf.load("conf/stack/planar3_table1.yaml").levels
 START = np.array([0.3, -0.8, -1.3])
@@ -95,10 +95,49 @@ def test_compiled_rows_give_the_eager_solution_and_follow_changed_parameters(mod
         plane.offset = plane.offset + 0.3  # a plane much closer: other rows, another optimum
     before = eager.solve(q[0], qd[0], a[0]).qdd
     torch.testing.assert_close(compiled.solve(q[0], qd[0], a[0]).qdd, before, atol=1e-9, rtol=0)
+    with pytest.raises(CommandError, match="batch size 2"):  # the task's own error, not the tracer's
+        compiled.solve(q[0], qd[0], a[:2])
+    assert compiled.compile  # a bad input does not turn compiling off
     copied = copy.deepcopy(compiled)  # without its graph, which the copy compiles again
     assert copied._compiled is None and copied.compile
     with pytest.raises(ControllerConfigError, match="compile"):
         HierarchicalController(robot, build_levels(robot, STACK, DT), DT, compile="yes")
+
+
+def test_rows_that_cannot_be_compiled_are_evaluated_eagerly(model, monkeypatch, caplog):
+    robot = Robot.from_model(model)
+    eager, compiled = (HierarchicalController(robot, build_levels(robot, STACK, DT), DT, solver="daqp", compile=c)
+                       for c in (False, True))
+
+    def cannot_compile(fn, **kwargs):
+        def graph(*args):
+            raise RuntimeError("not traceable")
+        return graph
+
+    monkeypatch.setattr(torch, "compile", cannot_compile)
+    q, qd = torch.as_tensor(START), torch.zeros(3, dtype=torch.float64)
+    a = torch.tensor([0.2, 0.1], dtype=torch.float64)
+    with caplog.at_level("WARNING"):
+        out = compiled.solve(q, qd, a)
+    torch.testing.assert_close(out.qdd, eager.solve(q, qd, a).qdd, atol=0, rtol=0)
+    assert not compiled.compile and "could not be compiled (RuntimeError: not traceable)" in caplog.text
+
+
+def test_frame_kinematics_trace_into_one_graph(model):
+    """The frame terms (axis-alignment tasks) index the prefix sums with a tensor: traceable by Dynamo."""
+    robot = Robot.from_model(model)
+    link = robot.link_names[-1]
+
+    def frame(q, qd):
+        state = KinematicState(robot, q, qd, *robot.transforms(q))
+        f = state.frame(link)
+        return f.angular_velocity, f.angular_bias_acceleration
+
+    q, qd = torch.as_tensor(START)[None], torch.tensor([[0.3, -0.2, 0.1]], dtype=torch.float64)
+    expected = frame(q, qd)
+    got = torch.compile(lambda q, qd: frame(q, qd), fullgraph=True, dynamic=False)(q, qd)
+    for e, g in zip(expected, got):
+        torch.testing.assert_close(g, e, atol=1e-12, rtol=0)
 
 
 def test_level_rows_are_each_levels_task_rows_in_order(controller):

@@ -299,6 +299,9 @@ def test_must_come_after_the_transforms_it_repeats(robot):
     env = TransformedEnv(KinematicEnv(), Compose(NullSpaceProjection(ctrl), HoldCommand(3), ConstraintMonitor.from_controllers(ctrl)))
     with pytest.raises(TransformConfigError, match="HoldCommand must come after ConstraintMonitor"):
         env.observation_spec
+    nested = Compose(NullSpaceProjection(ctrl), Compose(HoldCommand(3), ConstraintMonitor.from_controllers(ctrl)))
+    with pytest.raises(TransformConfigError, match="HoldCommand must come after ConstraintMonitor"):
+        TransformedEnv(KinematicEnv(), nested).observation_spec
 
 
 def test_attributes_set_before_the_first_step_reach_every_repeat(robot):

@@ -179,6 +179,16 @@ def test_a_violation_terminates_whatever_done_flags_the_env_declares(robot, done
     assert out["violation"].item() and not out["done"].item()
 
 
+def test_a_violation_ends_an_episode_whose_done_flag_is_named_otherwise(robot):
+    """An env with its own done flag has no root ``terminated``: the default terminated_key is then
+    not required (a terminated_key given explicitly is, see above)."""
+    ctrl = table1(robot)
+    env = TransformedEnv(KinematicEnv(start_q=VIOLATING_START, done_keys=("failure",)),
+                         Compose(NullSpaceProjection(ctrl), ConstraintMonitor.from_controllers(ctrl, done_key="failure")))
+    out = env.step(env.reset().set("action", torch.zeros(2, dtype=torch.float64)))["next"]
+    assert out["violation"].item() and out["failure"].item()
+
+
 def test_outputs_must_not_overwrite_the_envs_observations(robot):
     ctrl = table1(robot)
     env = TransformedEnv(KinematicEnv(extra_obs=["violation"]), ConstraintMonitor.from_controllers(ctrl))

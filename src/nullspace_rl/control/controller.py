@@ -193,13 +193,15 @@ class HierarchicalController:
             compiled = self._compiled = (stack, union, graph)
         try:
             A, b = compiled[2](q, qd)
-        except torch._dynamo.exc.FailOnRecompileLimitHit:
-            # Dynamo keeps at most recompile_limit graphs of one function per process (here every
-            # controller's stacks and batch sizes together): beyond, these rows are evaluated eagerly.
-            log.warning("compiled rows: Dynamo's recompile limit reached in this process; evaluating them "
-                        "eagerly (the same rows, at the eager cost)")
+        except Exception as exc:  # noqa: BLE001  (the eager rows below raise the tasks' own errors)
+            # Tracing raises its own errors for a bad input (a command of another batch size), and
+            # some stacks cannot be compiled, or no more of them in this process (Dynamo keeps at
+            # most recompile_limit graphs of one function). The eager rows tell the two apart.
+            result = self._level_rows(self.state(q, qd))
+            log.warning("compile=True: these rows could not be compiled (%s: %s); evaluating them eagerly "
+                        "from now on (the same rows, at the eager cost)", type(exc).__name__, str(exc)[:200])
             self.compile = False
-            return self._level_rows(self.state(q, qd))
+            return result
         counts = [t.dim for t in stack.tasks]
         if sum(counts) != A.shape[1]:
             raise RuntimeError(f"the compiled rows have {A.shape[1]} rows, the tasks {sum(counts)}")

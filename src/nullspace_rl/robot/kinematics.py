@@ -260,7 +260,7 @@ class KinematicState:
         i = self.robot._link_index(link)
         t = self.robot._tables
         rot = self.link_transforms[:, i, :3, :3]
-        agg = self._prefix[:, int(t.link_dofs[i])]  # (B, 12)
+        agg = self._prefix.index_select(1, t.link_dofs[i : i + 1])[:, 0]  # (B, 12), as a tensor index (traceable)
         jac = (self._z_rev * t.ancestors[i].unsqueeze(-1)).transpose(-1, -2)  # (B, 3, n)
         return FrameKinematics(
             rotation=rot,

@@ -112,6 +112,14 @@ class TaskStack:
         return runs
 
 
+def _positions(state, point_set) -> torch.Tensor:
+    """The points' world positions ``(B, K, 3)``: :meth:`KinematicState.positions`, or the ``p``
+    column of the point data for a state without it."""
+    if hasattr(state, "positions"):
+        return state.positions(point_set)
+    return state.point_data(point_set)[..., -3]
+
+
 def _same(old: list, new: list) -> bool:
     """Whether two plan keys match: the same objects, and equal gains and float offsets."""
     if len(old) != len(new):
@@ -189,7 +197,7 @@ class _LinearRun(_Run):
 
     def errors(self, state) -> torch.Tensor:
         """``e = M p + c`` of every row, ``(B, R)``."""
-        p = state.positions(self.point_set)  # (B, K, 3)
+        p = _positions(state, self.point_set)  # (B, K, 3)
         return self._by_task((p @ self.matrix.T).reshape(p.shape[0], -1)) + self.offsets
 
 
@@ -222,6 +230,6 @@ class _DistanceRun(_Run):
 
     def errors(self, state) -> torch.Tensor:
         """``e = r − ‖M p + c‖`` of every row, ``(B, R)``."""
-        p = state.positions(self.point_set)  # (B, K, 3)
+        p = _positions(state, self.point_set)  # (B, K, 3)
         v = self._by_task((p @ self.matrix.T).reshape(p.shape[0], -1, 3)) + self.offsets  # (B, R, 3)
         return self.radii[:, 0] - torch.linalg.vector_norm(v, dim=-1)

@@ -135,10 +135,10 @@ class HoldCommand(EnvStepTransform):
         return observation_spec
 
     def _check_order(self) -> None:
-        """``TransformConfigError`` if a transform of this package follows this one in its ``Compose``:
-        it would run once per policy step instead of at every repeat."""
+        """``TransformConfigError`` if a transform of this package follows this one in its ``Compose``
+        (nested ones included): it would run once per policy step instead of at every repeat."""
         compose = getattr(self.container, "transform", None)
-        transforms = list(compose) if isinstance(compose, Compose) else []
+        transforms = list(_flattened(compose)) if isinstance(compose, Compose) else []
         later = next((transforms[i + 1:] for i, t in enumerate(transforms) if t is self), [])
         for t in later:
             if isinstance(t, EnvStepTransform):
@@ -246,3 +246,12 @@ def _add_executed(total: torch.Tensor, value: torch.Tensor, executed: torch.Tens
     over the flattened ``batch``), ``total`` for the others."""
     live = executed.reshape(*batch, *([1] * (value.ndim - len(batch))))
     return total + torch.where(live, value, torch.zeros_like(value))
+
+
+def _flattened(compose: Compose):
+    """The transforms of ``compose`` in order, those of nested ``Compose`` s in their place."""
+    for t in compose:
+        if isinstance(t, Compose):
+            yield from _flattened(t)
+        else:
+            yield t

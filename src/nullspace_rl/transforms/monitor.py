@@ -43,6 +43,9 @@ from nullspace_rl.transforms._common import (
 )
 
 
+_DEFAULT_TERMINATED = "terminated"
+
+
 def monitored_error(task: Task, state) -> torch.Tensor:
     """The task's error rows that describe the state, ``(B, rows)``: :meth:`Task.state_error`
     (joint-limit tasks leave out their rows on ``q̈``, which always read 0)."""
@@ -75,9 +78,9 @@ class ConstraintMonitor(EnvStepTransform):
             from the reset output if present, else phase 0.
         reward_key, done_key, terminated_key: the environment's entries (``terminated_key`` is set
             when the step's output has it; truncation is never touched). ``reward_key`` must be in
-            the environment's reward spec and, with ``terminate=True``, ``done_key`` and
-            ``terminated_key`` in its done spec (TorchRL adds ``done`` and ``terminated`` to every
-            env's done spec).
+            the environment's reward spec and, with ``terminate=True``, ``done_key`` in its done
+            spec, and so must ``terminated_key`` unless it is the default ``"terminated"`` (an env
+            whose done flags are nested or named otherwise has none at the root).
         errors_key: ``(C,)`` error per constraint (max over its rows; 0 where inactive).
         active_key: ``(C,)`` bool, True for the constraints of the active phase.
         max_error_key: ``(1,)`` largest error over the active constraints (−inf if there are none).
@@ -105,7 +108,7 @@ class ConstraintMonitor(EnvStepTransform):
         phase_key: NestedKey | None = None,
         reward_key: NestedKey = "reward",
         done_key: NestedKey = "done",
-        terminated_key: NestedKey | None = "terminated",
+        terminated_key: NestedKey | None = _DEFAULT_TERMINATED,
         errors_key: NestedKey = "constraint_errors",
         active_key: NestedKey = "constraint_active",
         max_error_key: NestedKey = "max_constraint_error",
@@ -258,10 +261,10 @@ class ConstraintMonitor(EnvStepTransform):
 
     def transform_done_spec(self, done_spec):
         if self.terminate:
-            keys = {"done_key": self.done_key, "terminated_key": self.terminated_key}
-            for argument, key in keys.items():
-                if key is not None:
-                    require_spec_key(done_spec, key, argument, type(self).__name__, "done flags")
+            owner = type(self).__name__
+            require_spec_key(done_spec, self.done_key, "done_key", owner, "done flags")
+            if self.terminated_key not in (None, _DEFAULT_TERMINATED):
+                require_spec_key(done_spec, self.terminated_key, "terminated_key", owner, "done flags")
         return done_spec
 
     # ------------------------------------------------------------------------------ measurement
