@@ -251,3 +251,15 @@ def test_a_solver_that_has_solved_can_be_pickled_and_copied(make_qp):
         assert again.ok
         np.testing.assert_allclose(again.x, first.x, atol=1e-9)
     assert qp.solve(levels).ok  # the original keeps its own solvers
+
+
+def test_a_level_without_constraint_rows_solves_again_and_again(make_qp):
+    """Equality rows only, nothing above: the solver's update path has no constraint matrix."""
+    rng = np.random.default_rng(11)
+    qp = make_qp(3, shortcut=False)
+    for _ in range(3):
+        A, b = rng.standard_normal((2, 3)), rng.standard_normal(2)
+        res = qp.solve([Level(A_eq=A, b_eq=b)])
+        assert res.ok
+        expected = np.linalg.solve(A.T @ A + LAM * np.eye(3), A.T @ b)
+        np.testing.assert_allclose(res.x, expected, atol=1e-6)

@@ -202,10 +202,13 @@ class DaqpWorkspace(_Workspace):
     def solve(self):
         """Run DAQP (``setup`` the first time or after a failure, else ``update``); on failure, PIQP.
 
+        A level without any constraint row (no inequality of its own, nothing frozen above) is set up
+        anew every time: DAQP's ``update`` fails on an empty constraint matrix.
+
         Returns DAQP's exit flag, or PIQP's status when it was used.
         """
         model = self.model
-        if self._ready:
+        if self._ready and self.G.shape[0]:
             flag = model.update(H=self.H, f=self.c, A=self.G, bupper=self.h_u, blower=self.h_l)
         else:
             self.sense[:] = 0  # no active set to start from
