@@ -16,14 +16,18 @@ from pathlib import Path
 
 import hydra
 from hydra.core.hydra_config import HydraConfig
-from omegaconf import DictConfig
+from omegaconf import DictConfig, OmegaConf
 
-from nullspace_rl.training import check_overrides, train
+from nullspace_rl.training import check_shadowed, train
+
+
+CONF = Path(__file__).resolve().parents[1] / "conf"
 
 
 @hydra.main(config_path="../conf", config_name="config", version_base="1.3")
 def main(cfg: DictConfig) -> None:
-    check_overrides(HydraConfig.get().overrides.task, cfg.train)
+    algo_defaults = OmegaConf.load(CONF / "algo" / f"{HydraConfig.get().runtime.choices['algo']}.yaml")
+    check_shadowed(cfg.algo, algo_defaults, cfg.train)
     summary = train(cfg, Path(HydraConfig.get().runtime.output_dir))
     print(json.dumps(summary), flush=True)
 

@@ -264,15 +264,26 @@ def test_agent_settings_are_checked_by_name(algo, override, named):
         build()
 
 
-def test_an_algo_override_that_the_task_schedule_shadows_is_refused():
-    from nullspace_rl.training import AgentConfigError, check_overrides
+def test_an_algo_setting_that_the_task_schedule_shadows_is_refused():
+    from omegaconf import OmegaConf
 
-    schedule = config("env=panda_reach").train
-    check_overrides(["algo.batch_size=64", "train.updates_per_episode=20", "seed=1"], schedule)  # not shadowed
+    from nullspace_rl.training import AgentConfigError, check_shadowed
+
+    naf = OmegaConf.load(ROOT / "conf" / "algo" / "naf.yaml")
+
+    def check(*overrides):
+        with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
+            cfg = compose(config_name="config", overrides=["algo=naf", *overrides])  # without SMALL's algo.*
+        check_shadowed(cfg.algo, naf, cfg.train)
+
+    check("env=panda_reach", "algo.batch_size=64", "train.updates_per_episode=20")  # not shadowed
     with pytest.raises(AgentConfigError, match=r"algo.updates_per_episode=50: .*train.updates_per_episode=300"):
-        check_overrides(["seed=1", "algo.updates_per_episode=50"], schedule)
-    with pytest.raises(AgentConfigError, match=r"\+algo.batch_size=64: .*train.batch_size=1024"):
-        check_overrides(["+algo.batch_size=64"], config("env=panda_book").train)
+        check("env=panda_reach", "algo.updates_per_episode=50")
+    with pytest.raises(AgentConfigError, match=r"algo.batch_size=64: .*train.batch_size=1024"):
+        check("env=panda_book", "algo.batch_size=64")
+    with pytest.raises(AgentConfigError, match=r"algo.updates_per_episode=2: "):  # set by an experiment file
+        check("+experiment=quick", "env=panda_reach")
+    check("+experiment=quick")  # planar_reach's schedule sets neither
 
 
 def test_exploration_noise_without_dt_is_refused(tmp_path):

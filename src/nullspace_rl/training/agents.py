@@ -109,17 +109,19 @@ IGNORED_SCHEDULE = {"reinforce": ("batch_size", "updates_per_episode", "noise_sc
                                   "exploration_end")}
 
 
-def check_overrides(overrides: Sequence[str], schedule: Mapping) -> None:
-    """Refuse a command-line override ``algo.<name>=…`` of a setting that the task's schedule also
-    sets (:data:`SCHEDULED_SETTINGS`): the agent would use ``train.<name>`` and ignore it."""
-    for override in overrides:
-        key = override.split("=", 1)[0].lstrip("+~")
-        for name in SCHEDULED_SETTINGS:
-            if key == f"algo.{name}" and schedule.get(name) is not None:
-                raise AgentConfigError(
-                    f"{override}: this task's schedule sets train.{name}={schedule[name]}, which the agent "
-                    f"uses instead; override train.{name} (conf/train/<env>.yaml)"
-                )
+def check_shadowed(algo: Mapping, algo_defaults: Mapping, schedule: Mapping) -> None:
+    """Refuse an ``algo.<name>`` of :data:`SCHEDULED_SETTINGS` that differs from the algorithm's own
+    default (``algo_defaults``, its ``conf/algo/<algo>.yaml``), set on the command line or in an
+    experiment file, when the task's schedule sets ``train.<name>`` too: the agent would use the
+    schedule's value and silently ignore it."""
+    for name in SCHEDULED_SETTINGS:
+        if schedule.get(name) is None or name not in algo or name not in algo_defaults:
+            continue
+        if algo[name] != algo_defaults[name]:
+            raise AgentConfigError(
+                f"algo.{name}={algo[name]}: this task's schedule sets train.{name}={schedule[name]}, which the "
+                f"agent uses instead; set train.{name} (conf/train/<env>.yaml)"
+            )
 
 
 class _OUExploration:
