@@ -81,15 +81,13 @@ def require_spec_key(spec: Composite, key: NestedKey, argument: str, owner: str,
         )
 
 
-def check_joint_spec(
-    spec: Composite,
-    keys: Mapping[str, NestedKey],
-    indices: torch.Tensor | None,
-    owner: str,
-) -> None:
-    """``TransformConfigError`` unless every joint-state key (``argument -> key``) is an observation in
-    ``spec`` whose last dimension has room for every index of ``indices``."""
-    for argument, key in keys.items():
+def check_joint_spec(spec: Composite, transform) -> None:
+    """``TransformConfigError`` unless ``transform``'s ``joint_position_key`` and
+    ``joint_velocity_key`` are observations in ``spec`` whose last dimension has room for every
+    index of its ``joint_indices``."""
+    owner, indices = type(transform).__name__, transform.joint_indices
+    for argument in ("joint_position_key", "joint_velocity_key"):
+        key = getattr(transform, argument)
         require_spec_key(spec, key, argument, owner, "observations")
         shape = spec[key].shape
         if indices is not None and indices.numel() and (not shape or int(indices.max()) >= shape[-1]):

@@ -238,10 +238,8 @@ class ConstraintMonitor(EnvStepTransform):
         return outputs
 
     def transform_observation_spec(self, observation_spec):
-        owner = type(self).__name__
-        joint_keys = {"joint_position_key": self.joint_position_key, "joint_velocity_key": self.joint_velocity_key}
-        check_joint_spec(observation_spec, joint_keys, self.joint_indices, owner)
-        check_new_keys(observation_spec, self._outputs(), owner)
+        check_joint_spec(observation_spec, self)
+        check_new_keys(observation_spec, self._outputs(), type(self).__name__)
         observation_spec = observation_spec.clone()
         batch = tuple(observation_spec.shape)
         device = observation_spec.device

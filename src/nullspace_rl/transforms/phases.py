@@ -409,12 +409,10 @@ class ConstraintPhases(EnvStepTransform):
 
     # ------------------------------------------------------------------------------------- specs
     def transform_observation_spec(self, observation_spec):
-        owner = type(self).__name__
         if self.switches:
-            joint_keys = {"joint_position_key": self.joint_position_key, "joint_velocity_key": self.joint_velocity_key}
-            check_joint_spec(observation_spec, joint_keys, self.joint_indices, owner)
+            check_joint_spec(observation_spec, self)
         outputs = {"phase_key": self.phase_key, "switched_key": self.switched_key, "fired_key": self.fired_key}
-        check_new_keys(observation_spec, outputs, owner)
+        check_new_keys(observation_spec, outputs, type(self).__name__)
         observation_spec = observation_spec.clone()
         batch = tuple(observation_spec.shape)
         device = observation_spec.device

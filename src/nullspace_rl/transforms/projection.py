@@ -223,7 +223,7 @@ class NullSpaceProjection(EnvStepTransform):
         return (*batch_size, *base.shape[len(self.parent.batch_size):])
 
     def _check_base_spec(self, base) -> None:
-        if self.joint_command in JOINT_COMMANDS and base.shape[-1:] != (self.dof,):
+        if self.joint_command in JOINT_COMMANDS and tuple(base.shape[len(self.parent.batch_size):]) != (self.dof,):
             raise ValueError(
                 f"joint_command={self.joint_command!r} writes one value per robot joint ({self.dof}) to "
                 f"{key_name(self.base_action_key)}, whose spec has shape {tuple(base.shape)}; "
@@ -254,14 +254,12 @@ class NullSpaceProjection(EnvStepTransform):
         return input_spec
 
     def transform_observation_spec(self, observation_spec: Composite) -> Composite:
-        owner = type(self).__name__
-        joint_keys = {"joint_position_key": self.joint_position_key, "joint_velocity_key": self.joint_velocity_key}
-        check_joint_spec(observation_spec, joint_keys, self.joint_indices, owner)
+        check_joint_spec(observation_spec, self)
         outputs = {"joint_command_key": self.joint_command_key, "qdd_key": self.qdd_key,
                    **{f"slack_key (level {p})": k for p, k in enumerate(self.slack_keys)},
                    "qp_failed_key": self.qp_failed_key, "failed_level_key": self.failed_level_key,
                    "braked_key": self.braked_key}
-        check_new_keys(observation_spec, outputs, owner)
+        check_new_keys(observation_spec, outputs, type(self).__name__)
         observation_spec = observation_spec.clone()
         base = self._base_action_spec()
         batch = tuple(observation_spec.shape)
@@ -355,10 +353,10 @@ class NullSpaceProjection(EnvStepTransform):
         base = self._base_action_spec()
         batch = tuple(tensordict.batch_size)
         expected = self._action_shape(base, batch)
-        if self.joint_command == "velocity":
-            action = qd + qdd * self.dt
+        if self.joint_command == "velocity":  # (N, n): the base action is (n,) per element (_check_base_spec)
+            action = (qd + qdd * self.dt).reshape(expected)
         elif self.joint_command == "acceleration":
-            action = qdd
+            action = qdd.reshape(expected)
         else:
             shape = (*batch, self.dof)
             action = self.joint_command(qdd.reshape(shape), q.reshape(shape), qd.reshape(shape), tensordict)
@@ -368,13 +366,6 @@ class NullSpaceProjection(EnvStepTransform):
                     f"the joint command for {key_name(self.base_action_key)} must have shape {expected} "
                     f"(batch + the base action's shape), got {tuple(action.shape)}"
                 )
-        try:
-            action = action.reshape(expected)
-        except RuntimeError:
-            raise ValueError(
-                f"the joint command for {key_name(self.base_action_key)} must have shape {expected}, "
-                f"got {tuple(action.shape)}"
-            ) from None
         action = action.to(device=base.device, dtype=base.dtype)
         if not bool(torch.isfinite(action).all()):
             raise ValueError(f"the joint command for {key_name(self.base_action_key)} contains NaN or inf")
