@@ -304,12 +304,22 @@ def test_must_come_after_the_transforms_it_repeats(robot):
         TransformedEnv(KinematicEnv(), nested).observation_spec
 
 
-def test_attributes_set_before_the_first_step_reach_every_repeat(robot):
-    """The documented way to change an earlier transform's settings (see the docstring)."""
+@pytest.mark.parametrize("nested", [False, True])
+def test_attributes_set_between_steps_reach_every_repeat(robot, nested):
+    """TorchRL's parent env of HoldCommand holds clones of the transforms before it, built at the
+    first step; a setting changed after it must reach the clones' sub-steps too."""
     ctrl = table1(robot)
-    env = TransformedEnv(KinematicEnv(start_q=(3.0, -0.8, -1.3)), Compose(
-        NullSpaceProjection(ctrl), ConstraintMonitor.from_controllers(ctrl, terminate=False), HoldCommand(4, reward="sum")))
+    monitor = ConstraintMonitor.from_controllers(ctrl, terminate=False)
+    projection, hold = NullSpaceProjection(ctrl), HoldCommand(4, reward="sum")
+    transforms = Compose(projection, Compose(monitor, hold)) if nested else Compose(projection, monitor, hold)
+    env = TransformedEnv(KinematicEnv(start_q=(3.0, -0.8, -1.3)), transforms)
+    zero = torch.zeros(2, dtype=torch.float64)
     td = env.reset()
-    env.transform[1].penalty_weight = 0.0
-    out = env.step(td.set("action", torch.zeros(2, dtype=torch.float64)))["next"]
-    assert out["violation"].item() and out["reward"].item() == 0.0
+    first = env.step(td.set("action", zero))["next"]
+    assert first["violation"].item() and first["reward"].item() < 0.0  # penalised in every sub-step
+    monitor.penalty_weight = 0.0
+    second = env.step(first.set("action", zero))["next"]
+    assert second["violation"].item() and second["reward"].item() == 0.0
+    monitor.terminate = True
+    third = env.step(second.set("action", zero))["next"]
+    assert third["terminated"].item()

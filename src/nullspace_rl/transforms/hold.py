@@ -23,6 +23,7 @@ from torchrl.envs import Compose
 from nullspace_rl.transforms._common import EnvStepTransform, TransformConfigError, require_spec_key
 
 _STASH = "_hold_command_action"
+_MISSING = object()
 
 REWARD_MODES = ("last", "sum")
 
@@ -75,10 +76,10 @@ class HoldCommand(EnvStepTransform):
 
     **Attributes of the earlier transforms.** The repeats step TorchRL's ``parent`` env of this
     transform, which TorchRL builds at the first step from shallow clones of the transforms before
-    it and keeps: an attribute assigned to one of those transforms afterwards (e.g.
-    ``monitor.penalty_weight = 0.0`` or ``monitor.terminate = True``) reaches the first control step
-    of each policy step only, not the repeats. Set the transforms' attributes before the first step,
-    or rebuild the env.
+    it and keeps. At every policy step, before the repeats, each clone's public attributes (and its
+    registered parameters, buffers and submodules) are set to those of its original, so a setting
+    assigned between steps (e.g. ``monitor.penalty_weight = 0.0`` or ``monitor.terminate = True``)
+    holds for every control step of the next policy step.
 
     The repeats stop early when the episode ends (any done entry), so a violation that terminates
     at a sub-step ends the policy step with ``terminated``. In a batch, elements that are done stop
@@ -134,11 +135,16 @@ class HoldCommand(EnvStepTransform):
                 require_spec_key(observation_spec, key, argument, type(self).__name__, "observations")
         return observation_spec
 
+    def _env_transforms(self) -> list:
+        """The transforms of this transform's env in order, those of nested ``Compose`` s in their place
+        (TorchRL makes the env the container of nested transforms too); [] before it has an env."""
+        compose = getattr(self.container, "transform", None)
+        return list(_flattened(compose)) if isinstance(compose, Compose) else []
+
     def _check_order(self) -> None:
         """``TransformConfigError`` if a transform of this package follows this one in its ``Compose``
         (nested ones included): it would run once per policy step instead of at every repeat."""
-        compose = getattr(self.container, "transform", None)
-        transforms = list(_flattened(compose)) if isinstance(compose, Compose) else []
+        transforms = self._env_transforms()
         later = next((transforms[i + 1:] for i, t in enumerate(transforms) if t is self), [])
         for t in later:
             if isinstance(t, EnvStepTransform):
@@ -163,6 +169,7 @@ class HoldCommand(EnvStepTransform):
             raise RuntimeError("HoldCommand._step ran without its inverse pass (no held action)")
         del tensordict[_STASH]
         parent = self.parent
+        self._sync_repeated(parent)
         reward_keys = list(parent.reward_keys)
         done_keys = list(parent.done_keys)
         state_keys = [k for k in parent.full_state_spec.keys(True, True)]
@@ -236,6 +243,29 @@ class HoldCommand(EnvStepTransform):
             cur.set(self.masked_max_keys[k], seen)
         return cur
 
+
+    def _sync_repeated(self, parent) -> None:
+        """Set every public attribute, parameter, buffer and submodule of the clones that ``parent``
+        steps to its original's (the transforms before this one, in the same order)."""
+        transforms = self._env_transforms()
+        originals = transforms[: next((i for i, t in enumerate(transforms) if t is self), 0)]
+        clones = list(_flattened(parent.transform))
+        if [type(t) for t in clones] != [type(t) for t in originals]:
+            raise RuntimeError(
+                f"HoldCommand: the env it repeats ({[type(t).__name__ for t in clones]}) does not match the "
+                f"transforms before it ({[type(t).__name__ for t in originals]})"
+            )
+        for original, clone in zip(originals, clones):
+            if original is clone:
+                continue
+            for name, value in original.__dict__.items():
+                if not name.startswith("_") and clone.__dict__.get(name, _MISSING) is not value:
+                    clone.__dict__[name] = value
+            for registry in ("_parameters", "_buffers", "_modules"):
+                mine, theirs = original.__dict__[registry], clone.__dict__[registry]
+                if mine.keys() != theirs.keys() or any(theirs[k] is not v for k, v in mine.items()):
+                    theirs.clear()
+                    theirs.update(mine)
 
     def __repr__(self) -> str:
         return f"{type(self).__name__}(num_steps={self.num_steps}, reward={self.reward!r})"
