@@ -22,6 +22,8 @@ train_env: planar_reach    # training throughput: scripts/train.py for each of t
 train_algos: [ddpg, naf]
 train_episodes: 3          # ... this many full episodes (300 policy steps unless the goal is reached)
 train_overrides: []        # further overrides for scripts/train.py, e.g. "['episode.max_policy_steps=50']"
+gradient_steps: 300        # timed gradient steps of each of train_algos alone (one episode's worth) ...
+gradient_replay: 20000     # ... on a replay of this many random transitions
 
 seed: 0
 torch_threads: 1

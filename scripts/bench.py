@@ -11,7 +11,9 @@ In one run on the same machine (configuration ``conf/bench.yaml``):
    monitor, phases, command hold, dm_control underneath) under random commands, null space (with
    each QP backend) and baseline; also given per controller step;
 4. **training**: ``scripts/train.py`` for ``train_episodes`` episodes of each of ``train_algos``:
-   policy steps per second including the updates after each episode;
+   policy steps per second including the updates after each episode; and one gradient step of each
+   of ``train_algos`` alone (replay sample, loss, backward, optimizer and target update, with the
+   ``train_env`` schedule's batch size) on a replay of ``gradient_replay`` random transitions;
 5. **batches**: a TorchRL ``ParallelEnv`` of 1 and 2 workers and ``make_experiment_env(num_envs=B)``
    for each of ``batch_sizes`` and each QP backend (one safety layer solving all B QPs of a
    controller step together).
@@ -41,14 +43,17 @@ import hydra
 import numpy as np
 import torch
 from omegaconf import DictConfig, OmegaConf
+from tensordict import TensorDict
 from torchrl.envs import ParallelEnv
 
 from nullspace_rl.control import HierarchicalController, build_levels
 from nullspace_rl.envs import load_env_config, make_env
 from nullspace_rl.envs.safety import phases as safety_phases
-from nullspace_rl.experiment import make_experiment_env, policy_steps_per_decision
+from nullspace_rl.experiment import OBSERVATION_KEY, make_experiment_env, policy_steps_per_decision
+from nullspace_rl.training.agents import make_agent
 
 TRAIN_SCRIPT = Path(__file__).resolve().parent / "train.py"
+CONF = Path(__file__).resolve().parent.parent / "conf"
 
 
 def time_physics_step(task_env, steps: int, repeats: int) -> float:
@@ -132,11 +137,38 @@ def training_throughput(cfg: DictConfig, algo: str, workdir: Path) -> dict:
             "policy_steps_per_s": steps / wall}
 
 
+def time_gradient_steps(cfg: DictConfig, algo: str, obs_dim: int, action_spec) -> tuple[float, int]:
+    """ms of one gradient step of ``algo`` (``conf/algo/<algo>.yaml``, the ``train_env`` schedule's
+    batch size): the mean over ``gradient_steps`` steps on a replay of ``gradient_replay`` random
+    transitions, best of ``repeats`` passes (after one pass of warm-up); and the batch size."""
+    algo_cfg = OmegaConf.to_container(OmegaConf.load(CONF / "algo" / f"{algo}.yaml"), resolve=True)
+    schedule = OmegaConf.to_container(OmegaConf.load(CONF / "train" / f"{cfg.train_env}.yaml"), resolve=True)
+    agent = make_agent(algo_cfg, obs_dim, action_spec, {**schedule, "updates_per_episode": int(cfg.gradient_steps)})
+    if not hasattr(agent, "replay"):
+        raise ValueError(f"train_algos: {algo!r} learns without a replay; gradient steps are timed for ddpg and naf")
+    n, g = int(cfg.gradient_replay), torch.Generator().manual_seed(int(cfg.seed))
+    low, high = action_spec.space.low.float(), action_spec.space.high.float()
+    flags = {k: torch.zeros(n, 1, dtype=torch.bool) for k in ("done", "terminated")}
+    transitions = TensorDict({
+        "observation": torch.randn(n, obs_dim, generator=g),
+        "action": low + (high - low) * torch.rand(n, *low.shape, generator=g),
+        "next": {"observation": torch.randn(n, obs_dim, generator=g), "reward": torch.randn(n, 1, generator=g), **flags},
+    }, batch_size=[n])
+    agent.update(transitions)  # stores them; the warm-up pass
+    best = float("inf")
+    for _ in range(cfg.repeats):
+        start = time.perf_counter()
+        agent.update(transitions[:0])
+        best = min(best, (time.perf_counter() - start) / int(cfg.gradient_steps) * 1e3)
+    return best, agent.batch_size
+
+
 def check_config(cfg: DictConfig) -> None:
     """Refuse settings the run could only fail on later, naming the key."""
     if not cfg.qp_solvers:
         raise ValueError("qp_solvers: give at least one QP backend, e.g. [piqp]")
-    for key in ("repeats", "physics_steps", "controller_states", "env_policy_steps", "batch_policy_steps"):
+    for key in ("repeats", "physics_steps", "controller_states", "env_policy_steps", "batch_policy_steps",
+                "gradient_steps"):
         if int(cfg[key]) < 1:
             raise ValueError(f"{key} must be >= 1, got {cfg[key]!r}")
     if any(int(b) < 2 for b in cfg.batch_sizes) or any(int(w) < 1 for w in cfg.parallel_workers):
@@ -209,6 +241,13 @@ def main(cfg: DictConfig) -> None:
             rows.append(("env step", f"{name} {mode}: one policy step (ms)", ms))
             rows.append(("env step", f"{name} {mode}: per control step (ms)", ms / sub_steps[name]))
 
+    train_env = _experiment_env(load_env_config(cfg.train_env), safety, cfg.episode)
+    obs_dim, action_spec = train_env.observation_spec[OBSERVATION_KEY].shape[-1], train_env.action_spec
+    train_env.close()
+    for algo in cfg.train_algos:
+        ms, batch = time_gradient_steps(cfg, algo, obs_dim, action_spec)
+        out[f"gradient_step_ms_{algo}"] = round(ms, 3)
+        rows.append(("training", f"{cfg.train_env} {algo}: one gradient step, batch {batch} (ms)", ms))
     with tempfile.TemporaryDirectory() as tmp:
         for algo in cfg.train_algos:
             r = training_throughput(cfg, algo, Path(tmp))
