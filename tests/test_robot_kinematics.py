@@ -14,7 +14,9 @@ TOL = 1e-8
 
 # A test chain exercising what the shipped arms do not: hinge anchors away from the body origin, a body
 # with two joints (hinge + slide), a slide joint, non-unit and oblique axes, fixed bodies inside the
-# chain, a rotated base, sites on a fixed child body, and a free-floating body elsewhere in the scene.
+# chain, a rotated base, sites on a fixed child body, a free-floating body elsewhere in the scene, and
+# joint references (``ref``: MuJoCo moves a joint by qpos − ref), also on joints that "generic_locked"
+# locks (at their ref, where MuJoCo's pose is the model's own).
 GENERIC_XML = """
 <mujoco model="generic">
   <compiler angle="radian"/>
@@ -23,11 +25,11 @@ GENERIC_XML = """
     <body name="base" pos="0.1 -0.2 0.3" quat="0.9 0.1 -0.3 0.2">
       <geom size="0.05"/>
       <body name="a" pos="0 0 0.2" euler="0.3 -0.2 0.5">
-        <joint name="ja" type="hinge" axis="0 1 1" pos="0.05 0.02 -0.1"/>
+        <joint name="ja" type="hinge" axis="0 1 1" pos="0.05 0.02 -0.1" ref="0.4"/>
         <geom type="capsule" fromto="0 0 0 0.3 0 0" size="0.02"/>
         <body name="b" pos="0.3 0 0">
-          <joint name="jb1" type="hinge" axis="1 0 0" pos="0 0.03 0"/>
-          <joint name="jb2" type="slide" axis="0.2 0.3 1"/>
+          <joint name="jb1" type="hinge" axis="1 0 0" pos="0 0.03 0" ref="-0.6"/>
+          <joint name="jb2" type="slide" axis="0.2 0.3 1" ref="0.05"/>
           <geom type="capsule" fromto="0 0 0 0 0.25 0" size="0.02"/>
           <body name="fixed" pos="0 0.25 0" euler="0.1 0.2 0.3">
             <geom size="0.02"/>
@@ -35,7 +37,7 @@ GENERIC_XML = """
               <joint name="jc" type="slide" axis="1 1 0"/>
               <geom size="0.02"/>
               <body name="d" pos="0 0 0.1">
-                <joint name="jd" type="hinge" axis="0 0 1" pos="0.01 0.0 0.02"/>
+                <joint name="jd" type="hinge" axis="0 0 1" pos="0.01 0.0 0.02" ref="-0.3"/>
                 <geom type="capsule" fromto="0 0 0 0.15 0 0" size="0.015"/>
                 <site name="tip" pos="0.15 0.01 -0.02"/>
                 <body name="tool" pos="0.05 0.02 0.0" euler="0.4 0 0.2">
@@ -61,8 +63,9 @@ ROBOTS = {
     "planar3": lambda: load_robot("planar3"),
     "panda": lambda: load_robot("panda"),
     "generic": _generic_robot,
+    "generic_locked": lambda: Robot.from_mjcf(GENERIC_XML, end_effector="tip", joint_names=["ja", "jc", "jd"]),
 }
-END_EFFECTOR_SITE = {"planar3": "ee", "panda": "ee", "generic": "tip"}
+END_EFFECTOR_SITE = {"planar3": "ee", "panda": "ee", "generic": "tip", "generic_locked": "tip"}
 
 
 @pytest.fixture(scope="module", params=sorted(ROBOTS))

@@ -191,15 +191,17 @@ def chain_from_model(
             jtype = _check_joint_type(model, j)
             jpos = np.array(model.jnt_pos[j], dtype=np.float64)
             axis = np.array(model.jnt_axis[j], dtype=np.float64)
+            # MuJoCo moves a joint by qpos − qpos0 (qpos0: the joint's ``ref``): a locked joint, held at
+            # qpos0, does not move its body; a degree of freedom at q moves it by q − qpos0.
             if j not in dof_joints:
-                value = float(model.qpos0[model.jnt_qposadr[j]])
-                pending = pending @ _translation(jpos) @ _joint_motion(jtype, axis, value) @ _translation(-jpos)
                 continue
+            ref = float(model.qpos0[model.jnt_qposadr[j]])
             frame_name = f"{name}@{joint_name(model, j)}"
             turn = _z_to(axis)  # the joint frame's z axis is the joint axis
+            unref = _joint_motion(jtype, np.array([0.0, 0.0, 1.0]), -ref)
             frame = Frame(
                 frame_name,
-                link=Link(frame_name, offset=_transform(pending @ _translation(jpos) @ turn)),
+                link=Link(frame_name, offset=_transform(pending @ _translation(jpos) @ turn @ unref)),
                 joint=Joint(
                     joint_name(model, j),
                     joint_type=_SUPPORTED_JOINT_TYPES[jtype],
