@@ -366,3 +366,6 @@ def test_velocity_actuators_refuses_other_actuator_kinds():
             velocity_actuators(mujoco.MjModel.from_xml_string(xml.format(actuator)), robot)
     with pytest.raises(ValueError, match="'j' needs exactly one actuator, found 0"):
         velocity_actuators(mujoco.MjModel.from_xml_string(xml.format("")), robot)
+    # With gear g it drives the joint to ctrl / g: the commanded velocity would not be tracked.
+    with pytest.raises(ValueError, match="joint 'j' has gear 2"):
+        velocity_actuators(mujoco.MjModel.from_xml_string(xml.format('<velocity joint="j" kv="10" gear="2"/>')), robot)

@@ -21,9 +21,10 @@ from nullspace_rl.control.controller import HierarchicalController
 def velocity_actuators(model: mujoco.MjModel, robot) -> np.ndarray:
     """Index of the velocity actuator driving each of the robot's joints, in joint order.
 
-    A velocity actuator (MJCF ``<velocity kv=...>``) applies ``kv (ctrl − q̇)``: fixed gain ``kv > 0``,
-    affine bias ``(0, 0, −kv)``, no activation dynamics. ``ValueError`` names a joint without exactly
-    one joint actuator, or whose actuator is of another kind (a position servo, a motor)."""
+    A velocity actuator (MJCF ``<velocity kv=...>``) with gear 1 applies ``kv (ctrl − q̇)``: fixed gain
+    ``kv > 0``, affine bias ``(0, 0, −kv)``, no activation dynamics, so ``ctrl`` is the joint velocity
+    it tracks. ``ValueError`` names a joint without exactly one joint actuator, whose actuator is of
+    another kind (a position servo, a motor), or whose gear is not 1 (it would track ``ctrl / gear``)."""
     joint_ids = [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, n) for n in robot.joint_names]
     out = []
     for name, j in zip(robot.joint_names, joint_ids):
@@ -43,6 +44,9 @@ def velocity_actuators(model: mujoco.MjModel, robot) -> np.ndarray:
             and np.array_equal(model.actuator_biasprm[a, :3], [0.0, 0.0, -kv])
         ):
             raise ValueError(f"the actuator of joint {name!r} is not a velocity actuator (<velocity kv=...>)")
+        if model.actuator_gear[a, 0] != 1.0:
+            raise ValueError(f"the velocity actuator of joint {name!r} has gear {model.actuator_gear[a, 0]:g}: it "
+                             f"tracks ctrl / gear, not the commanded joint velocity; give it gear 1")
         out.append(a)
     return np.asarray(out)
 
