@@ -252,8 +252,17 @@ def test_controller_config_errors(model):
         HierarchicalController(robot, [], DT)
     with pytest.raises(ControllerConfigError, match="unique"):
         HierarchicalController(robot, [[plane], [plane]], DT)
-    with pytest.raises(ControllerConfigError, match="dt"):
-        HierarchicalController(robot, [[plane]], 0.0)
+    for dt in (0.0, -0.01, float("inf"), float("nan"), True, "0.01", torch.tensor([0.01, 0.02])):
+        with pytest.raises(ControllerConfigError, match="dt must be a finite positive number"):
+            HierarchicalController(robot, [[plane]], dt)
+    # A task that does not fit the robot is refused at construction, with its level and name.
+    with pytest.raises(ControllerConfigError, match="level 1, task 'posture': nominal_q has 2 joints"):
+        HierarchicalController(robot, [[plane], [Posture([0.0, 0.0])]], DT)
+    from nullspace_rl.robot import PointRef
+
+    elsewhere = PlaneConstraint(PointRef("no_such_link", torch.zeros(3, dtype=torch.float64)), [0, 1, 0], 0.0, name="far")
+    with pytest.raises(ControllerConfigError, match="level 0, task 'far':.*no_such_link"):
+        HierarchicalController(robot, [[elsewhere]], DT)
     a1 = AccelerationCommand(robot.site("ee"), [[1, 0, 0]], name="a1")
     a2 = AccelerationCommand(robot.site("ee"), [[0, 1, 0]], name="a2")
     with pytest.raises(ControllerConfigError, match="AccelerationCommand"):

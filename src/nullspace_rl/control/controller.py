@@ -25,6 +25,7 @@ limits allow. Both cases are counted and logged; neither produces NaN.
 from __future__ import annotations
 
 import logging
+import math
 from dataclasses import dataclass
 from typing import Sequence
 
@@ -95,8 +96,9 @@ class HierarchicalController:
         duplicated = sorted({n for n in names if names.count(n) > 1})
         if duplicated:
             raise ControllerConfigError(f"task names must be unique; repeated: {duplicated}")
-        if not dt > 0:
-            raise ControllerConfigError(f"dt must be positive, got {dt!r}")
+        if (isinstance(dt, bool) or not isinstance(dt, (int, float, np.integer, np.floating))
+                or not math.isfinite(dt) or dt <= 0):
+            raise ControllerConfigError(f"dt must be a finite positive number (the control period in s), got {dt!r}")
         self.robot = robot
         self.dt = float(dt)
         self.qp = HierarchicalQP(robot.dof, regularization=regularization, solver=solver)
@@ -111,6 +113,23 @@ class HierarchicalController:
         self._stack: TaskStack | None = None  # every task in row order, see level_rows
         self.compile = compile
         self._compiled = None  # (TaskStack, PointUnion, compiled rows of (q, q̇)), built on first use
+        self._check_tasks_fit_robot()
+
+    def _check_tasks_fit_robot(self) -> None:
+        """``ControllerConfigError`` naming the level and task whose rows cannot be evaluated on this
+        robot (a link it does not have, a joint vector of another size): found here, not at the
+        first :meth:`solve`. The command task's rows need a command and are left to :meth:`solve`."""
+        with torch.inference_mode():
+            q = torch.zeros(1, self.robot.dof, dtype=torch.float64)
+            state = KinematicState(self.robot, q, torch.zeros_like(q), *self.robot.transforms(q))
+            for p, level in enumerate(self.levels):
+                for task in level:
+                    if task is self.command_task:
+                        continue
+                    try:
+                        task.rows(state)
+                    except Exception as exc:  # noqa: BLE001  (re-raised with the task named)
+                        raise ControllerConfigError(f"level {p}, task {task.name!r}: {exc}") from exc
 
     def __getstate__(self) -> dict:
         """For pickling and ``copy.deepcopy``: without the compiled graph (``compile=True``), which a
