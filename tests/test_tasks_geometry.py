@@ -19,12 +19,14 @@ from nullspace_rl.tasks import (
     BoxConstraint,
     CylinderConstraint,
     JointLimits,
+    LinkSphere,
     PlaneConstraint,
     PointTarget,
     Posture,
     Quantity,
     SelfCollisionConstraint,
     SphereConstraint,
+    TaskConfigError,
     TaskStack,
     spheres_along,
 )
@@ -394,6 +396,37 @@ def test_replaced_parameters_are_used_on_the_next_call(robot_name):
         b = task.rows(robot.state(q, qd)).b
         torch.testing.assert_close(b, ref.rows(robot.state(q, qd)).b, atol=0, rtol=0)
         assert not torch.allclose(b, old)
+
+
+@per_robot
+def test_replaced_sphere_tables_are_rebuilt(robot_name):
+    """Assigning spheres, centres, radii or point offsets of another count or value: the rows (and
+    their number, ``dim``) are those of a task built with the new parameters, alone and in a stack."""
+    robot, q, qd, _ = _setup(robot_name, batch=2, seed=26)
+    ee, other = robot.site("ee"), _second_point(robot)
+    link = robot.link_names[1]
+    spheres = [(link, [0.0, 0.0, 0.0], 0.05)]
+    obstacle = SphereConstraint(ee, [0.3, 0.1, 0.3], 0.1)
+    own = SelfCollisionConstraint(ee, spheres)
+    obstacle.centers = torch.tensor([[0.0, 0.2, 0.4], [0.2, 0.0, 0.1]], dtype=F64)
+    obstacle.radii = torch.tensor([0.1, 0.2], dtype=F64)
+    own.spheres = [LinkSphere(link, torch.zeros(3, dtype=F64), 0.05), LinkSphere(link, torch.tensor([0.1, 0.0, 0.0], dtype=F64), 0.02)]
+    own.points.offsets = other.offset[None].clone()
+    own.radii = torch.tensor([0.06, 0.03], dtype=F64)
+    fresh = [SphereConstraint(ee, [[0.0, 0.2, 0.4], [0.2, 0.0, 0.1]], [0.1, 0.2]),
+             SelfCollisionConstraint(PointRef(ee.link, other.offset), [(link, [0.0, 0.0, 0.0], 0.06), (link, [0.1, 0.0, 0.0], 0.03)])]
+    state = robot.state(q, qd)
+    for task, ref in zip((obstacle, own), fresh):
+        assert task.dim == ref.dim == 2
+        for a, b in ((task.rows(state).A, ref.rows(state).A), (task.rows(state).b, ref.rows(state).b),
+                     (task.state_error(state), ref.state_error(state))):
+            torch.testing.assert_close(a, b, atol=1e-14, rtol=0)
+    A, b, counts = TaskStack([obstacle, own]).rows(state)
+    assert counts == [2, 2]
+    torch.testing.assert_close(b, torch.cat([fresh[0].rows(state).b, fresh[1].rows(state).b], 1), atol=1e-14, rtol=0)
+    obstacle.radii = torch.tensor([0.1], dtype=F64)  # no longer one radius per centre
+    with pytest.raises(TaskConfigError, match="centers must have shape"):
+        obstacle.rows(state)
 
 
 def test_a_robot_used_by_point_tasks_is_released():

@@ -89,7 +89,6 @@ class SphereConstraint(DistancePointTask):
             raise TaskConfigError(f"center must have shape (3,) or (S, 3), got shape {tuple(c.shape)}")
         self.centers = c
         self.radii = _radii("radius", radius, c.shape[0])
-        self._pi, self._si = _pairs(len(self.points), c.shape[0])
         self._cached = None  # see _maps
 
     @property
@@ -97,24 +96,30 @@ class SphereConstraint(DistancePointTask):
         return len(self.points) * self.centers.shape[0]
 
     def _maps(self) -> tuple:
-        """``(centre, radius) of each (point, sphere) row, distance terms)``, rebuilt when the centres
-        or radii change."""
+        """``(point index, centre and radius of each (point, sphere) row, distance terms)``, rebuilt
+        when the points, centres or radii are assigned anew (``TaskConfigError`` if the radii no
+        longer match the centres)."""
         cached = self._cached
-        if cached is None or cached[0] is not self.centers or cached[1] is not self.radii:
+        k = len(self.points)
+        if cached is None or cached[0] is not self.centers or cached[1] is not self.radii or cached[2] != k:
+            s = self.centers.shape[0]
+            if self.centers.ndim != 2 or self.centers.shape[1] != 3 or tuple(self.radii.shape) != (s,):
+                raise TaskConfigError(f"{self.name}: centers must have shape (S, 3) and radii (S,), got "
+                                      f"{tuple(self.centers.shape)} and {tuple(self.radii.shape)}")
             with torch.inference_mode(False):  # kept across calls: never an inference tensor
-                s = self.centers.shape[0]
+                pi, si = _pairs(k, s)
                 eye = torch.eye(3, dtype=torch.float64).expand(s, 3, 3).clone()
-                cached = self._cached = (self.centers, self.radii, self.centers[self._si], self.radii[self._si],
+                cached = self._cached = (self.centers, self.radii, k, pi, self.centers[si], self.radii[si],
                                          (eye, -self.centers, self.radii))
-        return cached[2:]
+        return cached[3:]
 
     def distance_terms(self):
         """``(I, −c_j, r_j)`` per sphere: ``e = r_j − ‖p − c_j‖``."""
-        return self._maps()[2]
+        return self._maps()[3]
 
     def quantity(self, state) -> Quantity:
-        centers, radii, _ = self._maps()
-        p = self.points.quantity(state).take(self._pi)
+        pi, centers, radii, _ = self._maps()
+        p = self.points.quantity(state).take(pi)
         return _outside(p.affine(1.0, -centers.to(p.data)), radii)  # c fixed: w = p − c
 
 
@@ -153,37 +158,54 @@ class SelfCollisionConstraint(QuantityTask):
             centers.append(as_vector(f"spheres[{i}].center", center, 3))
             radii.append(check_positive(f"spheres[{i}].radius", radius))
         self.spheres = [LinkSphere(l, c, r) for l, c, r in zip(links, centers, radii)]
-        # The point(s) and every centre, evaluated in one kinematics call.
-        refs = [PointRef(l, o) for l, o in zip(self.points.links, self.points.offsets)]
-        self._all_points = PointSet(refs + [PointRef(l, c) for l, c in zip(links, centers)], "point")
-        self.radii = torch.tensor(radii, dtype=torch.float64)
-        k = len(self.points)
-        pi, si = _pairs(k, len(links))
-        self._pi, self._ci, self._si = pi, si + k, si
-        self._pair_radii = (self.radii, self.radii[si])  # radius of each row, for these radii
+        self._cached = None  # see _tables
 
     @property
     def dim(self) -> int:
         return len(self.points) * len(self.spheres)
 
-    def point_sets(self, robot) -> tuple:
-        return (self._all_points.for_robot(robot),)
+    @property
+    def radii(self) -> torch.Tensor:
+        """``(S,)``: the spheres' radii (assigning it replaces the radii of :attr:`spheres`)."""
+        return self._tables()[4]
 
-    def _row_radii(self) -> torch.Tensor:
-        """The radius of each row (rebuilt when ``radii`` is assigned anew)."""
-        if self._pair_radii[0] is not self.radii:
+    @radii.setter
+    def radii(self, value) -> None:
+        r = _radii("radii", value, len(self.spheres))
+        self.spheres = [LinkSphere(s.link, s.center, float(ri)) for s, ri in zip(self.spheres, r)]
+
+    def _tables(self) -> tuple:
+        """``(all points, point index, centre index, radius of each row, radii)``: the point(s) and
+        every centre as one PointSet (one kinematics call), rebuilt when the points, their links or
+        offsets, or the spheres are assigned anew."""
+        points = self.points
+        key = (points, points.links, points.offsets, self.spheres)
+        cached = self._cached
+        if cached is None or any(a is not b for a, b in zip(cached[0], key)):
+            spheres = self.spheres
+            refs = [PointRef(l, o) for l, o in zip(points.links, points.offsets)]
             with torch.inference_mode(False):  # kept across calls: never an inference tensor
-                self._pair_radii = (self.radii, self.radii[self._si])
-        return self._pair_radii[1]
+                every = PointSet(refs + [PointRef(s.link, s.center) for s in spheres], "point")
+                radii = torch.tensor([check_positive(f"spheres[{i}].radius", s.radius) for i, s in enumerate(spheres)],
+                                     dtype=torch.float64)
+                k = len(points)
+                pi, si = _pairs(k, len(spheres))
+                cached = self._cached = (key, every, pi, si + k, radii[si], radii)
+        return cached[1:]
+
+    def point_sets(self, robot) -> tuple:
+        return (self._tables()[0].for_robot(robot),)
 
     def quantity(self, state) -> Quantity:
-        allq = self._all_points.quantity(state)
-        return _outside(allq.take(self._pi) - allq.take(self._ci), self._row_radii())
+        every, pi, ci, row_radii, _ = self._tables()
+        allq = every.quantity(state)
+        return _outside(allq.take(pi) - allq.take(ci), row_radii)
 
     def error(self, state) -> torch.Tensor:
         """``e = r_j − ‖p − c_j‖`` of every row, from the positions alone."""
         robot = getattr(state, "robot", None)
         if robot is None or not hasattr(state, "positions"):
             return super().error(state)
-        p = state.positions(self._all_points.for_robot(robot))  # (B, K, 3)
-        return self._row_radii() - torch.linalg.vector_norm(p[:, self._pi] - p[:, self._ci], dim=-1)
+        every, pi, ci, row_radii, _ = self._tables()
+        p = state.positions(every.for_robot(robot))  # (B, K, 3)
+        return row_radii - torch.linalg.vector_norm(p[:, pi] - p[:, ci], dim=-1)
