@@ -263,6 +263,12 @@ def test_controller_config_errors(model):
     elsewhere = PlaneConstraint(PointRef("no_such_link", torch.zeros(3, dtype=torch.float64)), [0, 1, 0], 0.0, name="far")
     with pytest.raises(ControllerConfigError, match="level 0, task 'far':.*no_such_link"):
         HierarchicalController(robot, [[elsewhere]], DT)
+    # The stack is fixed once checked: the command task and the unique names stay true.
+    fixed = HierarchicalController(robot, [[plane]], DT)
+    with pytest.raises(TypeError):
+        fixed.levels[0] = [plane, plane]
+    with pytest.raises(AttributeError):
+        fixed.levels = [[plane], [plane]]
     a1 = AccelerationCommand(robot.site("ee"), [[1, 0, 0]], name="a1")
     a2 = AccelerationCommand(robot.site("ee"), [[0, 1, 0]], name="a2")
     with pytest.raises(ControllerConfigError, match="AccelerationCommand"):

@@ -30,7 +30,7 @@ def robot():
 def test_baseline_controller_keeps_the_rl_task_alone(robot):
     full = HierarchicalController(robot, build_levels(robot, STACK, DT), DT, regularization=1e-4)
     base = baseline_controller(full)
-    assert len(base.levels) == 1 and base.levels[0] == [full.command_task]
+    assert base.levels == ((full.command_task,),)
     assert isinstance(base.command_task, AccelerationCommand) and base.dt == DT and base.qp.regularization == 1e-4
     from_spec = baseline_controller(robot, STACK, DT)
     assert [t.name for t in from_spec.tasks] == ["rl_command"]

@@ -87,8 +87,8 @@ class HierarchicalController:
             raise ControllerConfigError(f"compile must be True or False, got {compile!r}")
         if not levels:
             raise ControllerConfigError("levels must hold at least one priority level")
-        self.levels = [list(level) for level in levels]
-        for p, level in enumerate(self.levels):
+        self._levels = tuple(tuple(level) for level in levels)
+        for p, level in enumerate(self._levels):
             for task in level:
                 if not isinstance(task, Task):
                     raise ControllerConfigError(f"level {p}: {task!r} is not a Task")
@@ -110,7 +110,10 @@ class HierarchicalController:
         self.partial_failure_count = 0
         self.brake_count = 0
         self._points = None  # (robot PointSets of the tasks, their PointUnion), built on first use
-        self._stack: TaskStack | None = None  # every task in row order, see level_rows
+        # The tasks as level 0 inequalities, level 0 equalities, level 1 ..., and one TaskStack of
+        # all of them in that order: the row order of level_rows.
+        self._groups = [[t for t in level if t.equality == eq] for level in self._levels for eq in (False, True)]
+        self._stack = TaskStack([t for group in self._groups for t in group])
         self.compile = compile
         self._compiled = None  # (TaskStack, PointUnion, compiled rows of (q, q̇)), built on first use
         self._check_tasks_fit_robot()
@@ -170,15 +173,15 @@ class HierarchicalController:
         """
         return self._level_rows(state)[0]
 
+    @property
+    def levels(self) -> tuple[tuple[Task, ...], ...]:
+        """The tasks of each priority level, highest priority first. Fixed at construction (where the
+        stack is checked); a task's parameters may be assigned anew, another stack needs another
+        controller."""
+        return self._levels
+
     def _ordered_stack(self) -> tuple[list[list[Task]], TaskStack]:
-        """The tasks grouped as level 0 inequalities, level 0 equalities, level 1 ..., and one
-        TaskStack of all of them in that order (rebuilt when the tasks change)."""
-        groups = [[t for t in level if t.equality == eq] for level in self.levels for eq in (False, True)]
-        ordered = [t for group in groups for t in group]
-        stack = self._stack
-        if stack is None or len(stack.tasks) != len(ordered) or any(a is not b for a, b in zip(stack.tasks, ordered)):
-            stack = self._stack = TaskStack(ordered)
-        return groups, stack
+        return self._groups, self._stack
 
     def _level_rows(self, state) -> tuple[list[tuple[np.ndarray | None, ...]], bool]:
         """:meth:`level_rows`, and whether every entry is finite."""
