@@ -113,3 +113,17 @@ def test_unvalidated_level_takes_the_arrays_as_given():
     assert level.A_eq is A and level.b_eq is b
     assert (level.m_ineq, level.m_eq) == (0, 2)
     assert Level(validate=False).is_empty
+
+
+def test_backend_and_settings_are_fixed_at_construction():
+    """The levels' solvers are set up with them once: a later change could not reach them."""
+    qp = HierarchicalQP(3, solver_settings={"max_iter": 50})
+    assert qp.solver == "piqp" and qp.settings["max_iter"] == 50 and qp.fallback_settings is None
+    with pytest.raises(TypeError):
+        qp.settings["max_iter"] = 1
+    with pytest.raises(TypeError):
+        qp.retry_settings["max_iter"] = 1
+    for name in ("solver", "settings", "retry_settings"):
+        with pytest.raises(AttributeError):
+            setattr(qp, name, {})
+    assert HierarchicalQP(3, solver="daqp").fallback_settings["max_iter"] == 100

@@ -128,7 +128,7 @@ class HierarchicalQP:
         self.equality_band = float(equality_band)
         self.inequality_band = float(inequality_band)
         self.shortcut = bool(shortcut)
-        self.solver = solver
+        self._solver = solver
         piqp_settings = {
             "eps_abs": eps_abs,
             "eps_rel": eps_rel,
@@ -141,14 +141,14 @@ class HierarchicalQP:
             "max_iter": max_iter,
         }
         if solver == "piqp":
-            self.settings: dict[str, Any] = {**piqp_settings, **(solver_settings or {})}
-            self.fallback_settings: dict[str, Any] | None = None
+            self._settings: dict[str, Any] = {**piqp_settings, **(solver_settings or {})}
+            self._fallback_settings: dict[str, Any] | None = None
         else:
-            self.settings = {"primal_tol": eps_abs, "dual_tol": eps_rel, **(solver_settings or {})}
-            self.fallback_settings = piqp_settings
-        self.retry_settings: dict[str, Any] = dict(retry_settings or {})
-        _check_settings(solver, self.settings, "solver_settings")
-        _check_settings("piqp", self.retry_settings, "retry_settings")
+            self._settings = {"primal_tol": eps_abs, "dual_tol": eps_rel, **(solver_settings or {})}
+            self._fallback_settings = piqp_settings
+        self._retry_settings: dict[str, Any] = dict(retry_settings or {})
+        _check_settings(solver, self._settings, "solver_settings")
+        _check_settings("piqp", self._retry_settings, "retry_settings")
         self.failure_count = 0  # solves with a failed level
         self.retry_count = 0  # levels that needed the retry
         self._workspaces: list[LevelWorkspace | None] = []
@@ -188,7 +188,7 @@ class HierarchicalQP:
             # With DAQP, a level with equality rows goes straight to the solver: an active-set solve
             # from the last active set costs less than the linear solve and test of the shortcut,
             # and gives the same optimum.
-            try_shortcut = self.shortcut and not band_frozen and not (m_eq and self.solver == "daqp")
+            try_shortcut = self.shortcut and not band_frozen and not (m_eq and self._solver == "daqp")
             x_p = unconstrained_optimum(level, n, lam, normal) if try_shortcut else None
             if x_p is None or not is_feasible(x_p, level, frozen):
                 ws = self._workspace(p, m_ineq, k, key)
@@ -226,6 +226,29 @@ class HierarchicalQP:
             iterations=tuple(iterations),
         )
 
+    # The backend and its settings are fixed at construction, where they are checked: the levels'
+    # solvers are set up with them once and then only updated. Another backend or settings need
+    # another HierarchicalQP.
+    @property
+    def solver(self) -> str:
+        """The QP backend, ``"piqp"`` or ``"daqp"``."""
+        return self._solver
+
+    @property
+    def settings(self) -> Mapping[str, Any]:
+        """The backend's settings (read-only)."""
+        return MappingProxyType(self._settings)
+
+    @property
+    def retry_settings(self) -> Mapping[str, Any]:
+        """PIQP's settings of the retry after a failure (read-only; empty: no retry)."""
+        return MappingProxyType(self._retry_settings)
+
+    @property
+    def fallback_settings(self) -> Mapping[str, Any] | None:
+        """With DAQP, PIQP's settings for a level DAQP fails on (read-only); None with PIQP."""
+        return None if self._fallback_settings is None else MappingProxyType(self._fallback_settings)
+
     def __getstate__(self) -> dict:
         """For pickling and ``copy.deepcopy``: everything but the levels' solver objects (PIQP's and
         DAQP's cannot be pickled), which a copy sets up afresh at its first solve."""
@@ -245,10 +268,10 @@ class HierarchicalQP:
     def _workspace(self, p: int, m: int, k: int, key: tuple) -> LevelWorkspace:
         ws = self._workspaces[p]
         if ws is None or ws.key != key:
-            if self.solver == "daqp":
-                ws = DaqpWorkspace(self.n, m, k, key, self.settings, self.retry_settings, self.fallback_settings)
+            if self._solver == "daqp":
+                ws = DaqpWorkspace(self.n, m, k, key, self._settings, self._retry_settings, self._fallback_settings)
             else:
-                ws = LevelWorkspace(self.n, m, k, key, self.settings, self.retry_settings)
+                ws = LevelWorkspace(self.n, m, k, key, self._settings, self._retry_settings)
             self._workspaces[p] = ws
         return ws
 
