@@ -157,6 +157,9 @@ BAD = {
     "bad task parameter": ("panda_reach", {"safety": {"phases": {"C0": {"levels": [
         [{"type": "plane", "points": "ee", "normal": [0, 0], "offset": 0.7}],
         [{"type": "acceleration_command", "point": "ee", "axes": [[1, 0, 0]]}]]}}}}, "safety.phases.C0.levels[0][0]"),
+    "RL axes other than the goal's world axes": ("panda_reach", {"goal": [-0.2, 0.72], "safety": {"phases": {"C0": {"levels": [
+        [{"type": "joint_limits"}], [{"type": "acceleration_command", "point": "ee", "axes": [[1, 0, 0], [0, 0, 1]]}]]}}}},
+        "must command those axes ([[1, 0, 0], [0, 1, 0]]), got axes [[1.0, 0.0, 0.0], [0.0, 0.0, 1.0]]"),
     "no RL task": ("panda_reach", {"safety": {"phases": {"C0": {"levels": [[{"type": "joint_limits"}]]}}}},
                    "exactly one RL task"),
     "unknown switch phase": ("panda_book", {"safety": {"switches": [{"from": "C0", "to": "C2", "condition": {}}]}},

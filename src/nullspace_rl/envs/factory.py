@@ -233,15 +233,23 @@ def _check_end_effector_site(robot: Robot, end_effector: str) -> None:
         ) from None
 
 
-def _rl_dim(safety: Mapping, built: Mapping) -> int:
-    """Number of axes of the RL task of the initial phase."""
+def _rl_task(safety: Mapping, built: Mapping) -> AccelerationCommand:
+    """The RL task of the initial phase."""
     phase = safety_mod.initial_phase(safety)
     level = built[phase][safety_mod.rl_level_index(safety_mod.phases(safety)[phase])]
-    return next(task.dim for task in level if isinstance(task, AccelerationCommand))
+    return next(task for task in level if isinstance(task, AccelerationCommand))
 
 
-def _check_goal(cfg: Mapping, physics, robot: Robot, end_effector: str, dim: int) -> None:
-    """A goal of ``dim`` finite numbers (the RL task's axes) within the arm's reach."""
+def _check_goal(cfg: Mapping, physics, robot: Robot, end_effector: str, rl_task: AccelerationCommand) -> None:
+    """A goal of one finite number per axis of the RL task, within the arm's reach; the RL task's
+    axes must be the leading world axes (x, y[, z]), in which the reach task measures the goal."""
+    dim = rl_task.dim
+    axes = rl_task.axes.detach().cpu().numpy()
+    if not np.array_equal(axes, np.eye(3)[:dim]):
+        raise EnvConfigError(
+            f"the reach task measures its goal along the first {dim} world axes; the RL task of the initial "
+            f"phase must command those axes ({np.eye(3)[:dim].astype(int).tolist()}), got axes {axes.tolist()}"
+        )
     model = physics.model.ptr
     value = require(cfg, "goal")
     try:
@@ -343,7 +351,7 @@ def make_dm_env(name: str | None = None, cfg: Any = None, **overrides) -> ArmEnv
     q0 = _check_start(config["start_q"], robot, str(limits))
     built = safety_mod.build_phases(robot, config["safety"], dt)
     if reach_task:
-        _check_goal(config, physics, robot, end_effector, _rl_dim(config["safety"], built))
+        _check_goal(config, physics, robot, end_effector, _rl_task(config["safety"], built))
     else:
         _check_lines(config, physics, robot, info["corners"])
     safety_mod.check_switches(robot, config["safety"])
