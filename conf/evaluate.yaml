@@ -14,7 +14,8 @@ seed: 0
 
 hydra:
   run:
-    dir: outputs/evaluate/${hydra:runtime.choices.env}/${hydra:runtime.choices.safety}/${now:%Y-%m-%d_%H-%M-%S}
+    # <env>/<safety>: the run's own with run=<dir> (scripts/evaluate.py's output_subdir)
+    dir: outputs/evaluate/${evaluate_subdir:${run},${hydra:runtime.choices.env},${hydra:runtime.choices.safety}}/${now:%Y-%m-%d_%H-%M-%S}
   sweep:
     dir: multirun/evaluate/${now:%Y-%m-%d_%H-%M-%S}
     subdir: ${hydra:job.num}

@@ -26,18 +26,34 @@ from pathlib import Path
 import hydra
 import torch
 from hydra.core.hydra_config import HydraConfig
-from omegaconf import DictConfig
+from omegaconf import DictConfig, OmegaConf
 
 from nullspace_rl.evaluation import run_episode, summarize
 from nullspace_rl.experiment import make_experiment_env
 from nullspace_rl.policies import load_policy
 from nullspace_rl.training.critic_fit import load_run_config
+from nullspace_rl.training.loop import TrainingError
 
 log = logging.getLogger(__name__)
 
 
 #: What ``run=`` takes from the run: settings that must not be given with it.
 RUN_SETTINGS = ("env", "safety", "episode", "policy", "command")
+
+
+def output_subdir(run: str | None, env: str, safety: str) -> str:
+    """``<env>/<safety>`` of the output directory (``conf/evaluate.yaml``'s ``hydra.run.dir``): with
+    ``run=``, the run's own (``run`` if the run has no configuration, which :func:`run_setup` reports)."""
+    if run is None:
+        return f"{env}/{safety}"
+    try:
+        cfg = load_run_config(Path(run))
+        return f"{cfg.env.name}/{cfg.safety.mode}"
+    except (TrainingError, OSError, AttributeError):
+        return "run"
+
+
+OmegaConf.register_new_resolver("evaluate_subdir", output_subdir)
 
 
 def run_setup(run: Path) -> tuple[DictConfig, str]:

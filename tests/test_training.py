@@ -493,15 +493,17 @@ def test_a_replay_written_whole_by_earlier_versions_still_loads(tmp_path):
 def test_evaluate_a_run_on_its_own_settings(tmp_path):
     run = tmp_path / "run"
     run_script("algo=naf", "train.episodes=1", "episode.max_policy_steps=4", "++algo.batch_size=4",
-               "++algo.updates_per_episode=1", "progress_bar=false", "safety.threshold=0.05", f"hydra.run.dir={run}")
+               "++algo.updates_per_episode=1", "progress_bar=false", "safety=baseline", "safety.threshold=0.05",
+               f"hydra.run.dir={run}")
     env = {**os.environ, "MUJOCO_GL": "osmesa"}
     evaluate = [sys.executable, str(ROOT / "scripts" / "evaluate.py"), f"run={run}", "episodes=1"]
-    ev = subprocess.run([*evaluate, f"hydra.run.dir={tmp_path / 'eval'}"], cwd=ROOT, capture_output=True, text=True,
-                        timeout=600, env=env)
+    ev = subprocess.run(evaluate, cwd=tmp_path, capture_output=True, text=True, timeout=600, env=env)
     assert ev.returncode == 0, ev.stderr[-3000:]
     summary = json.loads(ev.stdout.strip().splitlines()[-1])
-    assert summary["policy"] == str(run / "policy.pt") and summary["env"] == "planar_reach"
-    (episode,) = read_episodes(tmp_path / "eval" / "episodes.jsonl")
+    assert summary["policy"] == str(run / "policy.pt") and (summary["env"], summary["safety"]) == ("planar_reach", "baseline")
+    # filed under the run's own env and safety, not the defaults of conf/evaluate.yaml
+    (out,) = (tmp_path / "outputs" / "evaluate" / "planar_reach" / "baseline").iterdir()
+    (episode,) = read_episodes(out / "episodes.jsonl")
     assert episode["steps"] <= 4  # the run's own episode length, not conf/episode's 300
     refused = subprocess.run([*evaluate, "env=panda_reach", f"hydra.run.dir={tmp_path / 'eval2'}"], cwd=ROOT,
                              capture_output=True, text=True, timeout=600, env=env)
