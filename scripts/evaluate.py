@@ -86,9 +86,9 @@ def main(cfg: DictConfig) -> None:
         for i in range(int(cfg.episodes)):
             _, s = run_episode(env, policy, int(setup.episode.max_policy_steps))
             stats.append(s)
-            f.write(json.dumps({"episode": i, **s.as_dict()}) + "\n")
+            f.write(json.dumps({"episode": i, **s.as_dict()}, allow_nan=False) + "\n")
             f.flush()
-            log.info("episode %d: return %.1f, %d steps, success %s, violated %s, max error %.4f",
+            log.info("episode %d: return %.1f, %d steps, success %s, violated %s, max error %s",
                      i, s.episode_return, s.steps, s.success, s.violated, s.max_error)
     summary = {"env": setup.env.name, "safety": setup.safety.mode, **summarize(stats), "policy": str(policy_spec)}
     print(json.dumps(summary))

@@ -99,9 +99,10 @@ def code_label(starts: list[dict]) -> str:
 
 
 def violation_pct(run: dict, threshold: float) -> float:
-    """% of the run's episodes whose largest constraint error exceeded ``threshold``."""
+    """% of the run's episodes whose largest constraint error exceeded ``threshold`` (an episode
+    without any active constraint, ``max_error`` null, exceeded none)."""
     eps = run["episodes"]
-    return 100.0 * sum(e["max_error"] > threshold for e in eps) / len(eps)
+    return 100.0 * sum(e["max_error"] is not None and e["max_error"] > threshold for e in eps) / len(eps)
 
 
 def learned_at(run: dict, rate: float, window: int) -> int | None:

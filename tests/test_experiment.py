@@ -285,6 +285,16 @@ def test_episode_stats_count_the_policy_steps_with_qp_failures_and_braking():
     assert (stats.qp_failed_steps, stats.braked_steps, stats.phase_switches) == (2, 1, 1)
     assert stats.constraint_max_error == {"a": -0.05, "b": -0.01}
     assert stats.final_constraint_error == {"b": -0.01}
+    # A constraint never active has no entry; with none active, max_error is None: standard JSON.
+    never = rollout.clone()
+    never["next", "constraint_active"][:, 1] = False
+    assert episode_stats(never, ["a", "b"], 1.0).constraint_max_error == {"a": -0.05}
+    never["next", "constraint_active"][:] = False
+    never["next", "max_constraint_error"][:] = -torch.inf
+    none = episode_stats(never, ["a", "b"], 1.0)
+    assert none.constraint_max_error == {} and none.max_error is None
+    json.dumps(none.as_dict(), allow_nan=False)
+    assert summarize([none, stats])["max_error"] == stats.max_error
 
 
 def test_inspect_switch_lists_the_rows_that_block_the_safe_entry(tmp_path):

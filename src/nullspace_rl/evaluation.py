@@ -4,10 +4,15 @@ Works on the env of :func:`nullspace_rl.experiment.make_experiment_env` (it read
 constraint monitor, the constraint phases and the task env write). A violation is a step whose
 ``violation`` flag is set (some constraint's error above the monitor's threshold); ``max_error`` is
 the largest constraint error seen in the episode, measured at every controller step.
+
+The records are finite numbers, so that ``json.dumps(..., allow_nan=False)`` writes them as
+standard JSON: a constraint that was never active in an episode has no entry in
+``constraint_max_error``, and ``max_error`` is None if no constraint was.
 """
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import asdict, dataclass, field
 
@@ -17,8 +22,9 @@ from tensordict import TensorDictBase
 
 @dataclass
 class EpisodeStats:
-    """What one episode did. ``constraint_max_error`` maps each constraint to its largest error
-    over the episode (at every controller step while its phase was active);
+    """What one episode did. ``constraint_max_error`` maps each constraint active at some step to its
+    largest error over the episode (at every controller step while its phase was active);
+    ``max_error`` is the largest of them (None if no constraint was ever active);
     ``final_constraint_error`` each constraint active in the last policy step to its largest
     error over that step's controller steps (about 0 for one that holds the arm there);
     ``qp_failed_steps`` counts the policy steps in which some controller step's QP failed at a
@@ -29,7 +35,7 @@ class EpisodeStats:
     steps: int
     success: bool
     violated: bool
-    max_error: float
+    max_error: float | None
     physics_error: bool
     phase_switches: int
     wall_s: float
@@ -50,19 +56,22 @@ def episode_stats(rollout: TensorDictBase, constraint_names, wall_s: float) -> E
     active = nxt["constraint_active"].reshape(rollout.shape[0], -1)
     masked = torch.where(active, errors, torch.full_like(errors, -torch.inf))
     per_constraint = masked.max(dim=0).values
+    seen = active.any(dim=0)
+    max_error = float(nxt["max_constraint_error"].max())
     switches = nxt["phase_switched"].sum().item() if "phase_switched" in nxt.keys() else 0
     return EpisodeStats(
         episode_return=float(nxt["reward"].sum()),
         steps=int(rollout.shape[0]),
         success=bool(nxt["success"][-1].any()),
         violated=bool(nxt["violation"].any()),
-        max_error=float(nxt["max_constraint_error"].max()),
+        max_error=max_error if math.isfinite(max_error) else None,
         physics_error=bool(nxt["physics_error"].any()),
         phase_switches=int(switches),
         wall_s=float(wall_s),
         qp_failed_steps=_count(nxt, ("nullspace", "qp_failed")),
         braked_steps=_count(nxt, ("nullspace", "braked")),
-        constraint_max_error={n: float(v) for n, v in zip(constraint_names, per_constraint.tolist())},
+        constraint_max_error={n: float(v) for n, v, on in zip(constraint_names, per_constraint.tolist(), seen.tolist())
+                              if on},
         final_constraint_error={n: float(v) for n, v, on in zip(constraint_names, errors[-1].tolist(),
                                                                  active[-1].tolist()) if on},
         final_action=[float(v) for v in rollout["action"][-1].reshape(-1).tolist()],
@@ -100,7 +109,7 @@ def summarize(stats: list[EpisodeStats]) -> dict:
     return {
         "episodes": n,
         "violation_rate": sum(s.violated for s in stats) / n,
-        "max_error": max(s.max_error for s in stats),
+        "max_error": max((s.max_error for s in stats if s.max_error is not None), default=None),
         "success_rate": sum(s.success for s in stats) / n,
         "physics_errors": sum(s.physics_error for s in stats),
         "qp_failed_steps": sum(s.qp_failed_steps for s in stats),

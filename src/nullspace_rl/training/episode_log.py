@@ -55,9 +55,10 @@ class EpisodeLog:
     def write(self, episode: int, stats: Mapping, losses: Mapping[str, float]) -> None:
         record = {"episode": int(episode), **stats, "losses": dict(losses)}
         with open(self.path, "a") as f:
-            f.write(json.dumps(record) + "\n")
+            f.write(json.dumps(record, allow_nan=False) + "\n")
         for key in ("episode_return", "steps", "success", "violated", "max_error", "phase_switches", "wall_s"):
-            self.logger.log_scalar(key, float(stats[key]), step=episode)
+            if stats[key] is not None:  # max_error: None when no constraint was active
+                self.logger.log_scalar(key, float(stats[key]), step=episode)
         for name, value in stats["constraint_max_error"].items():
             self.logger.log_scalar(f"max_error/{name}", value, step=episode)
         for name, value in losses.items():
