@@ -15,7 +15,9 @@
   that body's pos/quat (MJCF attribute or model.body_pos/body_quat before building a Robot).
 
   Limits (read by nullspace_rl.robot, see robot/model.py):
-    - "hardware" set: joint range = Franka's published q_min/q_max (MuJoCo enforces it);
+    - "hardware" set: joint range = Franka's published q_min/q_max (MuJoCo's joint limit, a soft
+      constraint: a velocity actuator held at its full command, having no force limit, pushes the
+      joint some tenths of a rad beyond it; the safety layer's joint-limit task keeps the arm inside);
       "<joint>:velocity_limit" = Franka's q_dot_max (also the velocity actuators' ctrlrange);
       "<joint>:acceleration_limit" = Franka's q_ddot_max.
     - "controller" set (the reference's "joint limits used by the controller"):

@@ -7,7 +7,9 @@
   Site "ee" is the tip of the last link.
 
   Limits (read by nullspace_rl.robot, see robot/model.py):
-    - position: joint range +-2 rad (MuJoCo enforces it);
+    - position: joint range +-2 rad (MuJoCo's joint limit, a soft constraint: a velocity actuator held at
+      its full command, having no force limit, pushes the joint some tenths of a rad beyond it; the
+      safety layer's joint-limit task is what keeps the arm inside);
     - velocity 2.175 rad/s: custom numeric "<joint>:velocity_limit", also the velocity actuators' ctrlrange;
     - acceleration 10 rad/s^2: custom numeric "<joint>:acceleration_limit". The reference gives no
       acceleration limit for this arm; 10 rad/s^2 is our choice (the joint reaches its velocity limit in
