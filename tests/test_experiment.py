@@ -93,8 +93,20 @@ def test_policy_rate_must_divide_into_controller_steps():
     assert policy_steps_per_decision(0.01, 10) == 10
     with pytest.raises(ExperimentConfigError, match="policy_rate_hz=30"):
         policy_steps_per_decision(0.01, 30)
-    with pytest.raises(ExperimentConfigError, match="policy_rate_hz"):
-        policy_steps_per_decision(0.01, 0)
+    for bad in (0, -10, float("inf"), True, "10"):
+        with pytest.raises(ExperimentConfigError, match="policy_rate_hz must be a finite positive number"):
+            policy_steps_per_decision(0.01, bad)
+
+
+def test_bad_experiment_settings_are_refused_by_name():
+    c = cfg("planar_reach", "nullspace")
+    for steps in (0, 2.5, True, "300"):
+        with pytest.raises(ExperimentConfigError, match="max_policy_steps must be an integer >= 1"):
+            make_experiment_env(c.env, c.safety, policy_rate_hz=10, max_policy_steps=steps)
+    mistyped = {**c.safety, "treshold": 0.05}
+    del mistyped["threshold"]
+    with pytest.raises(ExperimentConfigError, match=r"safety: missing \['threshold'\]; unknown \['treshold'\]"):
+        make_experiment_env(c.env, mistyped, policy_rate_hz=10, max_policy_steps=10)
 
 
 def test_unknown_safety_mode_is_refused():

@@ -18,9 +18,10 @@ safety layer: every controller step solves the QPs of the whole batch in one cal
 from __future__ import annotations
 
 import functools
+import math
 from collections.abc import Mapping
 
-import torch
+import numpy as np
 from torchrl.envs import CatTensors, DoubleToFloat, SerialEnv, StepCounter, TransformedEnv
 
 from nullspace_rl.envs import make_env
@@ -34,10 +35,34 @@ class ExperimentConfigError(ValueError):
     """An experiment-level setting (rates, episode length, safety mode) is invalid."""
 
 
+#: The settings of a ``safety`` group (``conf/safety/*.yaml``), all required.
+SAFETY_KEYS = ("mode", "threshold", "penalty_weight", "terminate", "regularization", "qp_solver", "command_bound")
+
+
+def check_safety_keys(safety_cfg: Mapping) -> None:
+    """``ExperimentConfigError`` naming the ``safety`` settings missing from ``safety_cfg`` or unknown
+    to it (a mistyped key would otherwise be ignored)."""
+    keys = set(safety_cfg)
+    missing = [k for k in SAFETY_KEYS if k not in keys]
+    unknown = sorted(keys - set(SAFETY_KEYS))
+    if missing or unknown:
+        raise ExperimentConfigError(
+            "safety: " + "; ".join(([f"missing {missing}"] if missing else []) + ([f"unknown {unknown}"] if unknown else []))
+            + f" (its settings are {list(SAFETY_KEYS)})"
+        )
+
+
+def _positive_int(name: str, value) -> int:
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
+        raise ExperimentConfigError(f"{name} must be an integer >= 1, got {value!r}")
+    return int(value)
+
+
 def policy_steps_per_decision(control_timestep: float, policy_rate_hz: float) -> int:
     """Controller steps per policy decision; the controller period must divide the policy period."""
-    if not policy_rate_hz > 0:
-        raise ExperimentConfigError(f"policy_rate_hz must be positive, got {policy_rate_hz!r}")
+    if (isinstance(policy_rate_hz, bool) or not isinstance(policy_rate_hz, (int, float, np.integer, np.floating))
+            or not math.isfinite(policy_rate_hz) or policy_rate_hz <= 0):
+        raise ExperimentConfigError(f"policy_rate_hz must be a finite positive number, got {policy_rate_hz!r}")
     ratio = 1.0 / (policy_rate_hz * control_timestep)
     steps = round(ratio)
     if steps < 1 or abs(ratio - steps) > 1e-6:
@@ -59,10 +84,9 @@ def make_experiment_env(env_cfg: Mapping, safety_cfg: Mapping, *, policy_rate_hz
                         num_envs: int = 1) -> TransformedEnv:
     """The env an agent trains and is evaluated on (see the module docstring); batch size
     ``[num_envs]`` when ``num_envs > 1``, else ``[]``."""
-    if int(max_policy_steps) < 1:
-        raise ExperimentConfigError(f"max_policy_steps must be >= 1, got {max_policy_steps!r}")
-    if isinstance(num_envs, bool) or not isinstance(num_envs, int) or num_envs < 1:
-        raise ExperimentConfigError(f"num_envs must be an integer >= 1, got {num_envs!r}")
+    max_policy_steps = _positive_int("max_policy_steps", max_policy_steps)
+    num_envs = _positive_int("num_envs", num_envs)
+    check_safety_keys(safety_cfg)
     task = make_env(cfg=env_cfg)
     base = task if num_envs == 1 else SerialEnv(num_envs, functools.partial(make_env, cfg=env_cfg))
     dt = float(task.config["control_timestep"])
@@ -82,7 +106,7 @@ def make_experiment_env(env_cfg: Mapping, safety_cfg: Mapping, *, policy_rate_hz
         qp_solver=safety_cfg["qp_solver"],
         command_bound=safety_cfg["command_bound"],
     )
-    env.append_transform(StepCounter(max_steps=int(max_policy_steps)))
+    env.append_transform(StepCounter(max_steps=max_policy_steps))
     obs_keys = policy_observation_keys(task)
     env.append_transform(CatTensors(in_keys=obs_keys, out_key=OBSERVATION_KEY, del_keys=False))
     env.append_transform(DoubleToFloat(in_keys=[OBSERVATION_KEY], in_keys_inv=["action"]))

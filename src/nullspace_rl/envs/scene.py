@@ -61,7 +61,10 @@ def _vec(value, n: int, key: str, positive: bool = False) -> np.ndarray:
 
 
 def scalar(value, key: str, positive: bool = False) -> float:
-    """``value`` as a finite float (``> 0`` if ``positive``), or an error naming ``key``."""
+    """``value`` as a finite float (``> 0`` if ``positive``), or an error naming ``key`` (``True`` and
+    ``False`` are not numbers here)."""
+    if isinstance(value, (bool, np.bool_)):
+        raise EnvConfigError(f"{key}: expected a number, got {value!r}")
     try:
         v = float(value)
     except (TypeError, ValueError):
@@ -137,7 +140,7 @@ def add_view(model: mjcf.RootElement, scene: Mapping) -> None:
     floor = scene.get("floor")
     if floor:
         model.worldbody.add(
-            "geom", name="floor", type="plane", size=[*_vec(floor["half_size"], 2, "scene.floor.half_size"), 0.1],
+            "geom", name="floor", type="plane", size=[*_vec(floor["half_size"], 2, "scene.floor.half_size", positive=True), 0.1],
             rgba=_vec(floor["rgba"], 4, "scene.floor.rgba"), **_VISUAL,
         )
 
@@ -168,7 +171,7 @@ def add_goal_marker(model: mjcf.RootElement, goal, radius: float, rgba) -> None:
 def draw_constraints(model: mjcf.RootElement, safety: Mapping, drawing: Mapping) -> dict[tuple[str, str], list[str]]:
     """Draw every plane / cylinder / box / sphere task of every phase; returns ``(phase, task) → geom names``."""
     center = _vec(drawing.get("center", [0.0, 0.0, 0.0]), 3, "scene.constraints.center")
-    plane_half = _vec(drawing.get("plane_half_size", [0.5, 0.5]), 2, "scene.constraints.plane_half_size")
+    plane_half = _vec(drawing.get("plane_half_size", [0.5, 0.5]), 2, "scene.constraints.plane_half_size", positive=True)
     thickness = scalar(drawing.get("plane_half_thickness", 0.002), "scene.constraints.plane_half_thickness",
                         positive=True)
     cyl_half = scalar(drawing.get("cylinder_half_height", 0.05), "scene.constraints.cylinder_half_height",
