@@ -179,6 +179,8 @@ BAD = {
     "switches not a list (cfg)": ("panda_book", {"cfg": {**_book_cfg(), "safety": {**_book_cfg()["safety"],
                                                                                "switches": {"from": "C0"}}}},
                                   "safety.switches: expected a list"),
+    "missing cabinet position (cfg)": ("panda_book", {"cfg": {**_book_cfg(), "scene": {**_book_cfg()["scene"], "cabinet": {
+        k: v for k, v in _book_cfg()["scene"]["cabinet"].items() if k != "pos"}}}}, "missing config key 'scene.cabinet.pos'"),
     "unknown safety key": ("panda_book", {"safety": {"initial_phase": "C1"}}, "'safety.initial_phase'"),
     "book corner outside the book": (
         "panda_book", {"book": {"corners": [[0, 0.2, 0.1], [0, 0.07, 0.1], [0, 0.07, -0.1], [0, -0.07, -0.1]]}},

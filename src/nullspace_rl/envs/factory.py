@@ -88,6 +88,28 @@ _BOOK_SCHEMA = _extend(_COMMON_SCHEMA, {
 
 
 # ----------------------------------------------------------------------------------------- builders
+class _Keyed(Mapping):
+    """A read-only view of a configuration whose missing keys raise ``KeyError`` with their dotted
+    path (``scene.table.rgba``), for the scene builders' error messages."""
+
+    def __init__(self, data: Mapping, path: str = ""):
+        self._data, self._path = data, path
+
+    def __getitem__(self, key):
+        path = f"{self._path}.{key}" if self._path else str(key)
+        try:
+            value = self._data[key]
+        except KeyError:
+            raise KeyError(path) from None
+        return _Keyed(value, path) if isinstance(value, Mapping) else value
+
+    def __iter__(self):
+        return iter(self._data)
+
+    def __len__(self) -> int:
+        return len(self._data)
+
+
 def _scene_common(cfg: Mapping) -> mjcf.RootElement:
     model = scene_mod.new_scene(require(cfg, "robot.asset"), cfg.get("name", "scene"))
     scene_mod.place_base(model, cfg["robot"].get("base"))
@@ -326,9 +348,9 @@ def make_dm_env(name: str | None = None, cfg: Any = None, **overrides) -> ArmEnv
     safety_mod.initial_phase(require(config, "safety"))  # structure of safety.phases
 
     try:
-        model, info = entry.scene(config)
+        model, info = entry.scene(_Keyed(config))
     except KeyError as exc:
-        raise EnvConfigError(f"{name}: missing config key {exc.args[0]!r} (scene, book or robot section)") from None
+        raise EnvConfigError(f"{name}: missing config key {exc.args[0]!r}") from None
     except (TypeError, ValueError) as exc:
         if isinstance(exc, EnvConfigError):
             raise
