@@ -214,3 +214,17 @@ def test_bad_cfg_type_is_refused():
         make_env("planar_reach", cfg=42)
     with pytest.raises(EnvConfigError, match="no such configuration file"):
         make_env("planar_reach", cfg="/nonexistent/planar_reach.yaml")
+
+
+def test_a_yaml_file_as_cfg(tmp_path):
+    """A file is read as the configuration, named by its own ``name``; one that does not parse or
+    holds a list is refused naming the file."""
+    source = Path(__file__).resolve().parents[1] / "conf" / "env" / "planar_reach.yaml"
+    assert make_env(cfg=str(source)).name == "planar_reach"
+    listed, broken = tmp_path / "list.yaml", tmp_path / "broken.yaml"
+    listed.write_text("- 1\n- 2\n")
+    broken.write_text("goal: [0.1, 0.2\n")
+    with pytest.raises(EnvConfigError, match="list.yaml: an environment configuration is a mapping"):
+        make_env("planar_reach", cfg=str(listed))
+    with pytest.raises(EnvConfigError, match="broken.yaml: not a readable YAML configuration"):
+        make_env("planar_reach", cfg=str(broken))

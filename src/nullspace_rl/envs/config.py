@@ -68,12 +68,12 @@ def load_env_config(name: str, cfg: Any = None, overrides: Mapping | None = None
                 f"no configuration file for environment {name!r} at {path}; pass cfg=<mapping> or set "
                 f"{CONF_DIR_ENV} to a directory holding env/{name}.yaml"
             )
-        base = OmegaConf.load(path)
+        base = _load_yaml(path)
     elif isinstance(cfg, (str, os.PathLike)):
         path = Path(cfg)
         if not path.is_file():
             raise EnvConfigError(f"cfg: no such configuration file {str(path)!r}")
-        base = OmegaConf.load(path)
+        base = _load_yaml(path)
     elif isinstance(cfg, DictConfig):
         base = OmegaConf.create(OmegaConf.to_container(cfg, resolve=False))
     elif isinstance(cfg, Mapping):
@@ -107,6 +107,18 @@ def load_env_config(name: str, cfg: Any = None, overrides: Mapping | None = None
     if not isinstance(out, dict):
         raise EnvConfigError(f"configuration of {name!r} must be a mapping, got {type(out).__name__}")
     return out
+
+
+def _load_yaml(path: Path) -> DictConfig:
+    """The mapping of the YAML file at ``path``; ``EnvConfigError`` naming the file if it does not
+    parse or holds anything but a mapping."""
+    try:
+        loaded = OmegaConf.load(path)
+    except Exception as exc:  # noqa: BLE001  (yaml's and OmegaConf's parse errors alike)
+        raise EnvConfigError(f"{path}: not a readable YAML configuration: {str(exc).splitlines()[0]}") from None
+    if not isinstance(loaded, DictConfig):
+        raise EnvConfigError(f"{path}: an environment configuration is a mapping, got a {type(loaded).__name__}")
+    return loaded
 
 
 def check_keys(cfg: Any, schema: Any, path: str = "") -> None:

@@ -21,8 +21,10 @@ not a sufficient one (joint limits are not accounted for).
 
 from __future__ import annotations
 
+import os
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import mujoco
@@ -330,10 +332,12 @@ class ArmEnvironment(control.Environment):
 def make_dm_env(name: str | None = None, cfg: Any = None, **overrides) -> ArmEnvironment:
     """The dm_control environment of ``name`` (no time limit; control timestep from the config)."""
     if name is None:
+        if isinstance(cfg, (str, os.PathLike)) and Path(cfg).is_file():
+            cfg = load_env_config(str(cfg), cfg)  # a YAML file: its own name
         if isinstance(cfg, Mapping) and "name" in cfg:
             name = cfg["name"]
         else:
-            raise EnvConfigError(f"give an environment name; known: {list(ENV_NAMES)}")
+            raise EnvConfigError(f"give an environment name (or a cfg with a name); known: {list(ENV_NAMES)}")
     if name not in ENVS:
         raise EnvConfigError(f"unknown environment {name!r}; known: {list(ENV_NAMES)}")
     entry = ENVS[name]
