@@ -181,6 +181,11 @@ BAD = {
                                   "safety.switches: expected a list"),
     "missing cabinet position (cfg)": ("panda_book", {"cfg": {**_book_cfg(), "scene": {**_book_cfg()["scene"], "cabinet": {
         k: v for k, v in _book_cfg()["scene"]["cabinet"].items() if k != "pos"}}}}, "missing config key 'scene.cabinet.pos'"),
+    "two tasks of one name in a phase": ("panda_reach", {"safety": {"phases": {"C0": {"levels": [
+        [{"type": "joint_limits", "name": "up_plane"}, {"type": "plane", "name": "up_plane", "points": "ee",
+                                                       "normal": [0, 0, -1], "offset": -1.3}],
+        [{"type": "acceleration_command", "point": "ee", "axes": [[1, 0, 0], [0, 1, 0], [0, 0, 1]]}]]}}}},
+        "safety.phases.C0.levels[0][1]: a second task named 'up_plane' in phase 'C0' (the first is safety.phases.C0.levels[0][0])"),
     "unknown safety key": ("panda_book", {"safety": {"initial_phase": "C1"}}, "'safety.initial_phase'"),
     "book corner outside the book": (
         "panda_book", {"book": {"corners": [[0, 0.2, 0.1], [0, 0.07, 0.1], [0, 0.07, -0.1], [0, -0.07, -0.1]]}},

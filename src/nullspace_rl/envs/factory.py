@@ -350,6 +350,7 @@ def make_dm_env(name: str | None = None, cfg: Any = None, **overrides) -> ArmEnv
     require(config, "robot.asset")
     require(config, "start_q")
     safety_mod.initial_phase(require(config, "safety"))  # structure of safety.phases
+    safety_mod.check_task_names(config["safety"])
 
     try:
         model, info = entry.scene(_Keyed(config))

@@ -67,6 +67,22 @@ def rl_level_index(levels: Sequence, path: str = "levels") -> int:
     return hits[0]
 
 
+def check_task_names(safety: Mapping) -> None:
+    """``EnvConfigError`` naming both entries of a task name used twice in one phase (a task's name is
+    its ``name``, else its ``type``): the monitor, the drawing and the logs know constraints by name."""
+    for phase, levels in phases(safety).items():
+        seen: dict[str, str] = {}
+        for p, level in enumerate(levels or []):
+            for i, spec in enumerate(level or []):
+                if not isinstance(spec, Mapping):
+                    continue  # build_levels names what is wrong with it
+                name, where = spec.get("name", spec.get("type")), f"safety.phases.{phase}.levels[{p}][{i}]"
+                if name in seen:
+                    raise EnvConfigError(f"{where}: a second task named {name!r} in phase {phase!r} (the first is "
+                                         f"{seen[name]}); give each task of a phase a name of its own")
+                seen[name] = where
+
+
 def build_phases(robot: Robot, safety: Mapping, dt: float) -> dict[str, list]:
     """Build every phase's tasks (checks every spec); ``{phase: tasks per level}``."""
     out = {}
