@@ -11,7 +11,7 @@ frames: [0, 25, 100]    # policy steps whose state is written as PNG (step 0 = a
 width: 640
 height: 480
 camera: overview        # the env scene's camera looking at the workspace
-mp4: false              # also write episode.mp4 with one frame per policy step
+mp4: false              # also write <env>.mp4 with one frame per policy step
 fps: 10                 # MP4 frame rate (= the policy rate: real time)
 out_dir: null           # default: the Hydra run directory
 

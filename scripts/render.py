@@ -49,6 +49,9 @@ def render_episode(env, policy, max_steps: int, width: int, height: int, camera:
 
 @hydra.main(config_path="../conf", config_name="render", version_base="1.3")
 def main(cfg: DictConfig) -> None:
+    bad = [k for k in cfg.frames if isinstance(k, bool) or not isinstance(k, int) or k < 0]
+    if bad:
+        raise ValueError(f"frames: policy steps are integers >= 0 (0 = after reset), got {bad}")
     torch.manual_seed(cfg.seed)
     env = make_experiment_env(cfg.env, cfg.safety, policy_rate_hz=cfg.episode.policy_rate_hz,
                               max_policy_steps=cfg.episode.max_policy_steps)
@@ -59,7 +62,7 @@ def main(cfg: DictConfig) -> None:
     out.mkdir(parents=True, exist_ok=True)
     written = []
     for k in cfg.frames:
-        k = min(int(k), len(frames) - 1)
+        k = min(k, len(frames) - 1)
         path = out / f"{cfg.env.name}_step{k:03d}.png"
         mpimg.imsave(path, frames[k])
         written.append(str(path))
