@@ -429,6 +429,26 @@ def test_replaced_sphere_tables_are_rebuilt(robot_name):
         obstacle.rows(state)
 
 
+def test_assigned_parameters_are_checked_as_at_construction():
+    """A plane's normal assigned anew is normalized as the constructor does; a bad gain, radius or
+    height is refused naming it, and the task keeps its old value."""
+    robot, q, qd, _ = _setup("planar3", batch=2, seed=27)
+    ee = robot.site("ee")
+    plane = PlaneConstraint(ee, [0.0, 1.0, 0.0], -0.6)
+    plane.normal = [0.0, 2.0, 0.0]
+    torch.testing.assert_close(plane.rows(robot.state(q, qd)).b,
+                               PlaneConstraint(ee, [0.0, 1.0, 0.0], -0.6).rows(robot.state(q, qd)).b, atol=0, rtol=0)
+    cylinder = CylinderConstraint(ee, [0.3, 0.2, 0.0], [0.0, 0.0, 1.0], 0.1, height=0.2)
+    for task, name, bad in ((plane, "kp", -5.0), (plane, "kd", float("nan")), (cylinder, "radius", -0.1),
+                            (cylinder, "height", 0.0), (plane, "normal", [0.0, 0.0, 0.0]), (plane, "offset", [1.0, 2.0])):
+        old = getattr(task, name)
+        with pytest.raises(TaskConfigError, match=name):
+            setattr(task, name, bad)
+        assert getattr(task, name) is old
+    cylinder.height = None  # infinite again
+    assert cylinder.height is None
+
+
 def test_a_robot_used_by_point_tasks_is_released():
     """Point tasks share one robot PointSet per distinct set of points, and once the robot and its
     tasks are unreferenced the robot is garbage-collected."""

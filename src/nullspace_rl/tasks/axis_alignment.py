@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import torch
 
-from .base import PDTask, TaskConfigError, TaskKinematics
+from .base import Checked, PDTask, TaskConfigError, TaskKinematics
 from .geometry import as_unit_vector
 
 
@@ -39,13 +39,16 @@ class AxisAlignment(PDTask):
 
     equality = True
 
+    local_axis = Checked(as_unit_vector, 3)
+    target_axis = Checked(as_unit_vector, 3)
+
     def __init__(self, link: str, local_axis, target_axis, *, kp: float = 1.0, kd: float = 2.0, name: str = "axis_alignment"):
         super().__init__(name, kp, kd)
         if not isinstance(link, str) or not link:
             raise TaskConfigError(f"link must be a non-empty link name, got {link!r}")
         self.link = link
-        self.local_axis = as_unit_vector("local_axis", local_axis, 3)
-        self.target_axis = as_unit_vector("target_axis", target_axis, 3)
+        self.local_axis = local_axis
+        self.target_axis = target_axis
 
     @property
     def dim(self) -> int:

@@ -107,6 +107,30 @@ def check_positive(name: str, value: float) -> float:
     return v
 
 
+class Checked:
+    """A task parameter checked at every assignment, the constructor's included:
+    ``check(name, value, *args)`` returns the value stored (converted, e.g. to a unit vector) or
+    raises :class:`TaskConfigError` naming the parameter. Reading it returns that stored object, so
+    the tasks' caches keyed on the parameters' identity see an assignment."""
+
+    def __init__(self, check, *args, optional: bool = False):
+        self.check, self.args, self.optional = check, args, optional
+
+    def __set_name__(self, owner, name: str) -> None:
+        self.name, self.slot = name, f"_{name}_value"
+
+    def __get__(self, obj, owner=None):
+        if obj is None:
+            return self
+        try:
+            return obj.__dict__[self.slot]
+        except KeyError:
+            raise AttributeError(f"{type(obj).__name__}.{self.name} is not set yet") from None
+
+    def __set__(self, obj, value) -> None:
+        obj.__dict__[self.slot] = None if self.optional and value is None else self.check(self.name, value, *self.args)
+
+
 class PDTask(Task):
     """A task with PD task dynamics ``ë* = −Kp e − Kd ė`` (eq. 2) on a task function ``e(q)``.
 
@@ -114,10 +138,13 @@ class PDTask(Task):
     ``b = −Kp e − Kd ė − J̇ q̇`` (eq. 6), so that ``A q̈ = b`` (or ``≤``) means ``ë = ë*`` (or ``≤``).
     """
 
+    kp = Checked(check_positive)
+    kd = Checked(check_positive)
+
     def __init__(self, name: str, kp: float, kd: float):
         super().__init__(name)
-        self.kp = check_positive("kp", kp)
-        self.kd = check_positive("kd", kd)
+        self.kp = kp
+        self.kd = kd
 
     @abstractmethod
     def kinematics(self, state) -> TaskKinematics:

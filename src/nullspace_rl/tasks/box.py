@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import torch
 
-from .base import TaskConfigError
+from .base import Checked, TaskConfigError
 from .geometry import LinearPointTask, PointSet, as_vector
 
 _AXES = "xyz"
@@ -29,11 +29,14 @@ class BoxConstraint(LinearPointTask):
 
     equality = False
 
+    lower = Checked(as_vector, 3)
+    upper = Checked(as_vector, 3)
+
     def __init__(self, points, lower, upper, *, kp: float = 1.0, kd: float = 2.0, name: str = "box"):
         super().__init__(name, kp, kd)
         self.points = PointSet(points)
-        self.lower = as_vector("lower", lower, 3)
-        self.upper = as_vector("upper", upper, 3)
+        self.lower = lower
+        self.upper = upper
         bad = [_AXES[i] for i in range(3) if not self.lower[i] < self.upper[i]]
         if bad:
             raise TaskConfigError(

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import torch
 
-from .base import check_positive
+from .base import Checked, check_positive
 from .geometry import DistancePointTask, PointSet, Quantity, as_unit_vector, as_vector, cat, where
 
 
@@ -50,6 +50,11 @@ class CylinderConstraint(DistancePointTask):
 
     INSIDE, SIDE, TOP, BOTTOM, TOP_RIM, BOTTOM_RIM = range(6)
 
+    center = Checked(as_vector, 3)
+    axis = Checked(as_unit_vector, 3)
+    radius = Checked(check_positive)
+    height = Checked(check_positive, optional=True)  # None: infinite
+
     def __init__(
         self,
         points,
@@ -64,10 +69,10 @@ class CylinderConstraint(DistancePointTask):
     ):
         super().__init__(name, kp, kd)
         self.points = PointSet(points)
-        self.center = as_vector("center", center, 3)
-        self.axis = as_unit_vector("axis", axis, 3)
-        self.radius = check_positive("radius", radius)
-        self.height = None if height is None else check_positive("height", height)
+        self.center = center
+        self.axis = axis
+        self.radius = radius
+        self.height = height
         self._cached = None  # see _maps
 
     @property

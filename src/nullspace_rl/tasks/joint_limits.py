@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import torch
 
-from .base import Rows, Task, TaskConfigError, check_positive
+from .base import Checked, Rows, Task, TaskConfigError, check_positive
 from .geometry import as_tensor
 
 #: The six row groups, in row order; each group has one row per joint (joint order).
@@ -69,6 +69,10 @@ class JointLimits(Task):
     equality = False
     row_kinds = ROW_KINDS
 
+    dt = Checked(check_positive)
+    kp = Checked(check_positive)
+    kd = Checked(check_positive)
+
     def __init__(
         self,
         limits,
@@ -97,9 +101,9 @@ class JointLimits(Task):
                 raise TaskConfigError(f"limits.{f} must be > 0; not for joints {bad}")
         self.q_min, self.q_max = vals["position_lower"], vals["position_upper"]
         self.qd_max, self.qdd_max = vals["velocity"], vals["acceleration"]
-        self.dt = check_positive("dt", dt)
-        self.kp = check_positive("kp", kp)
-        self.kd = check_positive("kd", kd)
+        self.dt = dt
+        self.kp = kp
+        self.kd = kd
         self.velocity_gain = 1.0 / self.dt if velocity_gain is None else check_positive("velocity_gain", velocity_gain)
         eye = torch.eye(n, dtype=torch.float64)
         self._A = torch.cat([eye, -eye] * 3)  # (6n, n)

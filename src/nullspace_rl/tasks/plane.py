@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import torch
 
+from .base import Checked
 from .geometry import LinearPointTask, PointSet, as_scalar, as_unit_vector
 
 
@@ -26,11 +27,14 @@ class PlaneConstraint(LinearPointTask):
 
     equality = False
 
+    normal = Checked(as_unit_vector, 3)
+    offset = Checked(as_scalar)
+
     def __init__(self, points, normal, offset: float, *, kp: float = 1.0, kd: float = 2.0, name: str = "plane"):
         super().__init__(name, kp, kd)
         self.points = PointSet(points)
-        self.normal = as_unit_vector("normal", normal, 3)
-        self.offset = as_scalar("offset", offset)
+        self.normal = normal
+        self.offset = offset
         self._map = None  # (normal, offset, M, c), see linear_map
 
     @property
