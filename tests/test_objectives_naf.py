@@ -142,30 +142,6 @@ def test_target_uses_the_target_parameters_until_soft_update(net):
     assert not torch.equal(loss(td.clone())["target_value"], before)
 
 
-def test_foreach_soft_update_equals_torchrls_soft_update_bit_for_bit():
-    """make_target_updater's one foreach call moves every target exactly as SoftUpdate does."""
-    from torchrl.objectives import SoftUpdate
-
-    losses = []
-    for updater_type in ("torchrl", "foreach"):
-        torch.manual_seed(0)
-        loss = NAFLoss(make_naf_network(OBS, ACT, -1.0, 1.0, input_norm="batch"))
-        updater = SoftUpdate(loss, tau=0.01) if updater_type == "torchrl" else make_target_updater(loss, tau=0.01)
-        optim = torch.optim.Adam(loss.parameters(), lr=1e-2)
-        for step in range(5):
-            optim.zero_grad()
-            loss(batch(32, seed=step))["loss_value"].backward()
-            optim.step()
-            updater.step()
-        losses.append(loss)
-    reference, foreach = (l.target_value_network_params for l in losses)
-    moved = 0
-    for key, value in reference.items(True, True):
-        assert torch.equal(foreach.get(key), value), key
-        moved += int(not torch.equal(value, losses[0].value_network_params.get(key)))
-    assert moved > 0
-
-
 def test_delay_value_false_uses_the_current_parameters(net):
     loss = NAFLoss(net, delay_value=False)
     td = batch(8)

@@ -10,8 +10,7 @@
   the policy's mean (the greedy policy evaluated and saved).
 - :class:`ObservationBatchNorm`: batch normalization of a network's input whose target copy
   ``SoftUpdate`` can move (NAF's ``input_norm="batch"``).
-- Helpers: :func:`make_target_updater` (a :class:`ForeachSoftUpdate`, TorchRL's ``SoftUpdate`` in one
-  foreach call, with a checked ``tau``),
+- Helpers: :func:`make_target_updater` (``SoftUpdate`` with a checked ``tau``),
   :func:`check_finite_losses`.
 
 Sketch of one NAF update, as in the reference (Adam 1e-3, gradient-norm clip 1, τ = 0.001)::
@@ -34,14 +33,13 @@ from .errors import NonFiniteLossError, ObjectiveConfigError
 from .normalization import ObservationBatchNorm
 from .naf import NAFHeads, NAFLoss, NAFQValueNetwork, make_naf_network, naf_q_value
 from .reinforce import DeterministicActor, EpisodicReinforceLoss, GaussianPolicyNet, discounted_returns, make_reinforce_policy
-from .utils import ForeachSoftUpdate, check_finite_losses, make_target_updater
+from .utils import check_finite_losses, make_target_updater
 
 __all__ = [
     "DDPGActorNet",
     "DDPGCriticNet",
     "DeterministicActor",
     "EpisodicReinforceLoss",
-    "ForeachSoftUpdate",
     "GaussianPolicyNet",
     "NAFHeads",
     "NAFLoss",

@@ -9,39 +9,18 @@ from torchrl.objectives import LossModule, SoftUpdate
 from ._common import check_tau
 from .errors import NonFiniteLossError, ObjectiveConfigError
 
-__all__ = ["ForeachSoftUpdate", "check_finite_losses", "make_target_updater"]
-
-
-class ForeachSoftUpdate(SoftUpdate):
-    r"""TorchRL's ``SoftUpdate`` whose ``step`` moves all target tensors in one ``torch._foreach_lerp_``
-    call: :math:`\theta' \leftarrow \theta' + (1 - \epsilon)(\theta - \theta')` for every pair, the
-    same ``lerp_`` with the same weight as ``SoftUpdate.step`` (so the same values, bit for bit),
-    without its per-entry TensorDict lookups."""
-
-    def step(self) -> None:
-        if not self.initialized:
-            raise RuntimeError(f"{type(self).__name__} must be initialized (init_()) before step()")
-        sources, targets = [], []
-        for key, source in self._sources.items(True, True):
-            key = key if isinstance(key, tuple) else (key,)
-            target = self._targets.get(("target_" + key[0], *key[1:]))
-            if target.requires_grad:
-                raise RuntimeError(f"the target parameter {key} is part of a graph")
-            sources.append(source.data)
-            targets.append(target.data)
-        torch._foreach_lerp_(targets, sources, 1 - self.eps)
+__all__ = ["check_finite_losses", "make_target_updater"]
 
 
 def make_target_updater(loss: LossModule, tau: float = 0.001) -> SoftUpdate:
-    r"""A ``SoftUpdate`` of ``loss`` (:class:`ForeachSoftUpdate`) with ``tau`` checked to lie in
-    ``(0, 1]`` (reference: 0.001).
+    r"""``SoftUpdate(loss, tau=tau)`` after checking ``0 < tau <= 1`` (reference: 0.001).
 
     Each ``updater.step()`` moves every target parameter: :math:`\theta' \leftarrow (1-\tau)\theta' + \tau\theta`.
     Call it after each optimiser step.
     """
     if not isinstance(loss, LossModule):
         raise ObjectiveConfigError(f"loss must be a TorchRL LossModule, got {type(loss).__name__}")
-    return ForeachSoftUpdate(loss, tau=check_tau(tau))
+    return SoftUpdate(loss, tau=check_tau(tau))
 
 
 def check_finite_losses(losses: TensorDictBase) -> TensorDictBase:

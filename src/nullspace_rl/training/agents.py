@@ -226,7 +226,7 @@ class NAFAgent(_ReplayAgent):
         self.explore = self.exploration.explore
         self.loss = NAFLoss(self.qnet, gamma=_gamma(cfg))
         self.target_updater = make_target_updater(self.loss, tau=_tau(cfg))
-        self.optimizer = torch.optim.Adam(self.loss.parameters(), lr=_rate("algo.lr", cfg["lr"]), foreach=True)
+        self.optimizer = torch.optim.Adam(self.loss.parameters(), lr=_rate("algo.lr", cfg["lr"]))
 
     def begin_episode(self, episode: int) -> None:
         self.exploration.begin_episode(episode)
@@ -260,8 +260,8 @@ class DDPGAgent(_ReplayAgent):
         self.target_updater = make_target_updater(self.loss, tau=_tau(cfg))
         self.actor_params = list(self.loss.actor_network_params.values(True, True))
         self.critic_params = list(self.loss.value_network_params.values(True, True))
-        self.actor_optimizer = torch.optim.Adam(self.actor_params, lr=_rate("algo.actor_lr", cfg["actor_lr"]), foreach=True)
-        self.critic_optimizer = torch.optim.Adam(self.critic_params, lr=_rate("algo.critic_lr", cfg["critic_lr"]), foreach=True)
+        self.actor_optimizer = torch.optim.Adam(self.actor_params, lr=_rate("algo.actor_lr", cfg["actor_lr"]))
+        self.critic_optimizer = torch.optim.Adam(self.critic_params, lr=_rate("algo.critic_lr", cfg["critic_lr"]))
 
     def begin_episode(self, episode: int) -> None:
         self.exploration.begin_episode(episode)
@@ -285,7 +285,7 @@ class ReinforceAgent:
         self.greedy = DeterministicActor(self.policy)  # its mean, whatever the caller's exploration type
         self.loss = EpisodicReinforceLoss(self.policy, gamma=_gamma(cfg),
                                           entropy_coeff=_number("algo.entropy_coeff", cfg["entropy_coeff"], low=0.0))
-        self.optimizer = torch.optim.Adam(self.loss.parameters(), lr=_rate("algo.lr", cfg["lr"]), foreach=True)
+        self.optimizer = torch.optim.Adam(self.loss.parameters(), lr=_rate("algo.lr", cfg["lr"]))
         self.grad_clip = _number("algo.grad_clip", cfg["grad_clip"], low=0.0)  # 0: no clipping
 
     def begin_episode(self, episode: int) -> None:
