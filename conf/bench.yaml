@@ -12,7 +12,7 @@ repeats: 3                 # every timed figure below is the best of this many p
 physics_steps: 5000        # timed MuJoCo steps per env
 controller_states: 300     # timed controller steps per stack at batch 1
 state_spread: {q: 0.05, qd: 0.2}   # rad, rad/s: uniform around the env's start pose, at random commands
-batch_env: panda_reach     # the env of the batched figures (controller at batch 64, env batches, ParallelEnv)
+batch_env: panda_reach     # one of envs: the env of the batched figures (controller at batch 64, env batches, ParallelEnv) and of controller_over_physics
 batch_sizes: [16, 64]      # environments stepped together under one safety layer (make_experiment_env num_envs)
 env_policy_steps: 30       # timed policy steps of the full env (10 controller steps each), after 3 warm-up steps
 batch_policy_steps: 5      # the same for the batches and the ParallelEnv runs

@@ -174,7 +174,7 @@ def check_config(cfg: DictConfig) -> None:
     if any(int(b) < 2 for b in cfg.batch_sizes) or any(int(w) < 1 for w in cfg.parallel_workers):
         raise ValueError(f"batch_sizes must be >= 2 and parallel_workers >= 1, got {list(cfg.batch_sizes)}, "
                          f"{list(cfg.parallel_workers)}")
-    if (cfg.batch_sizes or cfg.parallel_workers) and cfg.batch_env not in cfg.envs:
+    if cfg.batch_env not in cfg.envs:  # its controller also gives controller_over_physics
         raise ValueError(f"batch_env {cfg.batch_env!r} must be one of envs {list(cfg.envs)}")
 
 

@@ -425,8 +425,12 @@ def test_replaced_sphere_tables_are_rebuilt(robot_name):
     assert counts == [2, 2]
     torch.testing.assert_close(b, torch.cat([fresh[0].rows(state).b, fresh[1].rows(state).b], 1), atol=1e-14, rtol=0)
     obstacle.radii = torch.tensor([0.1], dtype=F64)  # no longer one radius per centre
-    with pytest.raises(TaskConfigError, match="centers must have shape"):
+    with pytest.raises(TaskConfigError, match="one radius per centre"):
         obstacle.rows(state)
+    with pytest.raises(TaskConfigError, match="radii must be > 0"):
+        obstacle.radii = [0.1, -0.2]
+    with pytest.raises(TaskConfigError, match=r"centers must have shape \(3,\) or \(S, 3\)"):
+        obstacle.centers = [[0.0, 0.0]]
 
 
 def test_assigned_parameters_are_checked_as_at_construction():

@@ -9,7 +9,7 @@ import torch
 
 from nullspace_rl.robot.types import PointRef
 
-from .base import TaskConfigError, check_positive
+from .base import Checked, TaskConfigError, check_positive
 from .geometry import DistancePointTask, PointSet, Quantity, QuantityTask, as_tensor, as_vector
 
 
@@ -51,6 +51,24 @@ def _outside(relative: Quantity, radii: torch.Tensor) -> Quantity:
     return relative.norm().affine(-1.0, radii.to(relative.data)[:, None])
 
 
+def _as_centers(param: str, value) -> torch.Tensor:
+    """Sphere centres ``(S, 3)`` (a single ``(3,)`` centre as ``(1, 3)``), finite."""
+    c = as_tensor(param, value)
+    if c.shape == (3,):
+        c = c[None]
+    if c.ndim != 2 or c.shape[1] != 3 or c.shape[0] == 0:
+        raise TaskConfigError(f"{param} must have shape (3,) or (S, 3), got shape {tuple(c.shape)}")
+    return c
+
+
+def _as_radii(param: str, value) -> torch.Tensor:
+    """Sphere radii ``(S,)`` (a scalar as ``(1,)``), each ``> 0``."""
+    r = as_tensor(param, value).reshape(-1)
+    if r.numel() == 0 or not (r > 0).all():
+        raise TaskConfigError(f"{param} must be > 0, got {r.tolist()}")
+    return r
+
+
 def _radii(param: str, radius, count: int) -> torch.Tensor:
     r = as_tensor(param, radius)
     if r.ndim == 0:
@@ -79,16 +97,14 @@ class SphereConstraint(DistancePointTask):
 
     equality = False
 
+    centers = Checked(_as_centers)
+    radii = Checked(_as_radii)
+
     def __init__(self, points, center, radius, *, kp: float = 1.0, kd: float = 2.0, name: str = "sphere"):
         super().__init__(name, kp, kd)
         self.points = PointSet(points)
-        c = as_tensor("center", center)
-        if c.shape == (3,):
-            c = c[None]
-        if c.ndim != 2 or c.shape[1] != 3 or c.shape[0] == 0:
-            raise TaskConfigError(f"center must have shape (3,) or (S, 3), got shape {tuple(c.shape)}")
-        self.centers = c
-        self.radii = _radii("radius", radius, c.shape[0])
+        self.centers = _as_centers("center", center)
+        self.radii = _radii("radius", radius, self.centers.shape[0])
         self._cached = None  # see _maps
 
     @property
@@ -103,9 +119,9 @@ class SphereConstraint(DistancePointTask):
         k = len(self.points)
         if cached is None or cached[0] is not self.centers or cached[1] is not self.radii or cached[2] != k:
             s = self.centers.shape[0]
-            if self.centers.ndim != 2 or self.centers.shape[1] != 3 or tuple(self.radii.shape) != (s,):
-                raise TaskConfigError(f"{self.name}: centers must have shape (S, 3) and radii (S,), got "
-                                      f"{tuple(self.centers.shape)} and {tuple(self.radii.shape)}")
+            if tuple(self.radii.shape) != (s,):
+                raise TaskConfigError(f"{self.name}: one radius per centre: centers has shape "
+                                      f"{tuple(self.centers.shape)}, radii {tuple(self.radii.shape)}")
             with torch.inference_mode(False):  # kept across calls: never an inference tensor
                 pi, si = _pairs(k, s)
                 eye = torch.eye(3, dtype=torch.float64).expand(s, 3, 3).clone()
