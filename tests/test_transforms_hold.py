@@ -323,3 +323,15 @@ def test_attributes_set_between_steps_reach_every_repeat(robot, nested):
     monitor.terminate = True
     third = env.step(second.set("action", zero))["next"]
     assert third["terminated"].item()
+
+
+def test_a_partial_step_leaves_the_skipped_elements_alone_in_every_repeat(robot):
+    """TorchRL's "_step" mask of the step itself: the elements it leaves out do not move, not in the
+    first control step and not in the repeats."""
+    ctrl = table1(robot)
+    base = Planar3Env(batch_size=(2,))
+    env = TransformedEnv(base, Compose(NullSpaceProjection(ctrl), ConstraintMonitor.from_controllers(ctrl), HoldCommand(10)))
+    td = env.reset()
+    cmd = torch.tensor([[0.3, 0.0], [0.0, 0.3]], dtype=torch.float64)
+    env.step(td.set("action", cmd).set("_step", torch.tensor([False, True])))
+    assert base.steps.tolist() == [0, 10]

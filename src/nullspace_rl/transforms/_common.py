@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping, Sequence
 from typing import Any
 
+import numpy as np
 import torch
 from tensordict import TensorDictBase
 from tensordict.utils import NestedKey, unravel_key
@@ -33,6 +35,57 @@ class MissingEntryError(KeyError):
 
     def __str__(self) -> str:
         return str(self.args[0]) if self.args else ""
+
+
+class Setting:
+    """A transform's setting, checked at every assignment (the constructor's included) by
+    ``check(transform, name, value)``, which returns the value stored or raises
+    :class:`TransformConfigError` naming the setting: a value assigned between steps is held to the
+    constructor's rules. (HoldCommand hands the stored values to TorchRL's clones it steps.)"""
+
+    def __init__(self, check):
+        self.check = check
+
+    def __set_name__(self, owner, name: str) -> None:
+        self.name, self.slot = name, f"_{name}_value"
+
+    def __get__(self, obj, owner=None):
+        if obj is None:
+            return self
+        try:
+            return obj.__dict__[self.slot]
+        except KeyError:
+            raise AttributeError(f"{type(obj).__name__}.{self.name} is not set yet") from None
+
+    def __set__(self, obj, value) -> None:
+        obj.__dict__[self.slot] = self.check(obj, self.name, value)
+
+
+def flag(_obj, name: str, value) -> bool:
+    """``value`` if it is a ``bool`` (a string such as ``"false"`` would be truthy)."""
+    if not isinstance(value, (bool, np.bool_)):
+        raise TransformConfigError(f"{name} must be True or False, got {value!r}")
+    return bool(value)
+
+
+def real(name: str, value, *, low: float | None = None, positive: bool = False) -> float:
+    """``value`` as a finite float (``≥ low``, or ``> 0`` if ``positive``), else
+    :class:`TransformConfigError` naming ``name`` (``True``/``False`` are not numbers here)."""
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, float, np.integer, np.floating)):
+        raise TransformConfigError(f"{name} must be a finite number, got {value!r}")
+    v = float(value)
+    if not math.isfinite(v) or (low is not None and v < low) or (positive and v <= 0):
+        bound = " > 0" if positive else (f" ≥ {low:g}" if low is not None else "")
+        raise TransformConfigError(f"{name} must be a finite number{bound}, got {value!r}")
+    return v
+
+
+def key_list(name: str, keys) -> list:
+    """A sequence of (nested) keys as a list of unravelled keys; a lone string is refused (it would
+    be read as its characters)."""
+    if isinstance(keys, (str, bytes)) or not isinstance(keys, Sequence):
+        raise TransformConfigError(f"{name} must be a list of keys, got {keys!r}")
+    return [unravel_key(k) for k in keys]
 
 
 def key_name(key: NestedKey) -> str:
@@ -68,6 +121,8 @@ def joint_index_tensor(joint_indices: Sequence[int] | None, dof: int | None) -> 
         raise TransformConfigError(f"joint_indices must list the robot's {dof} joints, got {joint_indices!r}")
     if bool((indices < 0).any()):
         raise TransformConfigError(f"joint_indices must be indices ≥ 0, got {joint_indices!r}")
+    if indices.unique().numel() != indices.numel():
+        raise TransformConfigError(f"joint_indices must name each joint once, got {joint_indices!r}")
     return indices
 
 

@@ -24,6 +24,9 @@ from nullspace_rl.transforms._common import EnvStepTransform, TransformConfigErr
 
 _STASH = "_hold_command_action"
 _MISSING = object()
+#: What a clone in the repeated env keeps of its own: its place there (TorchRL's container and parent)
+#: and nn.Module's registries, whose entries _sync_repeated sets one by one.
+_OWN_PLACE = frozenset({"_container", "_parent", "_parameters", "_buffers", "_modules"})
 
 REWARD_MODES = ("last", "sum")
 
@@ -76,7 +79,7 @@ class HoldCommand(EnvStepTransform):
 
     **Attributes of the earlier transforms.** The repeats step TorchRL's ``parent`` env of this
     transform, which TorchRL builds at the first step from shallow clones of the transforms before
-    it and keeps. At every policy step, before the repeats, each clone's public attributes (and its
+    it and keeps. At every policy step, before the repeats, each clone's attributes (and its
     registered parameters, buffers and submodules) are set to those of its original, so a setting
     assigned between steps (e.g. ``monitor.penalty_weight = 0.0`` or ``monitor.terminate = True``)
     holds for every control step of the next policy step.
@@ -84,7 +87,8 @@ class HoldCommand(EnvStepTransform):
     The repeats stop early when the episode ends (any done entry), so a violation that terminates
     at a sub-step ends the policy step with ``terminated``. In a batch, elements that are done stop
     (through the ``"_step"`` mask, which the base environment must honour) while the others go on;
-    every output entry of an element is that of its last executed sub-step.
+    every output entry of an element is that of its last executed sub-step. Elements a partial step
+    leaves alone (``False`` in the step's own ``"_step"`` entry) are not stepped by the repeats either.
     """
 
     def __init__(
@@ -184,13 +188,15 @@ class HoldCommand(EnvStepTransform):
                   for k, m in self.masked_max_keys.items() if cur.get(k, None) is not None and cur.get(m, None) is not None}
         penalty = None if self.penalty_key is None else cur.get(self.penalty_key, None)
         penalty_sum = None if penalty is None else penalty.clone()
+        requested = tensordict.get("_step", None)  # a partial step: the elements the caller steps
+        stepped = None if requested is None else requested.reshape(n).to(torch.bool)
         for _ in range(self.num_steps - 1):
             done = torch.zeros(n, dtype=torch.bool, device=cur.device)
             for k in done_keys:
                 flag = cur.get(k, None)
                 if flag is not None:
                     done |= flag.reshape(n, -1).any(-1)
-            active = ~done
+            active = ~done if stepped is None else stepped & ~done
             if not bool(active.any()):
                 break
             partial = not bool(active.all())
@@ -245,8 +251,9 @@ class HoldCommand(EnvStepTransform):
 
 
     def _sync_repeated(self, parent) -> None:
-        """Set every public attribute, parameter, buffer and submodule of the clones that ``parent``
-        steps to its original's (the transforms before this one, in the same order)."""
+        """Set every attribute, parameter, buffer and submodule of the clones that ``parent`` steps to
+        its original's (the transforms before this one, in the same order), but for the clone's own
+        place in ``parent`` (its container and parent env)."""
         transforms = self._env_transforms()
         originals = transforms[: next((i for i, t in enumerate(transforms) if t is self), 0)]
         clones = list(_flattened(parent.transform))
@@ -259,7 +266,7 @@ class HoldCommand(EnvStepTransform):
             if original is clone:
                 continue
             for name, value in original.__dict__.items():
-                if not name.startswith("_") and clone.__dict__.get(name, _MISSING) is not value:
+                if name not in _OWN_PLACE and clone.__dict__.get(name, _MISSING) is not value:
                     clone.__dict__[name] = value
             for registry in ("_parameters", "_buffers", "_modules"):
                 mine, theirs = original.__dict__[registry], clone.__dict__[registry]

@@ -26,10 +26,12 @@ from nullspace_rl.robot import Robot
 from nullspace_rl.tasks import Task, TaskStack
 from nullspace_rl.transforms._common import (
     EnvStepTransform,
+    Setting,
     TransformConfigError,
     by_phase,
     check_joint_spec,
     check_new_keys,
+    flag,
     flag_spec,
     float_spec,
     get_entry,
@@ -38,6 +40,7 @@ from nullspace_rl.transforms._common import (
     mask_spec,
     read_joint_state,
     read_phase,
+    real,
     require_spec_key,
     set_spec,
 )
@@ -93,6 +96,13 @@ class ConstraintMonitor(EnvStepTransform):
     and done keys above) or output keys that already are raise ``TransformConfigError`` naming the key.
     """
 
+    #: α1 ≥ 0 of the penalty; assigning checks it as the constructor does.
+    penalty_weight = Setting(lambda _m, name, v: real(f"{name} (α1)", v, low=0.0))
+    #: whether a violation terminates the episode (a bool).
+    terminate = Setting(flag)
+    #: ``(C,)`` float64 thresholds, one per constraint, each ≥ 0 (a number for all of them may be assigned).
+    thresholds = Setting(lambda m, name, v: _thresholds(name, v, len(m.constraint_names)))
+
     def __init__(
         self,
         constraints: Union[Sequence[Task], Mapping[str, Sequence[Task]]],
@@ -137,25 +147,22 @@ class ConstraintMonitor(EnvStepTransform):
                 if t.name not in order:
                     order.append(t.name)
             phase_tasks.append(kept)
+        default = real("default_threshold", default_threshold, low=0.0)
         if isinstance(threshold, Mapping):
             unknown = sorted(set(threshold) - set(order))
             if unknown:
                 raise TransformConfigError(f"threshold: no constraint named {unknown}; constraints: {order}")
-            values = [float(threshold.get(n, default_threshold)) for n in order]
+            values = [real(f"threshold[{n!r}]", threshold[n], low=0.0) if n in threshold else default for n in order]
         else:
-            values = [float(threshold)] * len(order)
-        if any(not v >= 0 for v in values):
-            raise TransformConfigError(f"thresholds must be ≥ 0, got {values}")
-        if not float(penalty_weight) >= 0:
-            raise TransformConfigError(f"penalty_weight (α1) must be ≥ 0, got {penalty_weight!r}")
+            values = [real("threshold", threshold, low=0.0)] * len(order)
 
         self.robot = robot
         self.phase_names = names
         self.phase_tasks = phase_tasks
         self.constraint_names = order
-        self.thresholds = torch.tensor(values, dtype=torch.float64)
-        self.penalty_weight = float(penalty_weight)
-        self.terminate = bool(terminate)
+        self.thresholds = values
+        self.penalty_weight = penalty_weight
+        self.terminate = terminate
         self.joint_position_key = unravel_key(joint_position_key)
         self.joint_velocity_key = unravel_key(joint_velocity_key)
         self.joint_indices = joint_index_tensor(joint_indices, robot.dof)
@@ -177,6 +184,8 @@ class ConstraintMonitor(EnvStepTransform):
         self._stacks = [TaskStack(tasks) for tasks in phase_tasks]
         self._reductions: list = [None] * len(phase_tasks)  # per phase: (counts, row -> column, has rows)
         outputs = list(self._outputs().values())
+        if len(set(outputs)) != len(outputs):
+            raise TransformConfigError(f"output keys must be distinct, got {outputs}")
         super().__init__(in_keys=[self.joint_position_key, self.joint_velocity_key], out_keys=outputs)
 
     # ------------------------------------------------------------------------------ constructors
@@ -358,6 +367,17 @@ class ConstraintMonitor(EnvStepTransform):
             f"{type(self).__name__}(constraints={self.constraint_names}, phases={self.phase_names}, "
             f"threshold={self.thresholds.tolist()}, penalty_weight={self.penalty_weight}, terminate={self.terminate})"
         )
+
+
+def _thresholds(name: str, value, count: int) -> torch.Tensor:
+    """``value`` (a number, or one number per constraint) as a ``(count,)`` float64 tensor ≥ 0."""
+    t = torch.as_tensor(value, dtype=torch.float64).detach().clone() if not isinstance(value, bool) else None
+    if t is not None and t.ndim == 0:
+        t = t.expand(count).clone()
+    if t is None or t.shape != (count,) or not bool(torch.isfinite(t).all()) or bool((t < 0).any()):
+        raise TransformConfigError(f"{name} must be a number or {count} numbers (one per constraint), finite and ≥ 0, "
+                                   f"got {value!r}")
+    return t
 
 
 def _levels(stack):
