@@ -278,9 +278,18 @@ def test_configured_entries_must_be_the_envs(robot):
         return env.step(env.reset().set("action", torch.zeros(2, dtype=torch.float64)))["next", "reward"].item()
 
     default = reward({}, {})
-    last_only = reward({}, dict(penalty_key=None))  # the last sub-step's penalty alone
-    assert default < 3 * last_only < 0  # the four sub-steps' penalties, each close to the last one's
     assert reward(dict(penalty_key="pen"), dict(penalty_key="pen")) == default
+    # What the earlier transforms write under other keys than HoldCommand's must be passed to it, or
+    # the sub-steps' penalties and flags would be lost silently; a monitor without a penalty entry
+    # cannot serve reward="last".
+    for monitor_kwargs, hold_kwargs, match in (
+            ({}, dict(penalty_key=None), "ConstraintMonitor writes 'constraint_penalty' \\(penalty_key\\)"),
+            (dict(penalty_key="pen"), {}, "ConstraintMonitor writes 'pen' \\(penalty_key\\)"),
+            (dict(violation_key="unsafe"), {}, "writes 'unsafe' \\(violation_key\\).*pass it in any_keys"),
+            (dict(penalty_key=None), {}, "reward='last'\\) adds the earlier sub-steps' penalties")):
+        with pytest.raises(TransformConfigError, match=match):
+            reward(monitor_kwargs, hold_kwargs)
+    assert reward(dict(penalty_key=None), dict(penalty_key=None, reward="sum")) < 0
     for hold_kwargs, match in ((dict(penalty_key="pen"), "penalty_key 'pen'"),
                                (dict(any_keys=["violation", "unsafe"]), "any_keys 'unsafe'"),
                                (dict(max_keys=[("monitor", "max_error")]), r"max_keys \('monitor', 'max_error'\)"),

@@ -20,7 +20,17 @@ from tensordict import TensorDictBase
 from tensordict.utils import NestedKey, unravel_key
 from torchrl.envs import Compose
 
-from nullspace_rl.transforms._common import EnvStepTransform, TransformConfigError, require_spec_key
+from nullspace_rl.transforms._common import (
+    EnvStepTransform,
+    Setting,
+    TransformConfigError,
+    key_list,
+    key_name,
+    require_spec_key,
+)
+from nullspace_rl.transforms.monitor import ConstraintMonitor
+from nullspace_rl.transforms.phases import ConstraintPhases
+from nullspace_rl.transforms.projection import NullSpaceProjection
 
 _STASH = "_hold_command_action"
 _MISSING = object()
@@ -91,6 +101,9 @@ class HoldCommand(EnvStepTransform):
     leaves alone (``False`` in the step's own ``"_step"`` entry) are not stepped by the repeats either.
     """
 
+    #: inner steps per policy step, an integer ≥ 1 (checked at every assignment).
+    num_steps = Setting(lambda _h, name, v: _num_steps(name, v))
+
     def __init__(
         self,
         num_steps: int,
@@ -102,16 +115,15 @@ class HoldCommand(EnvStepTransform):
         masked_max_keys: Mapping[NestedKey, NestedKey] | None = None,
         penalty_key: NestedKey | None = DEFAULT_PENALTY_KEY,
     ):
-        if isinstance(num_steps, bool) or not isinstance(num_steps, int) or num_steps < 1:
-            raise TransformConfigError(f"num_steps must be an integer ≥ 1, got {num_steps!r}")
+        _num_steps("num_steps", num_steps)
         if reward not in REWARD_MODES:
             raise TransformConfigError(f"reward must be one of {REWARD_MODES}, got {reward!r}")
         super().__init__()
         self.num_steps = num_steps
         self.reward = reward
-        self.action_keys = None if action_keys is None else [unravel_key(k) for k in action_keys]
-        self.any_keys = [unravel_key(k) for k in any_keys]
-        self.max_keys = [unravel_key(k) for k in max_keys]
+        self.action_keys = None if action_keys is None else key_list("action_keys", action_keys)
+        self.any_keys = key_list("any_keys", any_keys)
+        self.max_keys = key_list("max_keys", max_keys)
         masked = DEFAULT_MASKED_MAX_KEYS if masked_max_keys is None else masked_max_keys
         if not isinstance(masked, Mapping):
             raise TransformConfigError(f"masked_max_keys must map entries to their mask entries, got {masked_max_keys!r}")
@@ -127,9 +139,15 @@ class HoldCommand(EnvStepTransform):
         return list(parent.action_keys)
 
     def transform_observation_spec(self, observation_spec):
-        """``observation_spec`` unchanged, once the order of the transforms and the configured entries
-        are checked (``TransformConfigError`` naming the transform or the key)."""
+        """``observation_spec`` unchanged, once the order of the transforms, the entries the earlier
+        transforms write and the configured entries are checked (``TransformConfigError`` naming the
+        transform or the key)."""
         self._check_order()
+        if self.action_keys is not None:
+            actions = self.parent.full_action_spec if self.parent is not None else None
+            for key in self.action_keys:
+                if actions is not None:
+                    require_spec_key(actions, key, "action_keys", type(self).__name__, "actions")
         configured = [("any_keys", k) for k in self.any_keys] + [("max_keys", k) for k in self.max_keys]
         configured += [("masked_max_keys", k) for pair in self.masked_max_keys.items() for k in pair]
         if self.penalty_key is not None:
@@ -137,6 +155,7 @@ class HoldCommand(EnvStepTransform):
         for argument, key in configured:
             if key not in _OPTIONAL:
                 require_spec_key(observation_spec, key, argument, type(self).__name__, "observations")
+        self._check_earlier_outputs()
         return observation_spec
 
     def _env_transforms(self) -> list:
@@ -144,6 +163,45 @@ class HoldCommand(EnvStepTransform):
         (TorchRL makes the env the container of nested transforms too); [] before it has an env."""
         compose = getattr(self.container, "transform", None)
         return list(_flattened(compose)) if isinstance(compose, Compose) else []
+
+    def _aggregated(self) -> dict:
+        """``{argument: entries}`` this transform aggregates over its sub-steps."""
+        return {"any_keys": self.any_keys, "max_keys": self.max_keys,
+                "masked_max_keys": list(self.masked_max_keys) + list(self.masked_max_keys.values()),
+                "penalty_key": [] if self.penalty_key is None else [self.penalty_key]}
+
+    def _check_earlier_outputs(self) -> None:
+        """``TransformConfigError`` when a projection, monitor or phases before this transform writes a
+        flag, error or penalty that this one does not aggregate (set under another key than the
+        default: its earlier sub-steps' values would be lost silently), or when ``reward="last"``
+        meets a monitor without a penalty entry (the earlier sub-steps' penalties could not be added)."""
+        transforms = self._env_transforms()
+        earlier = transforms[: next((i for i, t in enumerate(transforms) if t is self), 0)]
+        aggregated = self._aggregated()
+        for t in earlier:
+            outputs = []  # (HoldCommand's argument, the earlier transform's argument, its key)
+            if isinstance(t, ConstraintMonitor):
+                outputs += [("any_keys", "violation_key", t.violation_key), ("max_keys", "max_error_key", t.max_error_key),
+                            ("masked_max_keys", "errors_key", t.errors_key), ("masked_max_keys", "active_key", t.active_key)]
+                if t.penalty_key is None:
+                    if self.reward == "last":
+                        raise TransformConfigError(
+                            "HoldCommand(reward='last') adds the earlier sub-steps' penalties from the monitor's penalty "
+                            "entry, and the ConstraintMonitor has penalty_key=None: give it a penalty_key, or use "
+                            "reward='sum'")
+                else:
+                    outputs.append(("penalty_key", "penalty_key", t.penalty_key))
+            elif isinstance(t, NullSpaceProjection):
+                outputs += [("any_keys", "qp_failed_key", t.qp_failed_key), ("any_keys", "braked_key", t.braked_key),
+                            ("max_keys", "failed_level_key", t.failed_level_key)]
+            elif isinstance(t, ConstraintPhases):
+                outputs.append(("any_keys", "switched_key", t.switched_key))
+            for argument, source, key in outputs:
+                if key not in aggregated[argument]:
+                    raise TransformConfigError(
+                        f"HoldCommand: {type(t).__name__} writes {key_name(key)} ({source}), which HoldCommand does "
+                        f"not aggregate over its sub-steps; pass it in {argument} (now "
+                        f"{[key_name(k) for k in aggregated[argument]]})")
 
     def _check_order(self) -> None:
         """``TransformConfigError`` if a transform of this package follows this one in its ``Compose``
@@ -276,6 +334,12 @@ class HoldCommand(EnvStepTransform):
 
     def __repr__(self) -> str:
         return f"{type(self).__name__}(num_steps={self.num_steps}, reward={self.reward!r})"
+
+
+def _num_steps(name: str, value) -> int:
+    if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+        raise TransformConfigError(f"{name} must be an integer ≥ 1, got {value!r}")
+    return value
 
 
 def _add_executed(total: torch.Tensor, value: torch.Tensor, executed: torch.Tensor, batch) -> torch.Tensor:
