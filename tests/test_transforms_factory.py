@@ -64,6 +64,8 @@ def test_phases_from_a_mapping(robot):
         make_safe_env(Planar3Env(), robot, STACK, dt=DT, switches=[switch])
     with pytest.raises(TransformConfigError, match="safety"):
         make_safe_env(Planar3Env(), robot, STACK, dt=DT, safety="none")
+    with pytest.raises(TransformConfigError, match="hold_reward must be one of"):
+        make_safe_env(Planar3Env(), robot, STACK, dt=DT, hold_reward="bogus")
 
 
 @pytest.mark.parametrize("steps", [0, -3, 2.5, True, "10"])
@@ -93,3 +95,41 @@ def test_accepts_a_hydra_config(robot):
     r = env.rollout(2)
     assert r["next", "phase"].flatten().tolist() == [1, 1]  # z = 0 > -1 holds at once
     assert r["next", "phase_switched"].flatten().tolist() == [True, False]
+
+
+def test_settings_of_the_transforms_are_checked_by_name():
+    """Flags must be bools, numbers finite, joint indices distinct, key lists lists, output keys
+    distinct; a setting assigned later is held to the same rules."""
+    from torchrl.envs import Compose, TransformedEnv
+    from test_transforms_env import KinematicEnv, Planar3Env, table1
+    from nullspace_rl.robot import Robot
+    from nullspace_rl.transforms import ConstraintMonitor, ConstraintPhases, HoldCommand, NullSpaceProjection, TransformConfigError
+
+    robot = Robot.from_model(Planar3Env().model)
+    ctrl = table1(robot)
+    for kwargs, match in ((dict(terminate="false"), "terminate must be True or False"),
+                          (dict(penalty_weight=float("inf")), "penalty_weight .* must be a finite number"),
+                          (dict(penalty_weight=None), "penalty_weight"),
+                          (dict(threshold=None), "threshold must be a finite number"),
+                          (dict(joint_indices=[0, 0, 1]), "joint_indices must name each joint once"),
+                          (dict(max_error_key="violation"), "output keys must be distinct")):
+        with pytest.raises(TransformConfigError, match=match):
+            ConstraintMonitor.from_controllers(ctrl, **kwargs)
+    for kwargs, match in ((dict(clip_command="no"), "clip_command must be True or False"), (dict(dt=True), "dt must be")):
+        with pytest.raises(TransformConfigError, match=match):
+            NullSpaceProjection(ctrl, **kwargs)
+    with pytest.raises(TransformConfigError, match="any_keys must be a list of keys"):
+        HoldCommand(3, any_keys="violation")
+    with pytest.raises(Exception, match="must be distinct"):
+        ConstraintPhases({"a": ctrl.tasks}, robot=robot, phase_key="p", switched_key="p")
+    monitor, hold = ConstraintMonitor.from_controllers(ctrl), HoldCommand(3)
+    for obj, name, bad, match in ((monitor, "penalty_weight", -5.0, "penalty_weight"), (monitor, "terminate", "false", "terminate"),
+                                  (monitor, "thresholds", [0.1, 0.2], "thresholds must be a number or 9 numbers"),
+                                  (hold, "num_steps", 0, "num_steps must be an integer")):
+        old = getattr(obj, name)
+        with pytest.raises(TransformConfigError, match=match):
+            setattr(obj, name, bad)
+        assert getattr(obj, name) is old
+    env = TransformedEnv(KinematicEnv(), Compose(NullSpaceProjection(ctrl), monitor, HoldCommand(3, action_keys=["act"])))
+    with pytest.raises(TransformConfigError, match="action_keys 'act' is not among the environment's actions"):
+        env.observation_spec

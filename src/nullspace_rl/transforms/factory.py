@@ -11,7 +11,7 @@ from nullspace_rl.control import HierarchicalController, build_levels
 from nullspace_rl.robot import Robot
 from nullspace_rl.transforms._common import TransformConfigError
 from nullspace_rl.transforms.baseline import baseline_controller
-from nullspace_rl.transforms.hold import HoldCommand
+from nullspace_rl.transforms.hold import REWARD_MODES, HoldCommand
 from nullspace_rl.transforms.monitor import ConstraintMonitor
 from nullspace_rl.transforms.phases import ConstraintPhases
 from nullspace_rl.transforms.projection import NullSpaceProjection
@@ -69,6 +69,8 @@ def make_safe_env(
         raise TransformConfigError(f"safety must be one of {SAFETY_MODES}, got {safety!r}")
     if isinstance(policy_steps, bool) or not isinstance(policy_steps, int) or policy_steps < 1:
         raise TransformConfigError(f"policy_steps must be an integer ≥ 1, got {policy_steps!r}")
+    if hold_reward not in REWARD_MODES:  # checked whether or not HoldCommand is used
+        raise TransformConfigError(f"hold_reward must be one of {REWARD_MODES}, got {hold_reward!r}")
     phased = isinstance(stacks, Mapping) and "levels" not in stacks
     items = dict(stacks) if phased else {"default": stacks}
     full = {name: _controller(robot, s, dt, regularization, qp_solver, f"stacks[{name!r}]") for name, s in items.items()}

@@ -375,10 +375,10 @@ class ConstraintPhases(EnvStepTransform):
         self.joint_position_key = unravel_key(joint_position_key)
         self.joint_velocity_key = unravel_key(joint_velocity_key)
         self.joint_indices = joint_index_tensor(joint_indices, None if robot is None else robot.dof)
-        super().__init__(
-            in_keys=[self.joint_position_key, self.joint_velocity_key],
-            out_keys=[self.phase_key, self.switched_key, self.fired_key],
-        )
+        outputs = [self.phase_key, self.switched_key, self.fired_key]
+        if len(set(outputs)) != len(outputs):
+            raise PhaseSpecError(f"output keys (phase_key, switched_key, fired_key) must be distinct, got {outputs}")
+        super().__init__(in_keys=[self.joint_position_key, self.joint_velocity_key], out_keys=outputs)
 
     def _phase_index(self, value: Any, path: str) -> int:
         if isinstance(value, bool):

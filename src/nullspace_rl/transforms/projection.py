@@ -32,6 +32,7 @@ from nullspace_rl.transforms._common import (
     by_phase,
     check_joint_spec,
     check_new_keys,
+    flag,
     flag_spec,
     float_spec,
     format_key,
@@ -39,6 +40,7 @@ from nullspace_rl.transforms._common import (
     key_name,
     read_joint_state,
     read_phase,
+    real,
     set_spec,
 )
 
@@ -146,8 +148,7 @@ class NullSpaceProjection(EnvStepTransform):
             if len(dts) != 1:
                 raise TransformConfigError(f"the controllers have different dt {sorted(dts)}; pass dt")
             dt = dts.pop()
-        if not (isinstance(dt, (int, float)) and dt > 0):
-            raise TransformConfigError(f"dt must be a positive number, got {dt!r}")
+        dt = real("dt", dt, positive=True)
         if isinstance(joint_command, str):
             if joint_command not in JOINT_COMMANDS:
                 raise TransformConfigError(
@@ -173,8 +174,8 @@ class NullSpaceProjection(EnvStepTransform):
         self.dof = first.robot.dof
         self.command_dim = d
         self.command_bound = bound.clone()
-        self.clip_command = bool(clip_command)
-        self.dt = float(dt)
+        self.clip_command = flag(self, "clip_command", clip_command)
+        self.dt = dt
         self.joint_command = joint_command
         self.action_key = action_key
         self.base_action_key = base_action_key
