@@ -79,8 +79,10 @@ class HoldCommand(EnvStepTransform):
     default keys: :data:`DEFAULT_ANY_KEYS`, :data:`DEFAULT_MAX_KEYS`, :data:`DEFAULT_MASKED_MAX_KEYS`,
     :data:`DEFAULT_PENALTY_KEY`) are aggregated when the environment has them; any other entry given
     here must be an observation of the environment (``TransformConfigError`` naming it when the specs
-    are built). When those transforms write under other keys, pass the keys here: with the defaults
-    their entries would not be aggregated, and their penalties would be lost from the reward.
+    are built). When those transforms write under other keys, pass the keys here: a flag, error or
+    penalty of a projection, monitor or phases placed before this transform that it would not
+    aggregate is refused when the specs are built (it would be lost from every sub-step but the
+    last), and so is ``reward="last"`` after a monitor with ``penalty_key=None``.
 
     **Order.** HoldCommand repeats the transforms placed before it in the ``Compose``; put it after
     the projection, the monitor and the phases (a transform of this package placed after it raises
