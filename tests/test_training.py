@@ -508,3 +508,35 @@ def test_evaluate_a_run_on_its_own_settings(tmp_path):
     refused = subprocess.run([*evaluate, "env=panda_reach", f"hydra.run.dir={tmp_path / 'eval2'}"], cwd=ROOT,
                              capture_output=True, text=True, timeout=600, env=env)
     assert refused.returncode != 0 and "drop ['env=panda_reach']" in refused.stderr
+
+
+def test_top_level_settings_are_checked_before_the_run_directory_is_touched(tmp_path):
+    """A setting of the wrong kind is refused by name, and a finished run resumed with one keeps its
+    summary (the report reads only runs with a summary)."""
+    train(config("train.episodes=1"), tmp_path)
+    summary = (tmp_path / "summary.json").read_text()
+    for override, match in (("resume=no", "resume must be true or false"), ("seed=1.5", "seed must be an integer"),
+                            ("torch_threads=0", "torch_threads must be an integer >= 1"),
+                            ("logger=csvv", "unknown logger 'csvv'"), ("progress_bar=maybe", "progress_bar")):
+        with pytest.raises((TrainingError, ValueError), match=match):
+            train(config("train.episodes=2", "resume=true", override) if not override.startswith("resume")
+                  else config("train.episodes=2", override), tmp_path)
+        assert (tmp_path / "summary.json").read_text() == summary
+    assert [r["start_episode"] for r in read_run_info(tmp_path)] == [0]
+    with pytest.raises(TrainingError, match="train.episodes must be an integer >= 1, got 0"):
+        train(config("train.episodes=0", "resume=true"), tmp_path)
+
+
+def test_a_run_is_not_resumed_to_fewer_episodes_nor_trained_by_two_processes(tmp_path):
+    from nullspace_rl.training.provenance import RunDirectoryInUse, run_lock
+
+    train(config("train.episodes=2"), tmp_path)
+    with pytest.raises(TrainingError, match="train.episodes=1: .* has already trained 2 episodes"):
+        train(config("train.episodes=1", "resume=true"), tmp_path)
+    # a live process holding the directory (this one): a second run there is refused
+    with run_lock(tmp_path):
+        with pytest.raises(RunDirectoryInUse, match="is in use by process"):
+            train(config("train.episodes=3", "resume=true"), tmp_path)
+    (tmp_path / ".lock").write_text(f"{__import__('socket').gethostname()} 999999999")  # left by an ended process
+    train(config("train.episodes=3", "resume=true"), tmp_path)
+    assert not (tmp_path / ".lock").exists()

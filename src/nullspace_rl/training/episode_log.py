@@ -33,12 +33,24 @@ def _truncate_csv_scalars(folder: Path, keep: int) -> None:
         csv.write_text("".join(r + "\n" for r in rows if int(float(r.split(",")[0])) < keep))
 
 
+def check_logger(logger: str) -> None:
+    """``ValueError`` unless ``logger`` is one of :data:`LOGGERS` and can be imported
+    (``tensorboard`` needs the package's ``tensorboard`` extra)."""
+    if logger not in LOGGERS:
+        raise ValueError(f"logger: unknown logger {logger!r}; known: {list(LOGGERS)}")
+    if logger == "tensorboard":
+        try:
+            import torch.utils.tensorboard  # noqa: F401
+        except ImportError as exc:
+            raise ValueError(f"logger=tensorboard needs the tensorboard package (pip install "
+                             f"'nullspace_rl[tensorboard]'): {exc}") from None
+
+
 class EpisodeLog:
     """Writes one record per episode; ``resume_from`` episodes are already logged and kept."""
 
     def __init__(self, run_dir: Path, logger: str, *, exp_name: str = "train", resume_from: int = 0):
-        if logger not in LOGGERS:
-            raise ValueError(f"logger: unknown logger {logger!r}; known: {list(LOGGERS)}")
+        check_logger(logger)
         self.path = run_dir / "episodes.jsonl"
         log_dir = run_dir / "logs"
         _truncate_jsonl(self.path, resume_from)

@@ -25,8 +25,8 @@ from nullspace_rl.experiment import OBSERVATION_KEY, make_experiment_env
 from nullspace_rl.objectives import NonFiniteLossError
 from nullspace_rl.training.agents import make_agent
 from nullspace_rl.training.checkpoint import load_checkpoint, save_checkpoint, save_policy
-from nullspace_rl.training.episode_log import EpisodeLog, read_episodes
-from nullspace_rl.training.provenance import first_difference, read_run_info, record_start, run_settings
+from nullspace_rl.training.episode_log import EpisodeLog, check_logger, read_episodes
+from nullspace_rl.training.provenance import first_difference, read_run_info, record_start, run_lock, run_settings
 
 log = logging.getLogger(__name__)
 
@@ -56,10 +56,32 @@ def _resumable(settings: dict) -> dict:
     return {**settings, "train": {k: v for k, v in settings["train"].items() if k != "episodes"}}
 
 
+def check_run_settings(cfg: DictConfig) -> None:
+    """``TrainingError`` naming the first top-level setting of the wrong kind: ``train.episodes`` and
+    ``torch_threads`` integers >= 1, ``seed`` an integer, ``resume`` and ``progress_bar`` True or
+    False, ``logger`` one of :data:`LOGGERS` (and importable), all before the run directory is touched."""
+    for name, value, minimum in (("train.episodes", cfg.train.episodes, 1), ("torch_threads", cfg.torch_threads, 1),
+                                 ("seed", cfg.seed, None)):
+        if isinstance(value, bool) or not isinstance(value, int) or (minimum is not None and value < minimum):
+            raise TrainingError(f"{name} must be an integer{f' >= {minimum}' if minimum is not None else ''}, got {value!r}")
+    for name in ("resume", "progress_bar"):
+        if not isinstance(cfg[name], bool):
+            raise TrainingError(f"{name} must be true or false, got {cfg[name]!r}")
+    check_logger(cfg.logger)
+
+
 def train(cfg: DictConfig, run_dir: Path) -> dict:
-    """Run (or resume) one training run in ``run_dir``; returns the summary printed as JSON."""
-    if isinstance(cfg.train.episodes, bool) or not isinstance(cfg.train.episodes, int) or cfg.train.episodes < 1:
-        raise TrainingError(f"train.episodes must be an integer >= 1, got {cfg.train.episodes!r}")
+    """Run (or resume) one training run in ``run_dir``; returns the summary printed as JSON.
+
+    The run holds ``run_dir`` exclusively while it trains (``run_dir/.lock``): a second process
+    starting in the same directory, e.g. two jobs of a sweep whose directory names omit the swept
+    setting, is refused instead of writing into the same files."""
+    check_run_settings(cfg)
+    with run_lock(run_dir):
+        return _train(cfg, run_dir)
+
+
+def _train(cfg: DictConfig, run_dir: Path) -> dict:
     torch.set_num_threads(int(cfg.torch_threads))
     torch.manual_seed(int(cfg.seed))
     env = make_experiment_env(cfg.env, cfg.safety, policy_rate_hz=cfg.episode.policy_rate_hz,
@@ -85,6 +107,9 @@ def train(cfg: DictConfig, run_dir: Path) -> dict:
         start_episode = load_checkpoint(run_dir, agent)
         log.info("resuming after %d episodes", start_episode)
     episodes = int(cfg.train.episodes)
+    if episodes < start_episode:
+        raise TrainingError(f"train.episodes={episodes}: {run_dir} has already trained {start_episode} episodes; "
+                            f"a run is resumed to train as long or longer")
     # summary.json marks a finished run (scripts/report.py reads only those): a run resumed to train
     # for longer is unfinished again until it writes its new one.
     (run_dir / "summary.json").unlink(missing_ok=True)

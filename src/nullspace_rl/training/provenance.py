@@ -10,9 +10,11 @@ commits was resumed with other code; :func:`first_difference` compares two runs'
 
 from __future__ import annotations
 
+import contextlib
 import datetime
 import json
 import os
+import socket
 import subprocess
 from importlib import metadata
 from pathlib import Path
@@ -50,6 +52,54 @@ def code_info(source: Path = _SOURCE) -> dict:
         "dirty": None if status is None else bool(status),
         "versions": {name: _version(name) for name in _PACKAGES},
     }
+
+
+LOCK_FILE = ".lock"
+
+
+class RunDirectoryInUse(RuntimeError):
+    """Another process trains in the run directory (it holds its lock file)."""
+
+
+@contextlib.contextmanager
+def run_lock(run_dir: Path):
+    """Hold ``run_dir/.lock`` (created exclusively; it names this host and process) for the block.
+    :class:`RunDirectoryInUse` names the holder when another live process holds it; a lock left on
+    this host by a process that is no longer running is taken over."""
+    run_dir = Path(run_dir)
+    run_dir.mkdir(parents=True, exist_ok=True)
+    path = run_dir / LOCK_FILE
+    me = f"{socket.gethostname()} {os.getpid()}"
+    for _ in range(2):
+        try:
+            fd = os.open(path, os.O_CREAT | os.O_EXCL | os.O_WRONLY)
+            break
+        except FileExistsError:
+            host, _, pid = path.read_text().strip().partition(" ")
+            if host != socket.gethostname() or not pid.isdigit() or _running(int(pid)):
+                raise RunDirectoryInUse(
+                    f"{run_dir} is in use by process {pid or '?'} on {host or '?'} (another run in the same directory, "
+                    f"e.g. a sweep whose run directories omit a swept setting); if that run has ended, remove {path}"
+                ) from None
+            path.unlink(missing_ok=True)  # left by a process of this host that ended without releasing it
+    else:
+        raise RunDirectoryInUse(f"{run_dir}: could not take {path}")
+    with os.fdopen(fd, "w") as f:
+        f.write(me)
+    try:
+        yield
+    finally:
+        path.unlink(missing_ok=True)
+
+
+def _running(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
 
 
 def record_start(run_dir: Path, start_episode: int, settings: dict | None = None) -> list[dict]:
