@@ -26,8 +26,11 @@ CONF = Path(__file__).resolve().parents[1] / "conf"
 
 @hydra.main(config_path="../conf", config_name="config", version_base="1.3")
 def main(cfg: DictConfig) -> None:
-    algo_defaults = OmegaConf.load(CONF / "algo" / f"{HydraConfig.get().runtime.choices['algo']}.yaml")
-    check_shadowed(cfg.algo, algo_defaults, cfg.train)
+    hydra_cfg = HydraConfig.get()
+    algo_defaults = OmegaConf.load(CONF / "algo" / f"{hydra_cfg.runtime.choices['algo']}.yaml")
+    overridden = [o.split("=", 1)[0].lstrip("+~").removeprefix("algo.") for o in hydra_cfg.overrides.task
+                  if o.split("=", 1)[0].lstrip("+~").startswith("algo.")]
+    check_shadowed(cfg.algo, algo_defaults, cfg.train, overridden)
     summary = train(cfg, Path(HydraConfig.get().runtime.output_dir))
     print(json.dumps(summary), flush=True)
 

@@ -284,6 +284,11 @@ def test_an_algo_setting_that_the_task_schedule_shadows_is_refused():
     with pytest.raises(AgentConfigError, match=r"algo.updates_per_episode=2: "):  # set by an experiment file
         check("+experiment=quick", "env=panda_reach")
     check("+experiment=quick")  # planar_reach's schedule sets neither
+    # Given on the command line at the algorithm's default value: still shadowed, still refused.
+    with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
+        cfg = compose(config_name="config", overrides=["algo=naf", "env=panda_book", "algo.updates_per_episode=300"])
+    with pytest.raises(AgentConfigError, match=r"algo.updates_per_episode=300: .*train.updates_per_episode=10"):
+        check_shadowed(cfg.algo, naf, cfg.train, overridden=["updates_per_episode"])
 
 
 def test_exploration_noise_without_dt_is_refused(tmp_path):

@@ -109,15 +109,16 @@ IGNORED_SCHEDULE = {"reinforce": ("batch_size", "updates_per_episode", "noise_sc
                                   "exploration_end")}
 
 
-def check_shadowed(algo: Mapping, algo_defaults: Mapping, schedule: Mapping) -> None:
+def check_shadowed(algo: Mapping, algo_defaults: Mapping, schedule: Mapping, overridden: Sequence[str] = ()) -> None:
     """Refuse an ``algo.<name>`` of :data:`SCHEDULED_SETTINGS` that differs from the algorithm's own
     default (``algo_defaults``, its ``conf/algo/<algo>.yaml``), set on the command line or in an
-    experiment file, when the task's schedule sets ``train.<name>`` too: the agent would use the
-    schedule's value and silently ignore it."""
+    experiment file, or that is among ``overridden`` (the command line's ``algo.<name>`` settings,
+    whatever their value), when the task's schedule sets ``train.<name>`` too: the agent would use
+    the schedule's value and silently ignore it."""
     for name in SCHEDULED_SETTINGS:
         if schedule.get(name) is None or name not in algo or name not in algo_defaults:
             continue
-        if algo[name] != algo_defaults[name]:
+        if algo[name] != algo_defaults[name] or name in overridden:
             raise AgentConfigError(
                 f"algo.{name}={algo[name]}: this task's schedule sets train.{name}={schedule[name]}, which the "
                 f"agent uses instead; set train.{name} (conf/train/<env>.yaml)"
