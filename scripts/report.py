@@ -18,6 +18,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import shlex
 import statistics
 import subprocess
 import sys
@@ -200,12 +201,26 @@ def render_pictures(runs, figures: Path) -> list[tuple[str, str]]:
     return pictures
 
 
-def parallel_jobs(cfg: dict) -> int:
-    """``cfg["parallel_jobs"]`` of ``conf/report.yaml``, refused unless an integer >= 1."""
-    jobs = cfg.get("parallel_jobs")
-    if isinstance(jobs, bool) or not isinstance(jobs, int) or jobs < 1:
-        raise SystemExit(f"conf/report.yaml: parallel_jobs must be an integer >= 1, got {jobs!r}")
-    return jobs
+def check_report_config(cfg: dict) -> None:
+    """``SystemExit`` naming the first setting of ``conf/report.yaml`` out of its range:
+    ``parallel_jobs`` and ``learned_window`` integers >= 1, ``learned_success_rate`` in (0, 1],
+    ``table2_threshold`` and every one of ``thresholds`` a number > 0."""
+    def number(x) -> bool:
+        return not isinstance(x, bool) and isinstance(x, (int, float)) and math.isfinite(x)
+
+    for key in ("parallel_jobs", "learned_window"):
+        value = cfg.get(key)
+        if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+            raise SystemExit(f"conf/report.yaml: {key} must be an integer >= 1, got {value!r}")
+    rate = cfg.get("learned_success_rate")
+    if not number(rate) or not 0 < rate <= 1:
+        raise SystemExit(f"conf/report.yaml: learned_success_rate must be in (0, 1], got {rate!r}")
+    thresholds = cfg.get("thresholds")
+    if not isinstance(thresholds, list) or not thresholds:
+        raise SystemExit(f"conf/report.yaml: thresholds must be a list of numbers > 0, got {thresholds!r}")
+    for key, value in [("table2_threshold", cfg.get("table2_threshold"))] + [(f"thresholds[{i}]", t) for i, t in enumerate(thresholds)]:
+        if not number(value) or value <= 0:
+            raise SystemExit(f"conf/report.yaml: {key} must be a number > 0, got {value!r}")
 
 
 def main(argv=None) -> None:
@@ -216,10 +231,12 @@ def main(argv=None) -> None:
     ap.add_argument("--no-render", action="store_true", help="skip the rendered pictures of the tasks")
     ap.add_argument("--notes", type=Path, default=ROOT / "docs" / "results_notes.md",
                     help="hand-written reading of the numbers, put on the page as it is (skipped when missing)")
+    argv = sys.argv[1:] if argv is None else list(argv)
     args = ap.parse_args(argv)
     code = code_info(ROOT)  # before this report writes its own outputs (tracked files themselves)
     cfg = OmegaConf.to_container(OmegaConf.load(ROOT / "conf" / "report.yaml"))
-    jobs = parallel_jobs(cfg)
+    check_report_config(cfg)
+    jobs = cfg["parallel_jobs"]
     args.out = args.out.resolve()
     figures = (args.figures or args.out.parent / "figures").resolve()
     figures.mkdir(parents=True, exist_ok=True)
@@ -328,7 +345,7 @@ def main(argv=None) -> None:
             recorded = r["dir"] / ".hydra" / "hydra.yaml"
             if r["dir"].is_relative_to(Path(d)) and recorded.is_file():
                 lines.append(train_command(OmegaConf.load(recorded).hydra))
-    lines += ["python scripts/report.py " + " ".join(str(d) for d in args.dirs), "```", ""]
+    lines += ["python scripts/report.py " + " ".join(shlex.quote(a) for a in argv), "```", ""]
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text("\n".join(lines))
     (args.out.parent / "results.json").write_text(json.dumps(numbers, indent=1))

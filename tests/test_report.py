@@ -33,6 +33,7 @@ def test_quick_profile_multirun_to_report(tmp_path):
     _run("scripts/report.py", str(sweep), str(book), "--out", str(out), "--no-render")
     page = out.read_text()
     numbers = json.loads((out.parent / "results.json").read_text())
+    assert f"python scripts/report.py {sweep} {book} --out {out} --no-render" in page  # its own command, whole
 
     # Each run is counted at its own threshold: the book run in Table III's 0.05 m column only.
     book_episodes = [json.loads(x) for x in (book / "episodes.jsonl").read_text().splitlines()]
@@ -92,16 +93,26 @@ def test_quick_profile_multirun_to_report(tmp_path):
     assert not (tmp_path / "x.md").exists()
 
 
-@pytest.mark.parametrize("bad", [0, -2, 1.5, True, "2", None])
-def test_report_refuses_a_bad_parallel_jobs(bad):
+GOOD_REPORT_CFG = {"parallel_jobs": 2, "learned_window": 10, "learned_success_rate": 0.5, "table2_threshold": 0.02,
+                   "thresholds": [0.02, 0.05]}
+
+
+@pytest.mark.parametrize("key, bad, match", [
+    *[("parallel_jobs", bad, "parallel_jobs must be an integer >= 1") for bad in (0, -2, 1.5, True, "2", None)],
+    ("learned_window", 0, "learned_window must be an integer >= 1"), ("learned_window", 2.5, "learned_window"),
+    ("learned_success_rate", 0.0, r"learned_success_rate must be in \(0, 1\]"), ("learned_success_rate", 1.5, "learned_success_rate"),
+    ("table2_threshold", -0.02, "table2_threshold must be a number > 0"), ("thresholds", [0.02, "x"], r"thresholds\[1\]"),
+    ("thresholds", [], "thresholds must be a list"),
+])
+def test_report_refuses_a_bad_setting_of_its_config(key, bad, match):
     import importlib.util
 
     spec = importlib.util.spec_from_file_location("report_script", ROOT / "scripts" / "report.py")
     report = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(report)
-    assert report.parallel_jobs({"parallel_jobs": 3}) == 3
-    with pytest.raises(SystemExit, match=f"parallel_jobs must be an integer >= 1, got {bad!r}"):
-        report.parallel_jobs({"parallel_jobs": bad})
+    report.check_report_config(GOOD_REPORT_CFG)
+    with pytest.raises(SystemExit, match=f"conf/report.yaml: {match}"):
+        report.check_report_config({**GOOD_REPORT_CFG, key: bad})
 
 
 def _finished_run(run_dir: Path, *overrides: str, episodes: int = 2) -> Path:
