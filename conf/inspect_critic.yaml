@@ -3,7 +3,7 @@ defaults:
   - override hydra/job_logging: stdout   # no log file: the script writes nothing
   - _self_
 
-run: ???        # the run directory (holds .hydra/config.yaml, checkpoint.pt and replay/)
+run: ???        # the run directory (holds .hydra/config.yaml, checkpoint.pt and replay-<episodes>/)
 chunk: 4096     # transitions evaluated per call of the loss module
 greedy_episode: false   # also play one greedy episode: Q(s_t, a_t) there against the return it collects
 
