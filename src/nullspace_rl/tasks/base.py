@@ -108,7 +108,7 @@ def check_positive(name: str, value: float) -> float:
 
 
 class Checked:
-    """A task parameter checked at every assignment, the constructor's included:
+    """A parameter (of a task, say) checked at every assignment, the constructor's included:
     ``check(name, value, *args)`` returns the value stored (converted, e.g. to a unit vector) or
     raises :class:`TaskConfigError` naming the parameter. Reading it returns that stored object, so
     the tasks' caches keyed on the parameters' identity see an assignment."""

@@ -13,6 +13,8 @@ from tensordict.utils import NestedKey, unravel_key
 from torchrl.data import Binary, Categorical, Composite, TensorSpec, Unbounded
 from torchrl.envs.transforms import Transform
 
+from nullspace_rl.tasks.base import Checked
+
 
 class EnvStepTransform(Transform):
     """Base of the transforms that act only inside an env's ``step``/``reset`` (``_step``, ``_reset``,
@@ -37,25 +39,11 @@ class MissingEntryError(KeyError):
         return str(self.args[0]) if self.args else ""
 
 
-class Setting:
+class Setting(Checked):
     """A transform's setting, checked at every assignment (the constructor's included) by
     ``check(transform, name, value)``, which returns the value stored or raises
     :class:`TransformConfigError` naming the setting: a value assigned between steps is held to the
     constructor's rules. (HoldCommand hands the stored values to TorchRL's clones it steps.)"""
-
-    def __init__(self, check):
-        self.check = check
-
-    def __set_name__(self, owner, name: str) -> None:
-        self.name, self.slot = name, f"_{name}_value"
-
-    def __get__(self, obj, owner=None):
-        if obj is None:
-            return self
-        try:
-            return obj.__dict__[self.slot]
-        except KeyError:
-            raise AttributeError(f"{type(obj).__name__}.{self.name} is not set yet") from None
 
     def __set__(self, obj, value) -> None:
         obj.__dict__[self.slot] = self.check(obj, self.name, value)

@@ -145,11 +145,10 @@ class HoldCommand(EnvStepTransform):
         transforms write and the configured entries are checked (``TransformConfigError`` naming the
         transform or the key)."""
         self._check_order()
-        if self.action_keys is not None:
-            actions = self.parent.full_action_spec if self.parent is not None else None
+        parent = self.parent
+        if self.action_keys is not None and parent is not None:
             for key in self.action_keys:
-                if actions is not None:
-                    require_spec_key(actions, key, "action_keys", type(self).__name__, "actions")
+                require_spec_key(parent.full_action_spec, key, "action_keys", type(self).__name__, "actions")
         configured = [("any_keys", k) for k in self.any_keys] + [("max_keys", k) for k in self.max_keys]
         configured += [("masked_max_keys", k) for pair in self.masked_max_keys.items() for k in pair]
         if self.penalty_key is not None:
@@ -166,6 +165,11 @@ class HoldCommand(EnvStepTransform):
         compose = getattr(self.container, "transform", None)
         return list(_flattened(compose)) if isinstance(compose, Compose) else []
 
+    def _earlier_transforms(self) -> list:
+        """The transforms before this one in its env (those its repeats step), in order."""
+        transforms = self._env_transforms()
+        return transforms[: next((i for i, t in enumerate(transforms) if t is self), 0)]
+
     def _aggregated(self) -> dict:
         """``{argument: entries}`` this transform aggregates over its sub-steps."""
         return {"any_keys": self.any_keys, "max_keys": self.max_keys,
@@ -177,10 +181,8 @@ class HoldCommand(EnvStepTransform):
         flag, error or penalty that this one does not aggregate (set under another key than the
         default: its earlier sub-steps' values would be lost silently), or when ``reward="last"``
         meets a monitor without a penalty entry (the earlier sub-steps' penalties could not be added)."""
-        transforms = self._env_transforms()
-        earlier = transforms[: next((i for i, t in enumerate(transforms) if t is self), 0)]
         aggregated = self._aggregated()
-        for t in earlier:
+        for t in self._earlier_transforms():
             outputs = []  # (HoldCommand's argument, the earlier transform's argument, its key)
             if isinstance(t, ConstraintMonitor):
                 outputs += [("any_keys", "violation_key", t.violation_key), ("max_keys", "max_error_key", t.max_error_key),
@@ -309,13 +311,11 @@ class HoldCommand(EnvStepTransform):
             cur.set(self.masked_max_keys[k], seen)
         return cur
 
-
     def _sync_repeated(self, parent) -> None:
         """Set every attribute, parameter, buffer and submodule of the clones that ``parent`` steps to
         its original's (the transforms before this one, in the same order), but for the clone's own
         place in ``parent`` (its container and parent env)."""
-        transforms = self._env_transforms()
-        originals = transforms[: next((i for i, t in enumerate(transforms) if t is self), 0)]
+        originals = self._earlier_transforms()
         clones = list(_flattened(parent.transform))
         if [type(t) for t in clones] != [type(t) for t in originals]:
             raise RuntimeError(
