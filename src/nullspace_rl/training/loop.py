@@ -57,9 +57,10 @@ def _resumable(settings: dict) -> dict:
 
 
 def check_run_settings(cfg: DictConfig) -> None:
-    """``TrainingError`` naming the first top-level setting of the wrong kind: ``train.episodes`` and
+    """``TrainingError`` naming the first top-level setting of the wrong kind (``train.episodes`` and
     ``torch_threads`` integers >= 1, ``seed`` an integer, ``resume`` and ``progress_bar`` True or
-    False, ``logger`` one of :data:`LOGGERS` (and importable), all before the run directory is touched."""
+    False), or ``ValueError`` for a ``logger`` that is not one of ``LOGGERS`` or cannot be imported;
+    checked before the run directory is touched."""
     for name, value, minimum in (("train.episodes", cfg.train.episodes, 1), ("torch_threads", cfg.torch_threads, 1),
                                  ("seed", cfg.seed, None)):
         if isinstance(value, bool) or not isinstance(value, int) or (minimum is not None and value < minimum):
