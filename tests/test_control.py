@@ -198,11 +198,15 @@ def test_non_finite_rows_are_refused_by_the_qp_levels(model):
         c.solve(torch.as_tensor(START), torch.zeros(3, dtype=torch.float64))
 
 
-def test_level0_failure_brakes_within_acceleration_limits(controller, monkeypatch):
+def test_level0_failure_brakes_within_acceleration_limits(controller, monkeypatch, caplog):
     failed = HQPResult(x=None, slacks=[None] * 4, ok=False, failed_level=0, status=("x",) * 4, iterations=(0,) * 4)
     monkeypatch.setattr(controller.qp, "solve", lambda levels: failed)
     qd = torch.tensor([3.0, -0.001, 0.0], dtype=torch.float64)
-    out = controller.solve(torch.as_tensor(START), qd, torch.zeros(2, dtype=torch.float64))
+    with caplog.at_level("WARNING"):
+        out = controller.solve(torch.as_tensor(START), qd, torch.zeros(2, dtype=torch.float64))
+    assert [r.getMessage() for r in caplog.records] == [
+        "hierarchical QP failed at level 0 (x after 0 iterations) before any level with rows solved; braking (1 so far)"]
+    assert not controller.qp.log_failures  # the one warning is the controller's
     acc = controller.robot.limits.acceleration
     torch.testing.assert_close(out.qdd[0], torch.clamp(-qd / DT, -acc, acc))
     assert out.braked.item() and out.failed_level.item() == 0 and controller.brake_count == 1

@@ -78,6 +78,15 @@ def test_non_finite_solution_is_a_failure(monkeypatch):
     assert np.isfinite(res.x).all()
 
 
+def test_failures_are_logged_unless_the_caller_logs_them(caplog):
+    for log_failures, records in ((True, 1), (False, 0)):
+        caplog.clear()
+        qp = HierarchicalQP(3, max_iter=1, shortcut=False, log_failures=log_failures)
+        with caplog.at_level(logging.WARNING, logger="nullspace_rl.hqp.solver"):
+            result = qp.solve(stack())
+        assert not result.ok and qp.failure_count == 1 and len(caplog.records) == records
+
+
 def test_real_iteration_limit(caplog):
     qp = HierarchicalQP(3, max_iter=1, shortcut=False)
     with caplog.at_level(logging.WARNING):

@@ -32,7 +32,7 @@ from typing import Sequence
 import numpy as np
 import torch
 
-from nullspace_rl.hqp import HierarchicalQP, Level
+from nullspace_rl.hqp import HierarchicalQP, HQPResult, Level
 from nullspace_rl.robot import KinematicState, Robot
 from nullspace_rl.tasks import AccelerationCommand, Task, TaskStack
 
@@ -101,7 +101,7 @@ class HierarchicalController:
             raise ControllerConfigError(f"dt must be a finite positive number (the control period in s), got {dt!r}")
         self.robot = robot
         self.dt = float(dt)
-        self.qp = HierarchicalQP(robot.dof, regularization=regularization, solver=solver)
+        self.qp = HierarchicalQP(robot.dof, regularization=regularization, solver=solver, log_failures=False)
         commands = [t for t in self.tasks if isinstance(t, AccelerationCommand)]
         if len(commands) > 1:
             raise ControllerConfigError("at most one AccelerationCommand task per stack")
@@ -297,15 +297,13 @@ class HierarchicalController:
                 braked[i] = True
                 qdd[i] = np.clip(-qd_np[i] / self.dt, -acc_limit, acc_limit)
                 self.brake_count += 1
-                log.warning("hierarchical QP failed at level %d before any level with rows solved; braking (%d so far)",
-                            result.failed_level, self.brake_count)
+                log.warning("hierarchical QP failed at level %d (%s after %d iterations) before any level with rows "
+                            "solved; braking (%d so far)", *_failure(result), self.brake_count)
             else:
                 qdd[i] = result.x
                 self.partial_failure_count += 1
-                log.warning(
-                    "hierarchical QP failed at level %d; using the solution of the levels above it (%d so far)",
-                    result.failed_level, self.partial_failure_count,
-                )
+                log.warning("hierarchical QP failed at level %d (%s after %d iterations); using the solution of the "
+                            "levels above it (%d so far)", *_failure(result), self.partial_failure_count)
             for p, level in enumerate(levels):
                 w = result.slacks[p]
                 slacks[p][i] = level.residual(qdd[i]) if w is None else w
@@ -321,6 +319,12 @@ class HierarchicalController:
         """Each task's signed error ``e`` (``(B, dim)``) at ``(q, q̇)``, keyed by task name."""
         state = self.state(q, qd)
         return {t.name: t.error(state) for t in self.tasks}
+
+
+def _failure(result: HQPResult) -> tuple[int, str, int]:
+    """The failed level of ``result``, its status and its iterations, for the warning."""
+    p = result.failed_level
+    return p, result.status[p], result.iterations[p]
 
 
 def _numpy(t: torch.Tensor) -> np.ndarray:

@@ -90,6 +90,8 @@ class HierarchicalQP:
         retry_settings: PIQP settings of the one retry after a PIQP failure; ``None`` or ``{}``
             for no retry.
         solver: ``"piqp"`` (default) or ``"daqp"`` (with PIQP as the fallback).
+        log_failures: log a warning for each failed solve (off for a caller that logs its own, as
+            :class:`~nullspace_rl.control.HierarchicalController` does with the result's status).
     """
 
     def __init__(
@@ -106,6 +108,7 @@ class HierarchicalQP:
         solver_settings: Mapping[str, Any] | None = None,
         retry_settings: Mapping[str, Any] | None = DEFAULT_RETRY_SETTINGS,
         solver: str = "piqp",
+        log_failures: bool = True,
     ):
         if solver not in SOLVERS:
             raise HQPConfigError(f"HierarchicalQP: solver must be one of {list(SOLVERS)}, got {solver!r}")
@@ -128,6 +131,7 @@ class HierarchicalQP:
         self.equality_band = float(equality_band)
         self.inequality_band = float(inequality_band)
         self.shortcut = bool(shortcut)
+        self.log_failures = bool(log_failures)
         self._solver = solver
         piqp_settings = {
             "eps_abs": eps_abs,
@@ -213,10 +217,11 @@ class HierarchicalQP:
             self.failure_count += 1
             if all(s == EMPTY for s in status[:failed]):
                 x = None  # no level with rows solved: there is no safe solution to fall back on
-            logger.warning(
-                "hierarchical QP: level %d of %d failed (%s after %d iterations); failure %d",
-                failed, num, status[failed], iterations[failed], self.failure_count,
-            )
+            if self.log_failures:
+                logger.warning(
+                    "hierarchical QP: level %d of %d failed (%s after %d iterations); failure %d",
+                    failed, num, status[failed], iterations[failed], self.failure_count,
+                )
         return HQPResult(
             x=x,
             slacks=slacks,
