@@ -33,6 +33,7 @@ from nullspace_rl.experiment import make_experiment_env
 from nullspace_rl.policies import load_policy
 from nullspace_rl.training.critic_fit import load_run_config
 from nullspace_rl.training.loop import TrainingError
+from nullspace_rl.training.provenance import override_keys
 
 log = logging.getLogger(__name__)
 
@@ -59,8 +60,8 @@ OmegaConf.register_new_resolver("evaluate_subdir", output_subdir)
 def run_setup(run: Path) -> tuple[DictConfig, str]:
     """The run's own configuration and its ``policy.pt``; ``ValueError`` naming an override of
     :data:`RUN_SETTINGS` given with ``run=`` or a missing policy file."""
-    given = [o for o in HydraConfig.get().overrides.task
-             if o.split("=", 1)[0].lstrip("+~").split(".")[0] in RUN_SETTINGS]
+    overrides = HydraConfig.get().overrides.task
+    given = [o for o, key in zip(overrides, override_keys(overrides)) if key.split(".")[0] in RUN_SETTINGS]
     if given:
         raise ValueError(f"run={run}: its env, safety, episode settings and policy are the run's own; "
                          f"drop {given}")

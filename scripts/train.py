@@ -19,6 +19,7 @@ from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, OmegaConf
 
 from nullspace_rl.training import check_shadowed, train
+from nullspace_rl.training.provenance import override_keys
 
 
 CONF = Path(__file__).resolve().parents[1] / "conf"
@@ -28,8 +29,7 @@ CONF = Path(__file__).resolve().parents[1] / "conf"
 def main(cfg: DictConfig) -> None:
     hydra_cfg = HydraConfig.get()
     algo_defaults = OmegaConf.load(CONF / "algo" / f"{hydra_cfg.runtime.choices['algo']}.yaml")
-    overridden = [o.split("=", 1)[0].lstrip("+~").removeprefix("algo.") for o in hydra_cfg.overrides.task
-                  if o.split("=", 1)[0].lstrip("+~").startswith("algo.")]
+    overridden = [k.removeprefix("algo.") for k in override_keys(hydra_cfg.overrides.task) if k.startswith("algo.")]
     check_shadowed(cfg.algo, algo_defaults, cfg.train, overridden)
     summary = train(cfg, Path(HydraConfig.get().runtime.output_dir))
     print(json.dumps(summary), flush=True)

@@ -115,7 +115,7 @@ class HierarchicalController:
         self._groups = [[t for t in level if t.equality == eq] for level in self._levels for eq in (False, True)]
         self._stack = TaskStack([t for group in self._groups for t in group])
         self.compile = compile
-        self._compiled = None  # (TaskStack, PointUnion, compiled rows of (q, q̇)), built on first use
+        self._compiled = None  # (PointUnion, compiled rows of (q, q̇)), built on first use and anew for new points
         self._check_tasks_fit_robot()
 
     def _check_tasks_fit_robot(self) -> None:
@@ -180,12 +180,9 @@ class HierarchicalController:
         controller."""
         return self._levels
 
-    def _ordered_stack(self) -> tuple[list[list[Task]], TaskStack]:
-        return self._groups, self._stack
-
     def _level_rows(self, state) -> tuple[list[tuple[np.ndarray | None, ...]], bool]:
         """:meth:`level_rows`, and whether every entry is finite."""
-        groups, stack = self._ordered_stack()
+        groups, stack = self._groups, self._stack
         if not stack.tasks:
             return [(None, None, None, None) for _ in self.levels], True
         A, b, counts = stack.rows(state)
@@ -193,12 +190,12 @@ class HierarchicalController:
 
     def _compiled_level_rows(self, q: torch.Tensor, qd: torch.Tensor):
         """:meth:`_level_rows` at checked ``(q, q̇)``, kinematics and rows from the compiled graph."""
-        groups, stack = self._ordered_stack()
+        groups, stack = self._groups, self._stack
         if not stack.tasks:
             return [(None, None, None, None) for _ in self.levels], True
         union = self._point_union()
         compiled = self._compiled
-        if compiled is None or compiled[0] is not stack or compiled[1] is not union:
+        if compiled is None or compiled[0] is not union:
             robot = self.robot
 
             def rows(q, qd):
@@ -212,9 +209,9 @@ class HierarchicalController:
             with torch.inference_mode(False):
                 rows(q.detach().clone(), qd.detach().clone())
             graph = torch.compile(rows, dynamic=False, fullgraph=True, options={"cpp_wrapper": True})
-            compiled = self._compiled = (stack, union, graph)
+            compiled = self._compiled = (union, graph)
         try:
-            A, b = compiled[2](q, qd)
+            A, b = compiled[1](q, qd)
         except Exception as exc:  # noqa: BLE001  (the eager rows below raise the tasks' own errors)
             # Tracing raises its own errors for a bad input (a command of another batch size), and
             # some stacks cannot be compiled, or no more of them in this process (Dynamo keeps at

@@ -61,20 +61,15 @@ def _as_centers(param: str, value) -> torch.Tensor:
     return c
 
 
-def _as_radii(param: str, value) -> torch.Tensor:
-    """Sphere radii ``(S,)`` (a scalar as ``(1,)``), each ``> 0``."""
-    r = as_tensor(param, value).reshape(-1)
-    if r.numel() == 0 or not (r > 0).all():
-        raise TaskConfigError(f"{param} must be > 0, got {r.tolist()}")
-    return r
-
-
-def _radii(param: str, radius, count: int) -> torch.Tensor:
+def _radii(param: str, radius, count: int | None = None) -> torch.Tensor:
+    """Radii ``(S,)``, each ``> 0``: with ``count``, a scalar (for all) or ``count`` numbers; without,
+    a scalar (as ``(1,)``) or any non-empty vector, whose count the task checks against its centres."""
     r = as_tensor(param, radius)
     if r.ndim == 0:
-        r = r.expand(count).clone()
-    if r.shape != (count,):
-        raise TaskConfigError(f"{param} must be a scalar or have shape ({count},), got shape {tuple(r.shape)}")
+        r = r.expand(1 if count is None else count).clone()
+    if r.ndim != 1 or r.numel() == 0 or (count is not None and r.shape != (count,)):
+        expected = "a non-empty vector" if count is None else f"shape ({count},)"
+        raise TaskConfigError(f"{param} must be a scalar or have {expected}, got shape {tuple(r.shape)}")
     if not (r > 0).all():
         raise TaskConfigError(f"{param} must be > 0, got {r.tolist()}")
     return r
@@ -98,7 +93,7 @@ class SphereConstraint(DistancePointTask):
     equality = False
 
     centers = Checked(_as_centers)
-    radii = Checked(_as_radii)
+    radii = Checked(_radii)
 
     def __init__(self, points, center, radius, *, kp: float = 1.0, kd: float = 2.0, name: str = "sphere"):
         super().__init__(name, kp, kd)

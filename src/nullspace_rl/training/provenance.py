@@ -54,6 +54,11 @@ def code_info(source: Path = _SOURCE) -> dict:
     }
 
 
+def override_keys(overrides) -> list[str]:
+    """The keys of Hydra command-line overrides (``"+algo.lr=1e-3"`` → ``"algo.lr"``)."""
+    return [o.split("=", 1)[0].lstrip("+~") for o in overrides]
+
+
 LOCK_FILE = ".lock"
 
 

@@ -140,6 +140,15 @@ def check_joint_spec(spec: Composite, transform) -> None:
             )
 
 
+def check_distinct_outputs(keys: Mapping[str, NestedKey], error: type = TransformConfigError) -> list:
+    """The output keys (``argument -> key``) as a list; ``error`` naming them unless they are distinct
+    (one entry would overwrite another)."""
+    outputs = list(keys.values())
+    if len(set(outputs)) != len(outputs):
+        raise error(f"output keys must be distinct, got {dict(keys)}")
+    return outputs
+
+
 def check_new_keys(spec: Composite, keys: Mapping[str, NestedKey], owner: str) -> None:
     """``TransformConfigError`` naming the first output key (``argument -> key``) that is already an
     entry of ``spec``: writing it would overwrite the environment's own entry."""

@@ -29,6 +29,7 @@ from nullspace_rl.transforms._common import (
     Setting,
     TransformConfigError,
     by_phase,
+    check_distinct_outputs,
     check_joint_spec,
     check_new_keys,
     flag,
@@ -183,10 +184,8 @@ class ConstraintMonitor(EnvStepTransform):
         self._active = active
         self._stacks = [TaskStack(tasks) for tasks in phase_tasks]
         self._reductions: list = [None] * len(phase_tasks)  # per phase: (counts, row -> column, has rows)
-        outputs = list(self._outputs().values())
-        if len(set(outputs)) != len(outputs):
-            raise TransformConfigError(f"output keys must be distinct, got {outputs}")
-        super().__init__(in_keys=[self.joint_position_key, self.joint_velocity_key], out_keys=outputs)
+        super().__init__(in_keys=[self.joint_position_key, self.joint_velocity_key],
+                         out_keys=check_distinct_outputs(self._outputs()))
 
     # ------------------------------------------------------------------------------ constructors
     @classmethod

@@ -43,6 +43,7 @@ from nullspace_rl.tasks import PDTask, Task
 from nullspace_rl.transforms._common import (
     EnvStepTransform,
     TransformConfigError,
+    check_distinct_outputs,
     check_joint_spec,
     check_new_keys,
     flag_spec,
@@ -375,10 +376,12 @@ class ConstraintPhases(EnvStepTransform):
         self.joint_position_key = unravel_key(joint_position_key)
         self.joint_velocity_key = unravel_key(joint_velocity_key)
         self.joint_indices = joint_index_tensor(joint_indices, None if robot is None else robot.dof)
-        outputs = [self.phase_key, self.switched_key, self.fired_key]
-        if len(set(outputs)) != len(outputs):
-            raise PhaseSpecError(f"output keys (phase_key, switched_key, fired_key) must be distinct, got {outputs}")
-        super().__init__(in_keys=[self.joint_position_key, self.joint_velocity_key], out_keys=outputs)
+        super().__init__(in_keys=[self.joint_position_key, self.joint_velocity_key],
+                         out_keys=check_distinct_outputs(self._outputs(), PhaseSpecError))
+
+    def _outputs(self) -> dict[str, NestedKey]:
+        """The entries this transform writes, by the argument that names them."""
+        return {"phase_key": self.phase_key, "switched_key": self.switched_key, "fired_key": self.fired_key}
 
     def _phase_index(self, value: Any, path: str) -> int:
         if isinstance(value, bool):
@@ -411,8 +414,7 @@ class ConstraintPhases(EnvStepTransform):
     def transform_observation_spec(self, observation_spec):
         if self.switches:
             check_joint_spec(observation_spec, self)
-        outputs = {"phase_key": self.phase_key, "switched_key": self.switched_key, "fired_key": self.fired_key}
-        check_new_keys(observation_spec, outputs, type(self).__name__)
+        check_new_keys(observation_spec, self._outputs(), type(self).__name__)
         observation_spec = observation_spec.clone()
         batch = tuple(observation_spec.shape)
         device = observation_spec.device

@@ -30,6 +30,7 @@ from nullspace_rl.transforms._common import (
     MissingEntryError,
     TransformConfigError,
     by_phase,
+    check_distinct_outputs,
     check_joint_spec,
     check_new_keys,
     flag,
@@ -194,18 +195,21 @@ class NullSpaceProjection(EnvStepTransform):
         self.qp_failed_key = unravel_key(qp_failed_key)
         self.failed_level_key = unravel_key(failed_level_key)
         self.braked_key = unravel_key(braked_key)
-        outputs = [self.joint_command_key, self.qdd_key, *self.slack_keys, self.qp_failed_key,
-                   self.failed_level_key, self.braked_key]
-        if len(set(outputs)) != len(outputs):
-            raise TransformConfigError(f"output keys must be distinct, got {outputs}")
         super().__init__(
             in_keys=[self.joint_position_key, self.joint_velocity_key],
-            out_keys=outputs,
+            out_keys=check_distinct_outputs(self._outputs()),
             in_keys_inv=[base_action_key],
             out_keys_inv=[action_key],
         )
 
     # ------------------------------------------------------------------------------------- specs
+    def _outputs(self) -> dict[str, NestedKey]:
+        """The entries this transform writes, by the argument that names them."""
+        return {"joint_command_key": self.joint_command_key, "qdd_key": self.qdd_key,
+                **{f"slack_key (level {p})": k for p, k in enumerate(self.slack_keys)},
+                "qp_failed_key": self.qp_failed_key, "failed_level_key": self.failed_level_key,
+                "braked_key": self.braked_key}
+
     def _base_action_spec(self):
         parent = self.parent
         if parent is None:
@@ -256,11 +260,7 @@ class NullSpaceProjection(EnvStepTransform):
 
     def transform_observation_spec(self, observation_spec: Composite) -> Composite:
         check_joint_spec(observation_spec, self)
-        outputs = {"joint_command_key": self.joint_command_key, "qdd_key": self.qdd_key,
-                   **{f"slack_key (level {p})": k for p, k in enumerate(self.slack_keys)},
-                   "qp_failed_key": self.qp_failed_key, "failed_level_key": self.failed_level_key,
-                   "braked_key": self.braked_key}
-        check_new_keys(observation_spec, outputs, type(self).__name__)
+        check_new_keys(observation_spec, self._outputs(), type(self).__name__)
         observation_spec = observation_spec.clone()
         base = self._base_action_spec()
         batch = tuple(observation_spec.shape)
