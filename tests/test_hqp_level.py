@@ -87,6 +87,7 @@ def test_column_mismatch_names_level_and_argument():
         (dict(n=3, solver_settings={"eps_abs": -1.0}), "eps_abs=-1.0.*refuses"),
         (dict(n=3, solver_settings={"eps_abs": np.inf}), "eps_abs=inf.*not finite"),
         (dict(n=3, retry_settings={"tau": 2.0}), "retry_settings: tau=2.0"),
+        (dict(n=3, log_failures="no"), "log_failures must be True or False"),
     ],
 )
 def test_bad_solver_parameters_raise(kwargs, word):

@@ -131,7 +131,9 @@ class HierarchicalQP:
         self.equality_band = float(equality_band)
         self.inequality_band = float(inequality_band)
         self.shortcut = bool(shortcut)
-        self.log_failures = bool(log_failures)
+        if not isinstance(log_failures, bool):
+            raise HQPConfigError(f"HierarchicalQP: log_failures must be True or False, got {log_failures!r}")
+        self.log_failures = log_failures
         self._solver = solver
         piqp_settings = {
             "eps_abs": eps_abs,
