@@ -17,7 +17,22 @@ torch_cpu_pin="2.13.0"
 
 log() { echo "[setup_env] $*" >&2; }
 
+# An install that runs out of disk fails deep inside pip ("No space left on device"); say so first.
+# The full environment takes about 1.7 GB in .venv, and pip needs room for its downloads besides.
+need_space() {  # need_space <MB>
+  local dir mb
+  for dir in "$(dirname "$venv")" "${TMPDIR:-/tmp}"; do
+    mb="$(df -Pm "$dir" 2>/dev/null | awk 'NR == 2 {print $4}')"
+    if [ -n "$mb" ] && [ "$mb" -lt "$1" ]; then
+      log "only ${mb} MB free in $dir; setting up the environment needs about $1 MB there."
+      log "free some space, or set NSRL_VENV (the environment) and TMPDIR (pip's downloads) to another disk"
+      exit 1
+    fi
+  done
+}
+
 if [ ! -x "$venv/bin/python" ]; then
+  need_space 2500
   log "creating virtual environment in $venv"
   "$py" -m venv "$venv"
   "$venv/bin/python" -m pip install -q --upgrade pip >&2 || log "pip upgrade failed; continuing with the bundled pip"
@@ -45,6 +60,7 @@ fi
 stamp="$venv/.nullspace_rl-installed"
 want="$(sha256sum "$root/pyproject.toml" | cut -d' ' -f1)"
 if [ ! -f "$stamp" ] || [ "$(cat "$stamp")" != "$want" ]; then
+  need_space 1200
   log "installing nullspace_rl and its dependencies"
   "${pip[@]}" -e "$root[test,bench,video]" >&2
   echo "$want" > "$stamp"
