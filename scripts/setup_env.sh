@@ -18,7 +18,7 @@ torch_cpu_pin="2.13.0"
 log() { echo "[setup_env] $*" >&2; }
 
 # An install that runs out of disk fails deep inside pip ("No space left on device"); say so first.
-# The full environment takes about 1.7 GB in .venv, and pip needs room for its downloads besides.
+# The full environment takes about 1.7 GB in .venv (0.75 GB of it PyTorch), and pip needs room for its downloads.
 need_space() {  # need_space <MB>
   local dir mb
   for dir in "$(dirname "$venv")" "${TMPDIR:-/tmp}"; do
@@ -32,7 +32,7 @@ need_space() {  # need_space <MB>
 }
 
 if [ ! -x "$venv/bin/python" ]; then
-  need_space 2500
+  need_space 2000
   log "creating virtual environment in $venv"
   "$py" -m venv "$venv"
   "$venv/bin/python" -m pip install -q --upgrade pip >&2 || log "pip upgrade failed; continuing with the bundled pip"
@@ -60,7 +60,7 @@ fi
 stamp="$venv/.nullspace_rl-installed"
 want="$(sha256sum "$root/pyproject.toml" | cut -d' ' -f1)"
 if [ ! -f "$stamp" ] || [ "$(cat "$stamp")" != "$want" ]; then
-  need_space 1200
+  need_space 1000
   log "installing nullspace_rl and its dependencies"
   "${pip[@]}" -e "$root[test,bench,video]" >&2
   echo "$want" > "$stamp"
