@@ -13,7 +13,9 @@ In one run on the same machine (configuration ``conf/bench.yaml``):
 4. **training**: ``scripts/train.py`` for ``train_episodes`` episodes of each of ``train_algos``:
    policy steps per second including the updates after each episode; and one gradient step of each
    of ``train_algos`` alone (replay sample, loss, backward, optimizer and target update, with the
-   ``train_env`` schedule's batch size) on a replay of ``gradient_replay`` random transitions;
+   ``train_env`` schedule's batch size) on a replay of ``gradient_replay`` random transitions, and
+   the part of it spent in the networks' matrix products, activations and normalizations
+   (``torch.profiler``);
 5. **batches**: a TorchRL ``ParallelEnv`` of 1 and 2 workers and ``make_experiment_env(num_envs=B)``
    for each of ``batch_sizes`` and each QP backend (one safety layer solving all B QPs of a
    controller step together).
@@ -137,10 +139,30 @@ def training_throughput(cfg: DictConfig, algo: str, workdir: Path) -> dict:
             "policy_steps_per_s": steps / wall}
 
 
-def time_gradient_steps(cfg: DictConfig, algo: str, obs_dim: int, action_spec) -> tuple[float, int]:
+#: The dense work of the networks, forward and backward: matrix products, activations, normalization.
+NETWORK_KERNELS = frozenset({
+    "aten::mm", "aten::addmm", "aten::bmm", "aten::tanh", "aten::tanh_backward", "aten::clamp_min", "aten::relu",
+    "aten::threshold_backward", "aten::native_layer_norm", "aten::native_layer_norm_backward",
+    "aten::native_batch_norm", "aten::native_batch_norm_backward",
+})
+
+
+def network_kernel_ms(agent, nothing_new, steps: int) -> float:
+    """ms per gradient step spent in :data:`NETWORK_KERNELS` (their own CPU time under
+    ``torch.profiler``) over one ``agent.update(nothing_new)`` of ``steps`` steps; what is left of a
+    step is the many small operations of the replay, the loss modules, the optimizers and the target
+    update."""
+    with torch.profiler.profile(activities=[torch.profiler.ProfilerActivity.CPU]) as prof:
+        agent.update(nothing_new)
+    own_us = sum(e.self_cpu_time_total for e in prof.key_averages() if e.key in NETWORK_KERNELS)
+    return own_us / 1e3 / steps
+
+
+def time_gradient_steps(cfg: DictConfig, algo: str, obs_dim: int, action_spec) -> tuple[float, int, float]:
     """ms of one gradient step of ``algo`` (``conf/algo/<algo>.yaml``, the ``train_env`` schedule's
     batch size): the mean over ``gradient_steps`` steps on a replay of ``gradient_replay`` random
-    transitions, best of ``repeats`` passes (after one pass of warm-up); and the batch size."""
+    transitions, best of ``repeats`` passes (after one pass of warm-up); the batch size; and the ms
+    of a step in the networks' kernels (:func:`network_kernel_ms`)."""
     algo_cfg = OmegaConf.to_container(OmegaConf.load(CONF / "algo" / f"{algo}.yaml"), resolve=True)
     schedule = OmegaConf.to_container(OmegaConf.load(CONF / "train" / f"{cfg.train_env}.yaml"), resolve=True)
     agent = make_agent(algo_cfg, obs_dim, action_spec, {**schedule, "updates_per_episode": int(cfg.gradient_steps)})
@@ -148,7 +170,7 @@ def time_gradient_steps(cfg: DictConfig, algo: str, obs_dim: int, action_spec) -
         raise ValueError(f"train_algos: {algo!r} learns without a replay; gradient steps are timed for ddpg and naf")
     n, g = int(cfg.gradient_replay), torch.Generator().manual_seed(int(cfg.seed))
     low, high = action_spec.space.low.float(), action_spec.space.high.float()
-    flags = {k: torch.zeros(n, 1, dtype=torch.bool) for k in ("done", "terminated")}
+    flags = {k: torch.zeros(n, 1, dtype=torch.bool) for k in ("done", "terminated", "violation")}
     transitions = TensorDict({
         "observation": torch.randn(n, obs_dim, generator=g),
         "action": low + (high - low) * torch.rand(n, *low.shape, generator=g),
@@ -160,7 +182,7 @@ def time_gradient_steps(cfg: DictConfig, algo: str, obs_dim: int, action_spec) -
         start = time.perf_counter()
         agent.update(transitions[:0])
         best = min(best, (time.perf_counter() - start) / int(cfg.gradient_steps) * 1e3)
-    return best, agent.batch_size
+    return best, agent.batch_size, network_kernel_ms(agent, transitions[:0], int(cfg.gradient_steps))
 
 
 def check_config(cfg: DictConfig) -> None:
@@ -245,9 +267,11 @@ def main(cfg: DictConfig) -> None:
     obs_dim, action_spec = train_env.observation_spec[OBSERVATION_KEY].shape[-1], train_env.action_spec
     train_env.close()
     for algo in cfg.train_algos:
-        ms, batch = time_gradient_steps(cfg, algo, obs_dim, action_spec)
+        ms, batch, kernel_ms = time_gradient_steps(cfg, algo, obs_dim, action_spec)
         out[f"gradient_step_ms_{algo}"] = round(ms, 3)
+        out[f"gradient_step_network_kernel_ms_{algo}"] = round(kernel_ms, 3)
         rows.append(("training", f"{cfg.train_env} {algo}: one gradient step, batch {batch} (ms)", ms))
+        rows.append(("training", f"{cfg.train_env} {algo}: of which in the networks' kernels (ms)", kernel_ms))
     with tempfile.TemporaryDirectory() as tmp:
         for algo in cfg.train_algos:
             r = training_throughput(cfg, algo, Path(tmp))

@@ -247,6 +247,7 @@ def test_exploration_noise_is_the_reference_discrete_ou_process(algo):
     ("reinforce", "algo.gamma=0", "algo.gamma"),
     ("reinforce", "algo.entropy_coeff=-1", "algo.entropy_coeff"),
     ("naf", "env=panda_book", None),  # the task's schedule: train.batch_size 1024, not algo's 512
+    ("ddpg", "algo.store_violating=1", "algo.store_violating"),
 ])
 def test_agent_settings_are_checked_by_name(algo, override, named):
     from omegaconf import OmegaConf
@@ -421,6 +422,37 @@ def test_a_run_stopped_while_saving_a_checkpoint_resumes_from_the_previous_one(t
     train(config("algo=naf", "train.episodes=3", "resume=true"), tmp_path)
     assert [p.name for p in tmp_path.glob("replay-*")] == ["replay-3"]
     assert json.loads((tmp_path / "summary.json").read_text())["episodes"] == 3
+
+
+@pytest.mark.parametrize("store_violating", [False, True])
+def test_the_replay_keeps_violating_transitions_only_when_asked(store_violating):
+    """As the reference: the transition that violated a constraint (and ended the episode) is not
+    stored; ``algo.store_violating=true`` stores it too."""
+    from omegaconf import OmegaConf
+    from torchrl.envs import InitTracker
+
+    from nullspace_rl.experiment import OBSERVATION_KEY, make_experiment_env
+    from nullspace_rl.training.agents import make_agent
+
+    cfg = config("algo=naf", "safety=baseline", f"algo.store_violating={str(store_violating).lower()}")
+    env = make_experiment_env(cfg.env, cfg.safety, policy_rate_hz=cfg.episode.policy_rate_hz, max_policy_steps=300)
+    env.append_transform(InitTracker())  # as the training loop
+    agent = make_agent(OmegaConf.to_container(cfg.algo), env.observation_spec[OBSERVATION_KEY].shape[-1],
+                       env.action_spec, OmegaConf.to_container(cfg.train))
+    agent.begin_episode(0)
+    torch.manual_seed(0)
+    env.set_seed(0)
+    episode = env.rollout(300, policy=agent.explore, break_when_any_done=True)
+    violated = episode["next", "violation"].reshape(-1)
+    assert violated[-1] and not violated[:-1].any()  # the baseline's exploration violates, which ends the episode
+    agent.store(episode)
+    stored = agent.replay[:]
+    assert len(stored) == len(episode) - (not store_violating)
+    torch.testing.assert_close(stored["observation"], episode["observation"][: len(stored)])
+    assert bool(stored["next", "terminated"].any()) == store_violating  # a violation is stored as a termination
+    if not store_violating:  # without the monitor's flag it cannot tell: refused, naming the setting
+        with pytest.raises(KeyError, match="store_violating"):
+            agent.store(episode.exclude(("next", "violation")))
 
 
 def test_reinforce_greedy_is_its_mean_and_the_saved_policy_acts_the_same(tmp_path):

@@ -7,6 +7,7 @@ critic_lr: 1.0e-3
 hidden: 128
 batch_size: 512
 buffer_size: 1000000
+store_violating: false     # false: a transition that violated a constraint is not stored, as in the reference
 updates_per_episode: 300
 grad_clip: 0.0             # the reference does not clip DDPG's gradients
 noise: {theta: 0.15, sigma: 0.2, dt: 1.0}   # Ornstein-Uhlenbeck, x += theta*(0 - x)*dt + sigma*sqrt(dt)*N(0, 1) per policy step;

@@ -6,6 +6,7 @@ lr: 1.0e-3
 hidden: 128
 batch_size: 512
 buffer_size: 1000000
+store_violating: false     # false: a transition that violated a constraint is not stored, as in the reference
 updates_per_episode: 300   # gradient steps after each episode (train/<env>.yaml may override)
 grad_clip: 1.0
 input_norm: batch          # batch: batch-normalize the observation, as the NAF network of the implementation

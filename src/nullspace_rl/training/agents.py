@@ -174,13 +174,29 @@ class _ReplayAgent:
             raise AgentConfigError(f"algo.buffer_size ({buffer_size}) must hold at least one batch "
                                    f"({batch_name} = {self.batch_size})")
         self.replay = TensorDictReplayBuffer(storage=LazyTensorStorage(buffer_size), batch_size=self.batch_size)
+        self.store_violating = cfg["store_violating"]
+        if not isinstance(self.store_violating, bool):
+            raise AgentConfigError(f"algo.store_violating must be true or false, got {self.store_violating!r}")
 
     #: The entries of a transition kept in the replay (what the loss modules read).
     replay_keys = ("observation", "action", ("next", "observation"), ("next", "reward"), ("next", "done"),
                    ("next", "terminated"))
+    #: The constraint monitor's flag: a constraint's error exceeded its threshold during the step.
+    violation_key = ("next", "violation")
 
     def store(self, episode_data: TensorDictBase) -> None:
-        self.replay.extend(episode_data.select(*self.replay_keys).reshape(-1).detach())
+        """Put the episode's transitions into the replay; unless ``algo.store_violating``, not those
+        that violated a constraint (the reference stores transitions only while no violation has been
+        flagged: a violation ends the episode, and stored as a termination it would spare the
+        critic the rest of the episode's negative rewards, so that violating would look best)."""
+        transitions = episode_data.reshape(-1)
+        if not self.store_violating:
+            violated = transitions.get(self.violation_key, None)
+            if violated is None:
+                raise KeyError(f"algo.store_violating=false: the episode has no {self.violation_key} entry "
+                               "(the constraint monitor's flag); set algo.store_violating=true to store every transition")
+            transitions = transitions[~violated.reshape(len(transitions), -1).any(-1)]
+        self.replay.extend(transitions.select(*self.replay_keys).detach())
 
     def _step(self, losses: TensorDictBase, names, optimizers, params) -> None:
         """One gradient step on the sum of the named losses (each optimizer owns its own parameters;
