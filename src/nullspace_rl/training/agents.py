@@ -190,13 +190,14 @@ class _ReplayAgent:
         flagged: a violation ends the episode, and stored as a termination it would spare the
         critic the rest of the episode's negative rewards, so that violating would look best)."""
         transitions = episode_data.reshape(-1)
+        kept = transitions.select(*self.replay_keys)
         if not self.store_violating:
             violated = transitions.get(self.violation_key, None)
             if violated is None:
                 raise KeyError(f"algo.store_violating=false: the episode has no {self.violation_key} entry "
                                "(the constraint monitor's flag); set algo.store_violating=true to store every transition")
-            transitions = transitions[~violated.reshape(len(transitions), -1).any(-1)]
-        self.replay.extend(transitions.select(*self.replay_keys).detach())
+            kept = kept[~violated.reshape(len(transitions), -1).any(-1)]
+        self.replay.extend(kept.detach())
 
     def _step(self, losses: TensorDictBase, names, optimizers, params) -> None:
         """One gradient step on the sum of the named losses (each optimizer owns its own parameters;
