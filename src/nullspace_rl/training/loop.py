@@ -2,8 +2,8 @@
 
 Per episode: set the exploration noise; reset the env (constraint phase C0); act until the goal is
 reached, a constraint is violated or ``max_policy_steps`` pass (phases switch inside the env);
-store the transitions; update the policy once the episode is over. Null space and baseline run
-through this same loop and differ only in ``cfg.safety``.
+store the transitions (DDPG and NAF: all but a violating one); update the policy once the episode
+is over. Null space and baseline run through this same loop and differ only in ``cfg.safety``.
 
 Every episode ends with a checkpoint, so ``resume=true`` continues after the last finished episode.
 """
