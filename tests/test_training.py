@@ -446,6 +446,7 @@ def test_the_replay_keeps_violating_transitions_only_when_asked(store_violating)
     violated = episode["next", "violation"].reshape(-1)
     assert violated[-1] and not violated[:-1].any()  # the baseline's exploration violates, which ends the episode
     agent.store(episode)
+    agent.store(episode[:0])  # an empty one: nothing more
     stored = agent.replay[:]
     assert len(stored) == len(episode) - (not store_violating)
     torch.testing.assert_close(stored["observation"], episode["observation"][: len(stored)])

@@ -196,7 +196,7 @@ class _ReplayAgent:
             if violated is None:
                 raise KeyError(f"algo.store_violating=false: the episode has no {self.violation_key} entry "
                                "(the constraint monitor's flag); set algo.store_violating=true to store every transition")
-            kept = kept[~violated.reshape(len(transitions), -1).any(-1)]
+            kept = kept[~(violated.flatten(1).any(-1) if violated.ndim > 1 else violated)]
         self.replay.extend(kept.detach())
 
     def _step(self, losses: TensorDictBase, names, optimizers, params) -> None:
