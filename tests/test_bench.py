@@ -26,7 +26,8 @@ def test_bench_reports_every_figure(tmp_path):
     expected = {"physics_us_planar_reach", "physics_us_per_control_step_panda_book",
                 "controller_us_planar_reach_C0_piqp", "controller_us_panda_book_C1_daqp",
                 "controller_us_per_env_planar_reach_batch64_piqp", "env_ms_per_control_step_panda_book_baseline",
-                "train_policy_steps_per_s_naf", "gradient_step_ms_naf", "gradient_step_network_kernel_ms_naf", "parallel1_ms_per_env_control_step",
+                "train_policy_steps_per_s_naf", "gradient_step_ms_naf", "gradient_step_network_kernel_ms_naf",
+                "parallel1_ms_per_env_control_step",
                 "batch64_ms_per_env_control_step", "batch64_ms_per_env_control_step_daqp",
                 "env_ms_per_control_step_planar_reach_nullspace_daqp", "controller_over_physics",
                 "batch64_speedup_per_env", "batch64_speedup_per_env_daqp"}
