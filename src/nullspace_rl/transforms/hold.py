@@ -38,6 +38,12 @@ _MISSING = object()
 #: and nn.Module's registries, whose entries _sync_repeated sets one by one.
 _OWN_PLACE = frozenset({"_container", "_parent", "_parameters", "_buffers", "_modules"})
 
+#: The earlier transforms' outputs (by the argument naming them) that HoldCommand aggregates over its
+#: sub-steps, and the argument of HoldCommand that lists them; their other outputs are per sub-step.
+_AGGREGATED_AS = {"violation_key": "any_keys", "qp_failed_key": "any_keys", "braked_key": "any_keys",
+                  "switched_key": "any_keys", "max_error_key": "max_keys", "failed_level_key": "max_keys",
+                  "errors_key": "masked_max_keys", "active_key": "masked_max_keys", "penalty_key": "penalty_key"}
+
 REWARD_MODES = ("last", "sum")
 
 #: The entries aggregated by default: the outputs of the projection, monitor and phases under their
@@ -183,25 +189,16 @@ class HoldCommand(EnvStepTransform):
         meets a monitor without a penalty entry (the earlier sub-steps' penalties could not be added)."""
         aggregated = self._aggregated()
         for t in self._earlier_transforms():
-            outputs = []  # (HoldCommand's argument, the earlier transform's argument, its key)
-            if isinstance(t, ConstraintMonitor):
-                outputs += [("any_keys", "violation_key", t.violation_key), ("max_keys", "max_error_key", t.max_error_key),
-                            ("masked_max_keys", "errors_key", t.errors_key), ("masked_max_keys", "active_key", t.active_key)]
-                if t.penalty_key is None:
-                    if self.reward == "last":
-                        raise TransformConfigError(
-                            "HoldCommand(reward='last') adds the earlier sub-steps' penalties from the monitor's penalty "
-                            "entry, and the ConstraintMonitor has penalty_key=None: give it a penalty_key, or use "
-                            "reward='sum'")
-                else:
-                    outputs.append(("penalty_key", "penalty_key", t.penalty_key))
-            elif isinstance(t, NullSpaceProjection):
-                outputs += [("any_keys", "qp_failed_key", t.qp_failed_key), ("any_keys", "braked_key", t.braked_key),
-                            ("max_keys", "failed_level_key", t.failed_level_key)]
-            elif isinstance(t, ConstraintPhases):
-                outputs.append(("any_keys", "switched_key", t.switched_key))
-            for argument, source, key in outputs:
-                if key not in aggregated[argument]:
+            if not isinstance(t, (ConstraintMonitor, NullSpaceProjection, ConstraintPhases)):
+                continue
+            if isinstance(t, ConstraintMonitor) and t.penalty_key is None and self.reward == "last":
+                raise TransformConfigError(
+                    "HoldCommand(reward='last') adds the earlier sub-steps' penalties from the monitor's penalty "
+                    "entry, and the ConstraintMonitor has penalty_key=None: give it a penalty_key, or use "
+                    "reward='sum'")
+            for source, key in t._outputs().items():
+                argument = _AGGREGATED_AS.get(source)
+                if argument is not None and key not in aggregated[argument]:
                     raise TransformConfigError(
                         f"HoldCommand: {type(t).__name__} writes {key_name(key)} ({source}), which HoldCommand does "
                         f"not aggregate over its sub-steps; pass it in {argument} (now "
