@@ -8,6 +8,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 import torch
 from hydra import compose, initialize_config_dir
@@ -454,6 +455,41 @@ def test_the_replay_keeps_violating_transitions_only_when_asked(store_violating)
     if not store_violating:  # without the monitor's flag it cannot tell: refused, naming the setting
         with pytest.raises(KeyError, match="store_violating"):
             agent.store(episode.exclude(("next", "violation")))
+
+
+def test_a_transition_ended_by_a_physics_error_is_not_stored():
+    """Unstable physics in the third policy step ends the episode there (the env restores the last
+    valid state); the replay gets the two steps before it, none of them a termination."""
+    from omegaconf import OmegaConf
+    from torchrl.envs import InitTracker
+
+    from nullspace_rl.experiment import OBSERVATION_KEY, make_experiment_env
+    from nullspace_rl.training.agents import make_agent
+
+    cfg = config("algo=naf")
+    env = make_experiment_env(cfg.env, cfg.safety, policy_rate_hz=cfg.episode.policy_rate_hz, max_policy_steps=300)
+    env.append_transform(InitTracker())
+    agent = make_agent(OmegaConf.to_container(cfg.algo), env.observation_spec[OBSERVATION_KEY].shape[-1],
+                       env.action_spec, OmegaConf.to_container(cfg.train))
+    agent.begin_episode(0)
+    physics, calls = env.base_env.physics, []
+
+    def policy(td):
+        calls.append(None)
+        if len(calls) == 3:
+            physics.data.qvel[:] = np.nan  # an unstable state, as in the env's own test
+        return agent.explore(td)
+
+    torch.manual_seed(0)
+    env.set_seed(0)
+    episode = env.rollout(300, policy=policy, break_when_any_done=True)
+    assert episode.batch_size == (3,)
+    assert episode["next", "physics_error"].reshape(-1).tolist() == [False, False, True]
+    assert bool(episode["next", "terminated"][-1]) and not episode["next", "violation"].any()
+    agent.store(episode)
+    stored = agent.replay[:]
+    torch.testing.assert_close(stored["observation"], episode["observation"][:2])
+    assert not stored["next", "terminated"].any()
 
 
 def test_reinforce_greedy_is_its_mean_and_the_saved_policy_acts_the_same(tmp_path):

@@ -159,6 +159,11 @@ class _OUExploration:
         self.ou.eps.fill_(noise_scale(episode, s["noise_scale"], s["noise_scale_end"], s["exploration_end"]))
 
 
+def _per_transition(flag: torch.Tensor) -> torch.Tensor:
+    """``(T,)``: a transition's flag, set if any of its entries is (``(T, ...)`` flags)."""
+    return flag.flatten(1).any(-1) if flag.ndim > 1 else flag  # flatten: an empty episode has no -1 to infer
+
+
 class _ReplayAgent:
     """Shared by DDPG and NAF: a replay buffer, ``updates_per_episode`` minibatch steps, soft targets."""
 
@@ -183,21 +188,29 @@ class _ReplayAgent:
                    ("next", "terminated"))
     #: The constraint monitor's flag: a constraint's error exceeded its threshold during the step.
     violation_key = ("next", "violation")
+    #: The env's flag: the physics became unstable during the step (envs without it have none).
+    physics_error_key = ("next", "physics_error")
 
     def store(self, episode_data: TensorDictBase) -> None:
         """Put the episode's transitions into the replay; unless ``algo.store_violating``, not those
         that violated a constraint (the reference stores transitions only while no violation has been
         flagged: a violation ends the episode, and stored as a termination it would spare the
-        critic the rest of the episode's negative rewards, so that violating would look best)."""
+        critic the rest of the episode's negative rewards, so that violating would look best).
+
+        A transition that ended in a physics error is never stored: its next observation is the state
+        before the step (the env restores it) and its termination is not the task's."""
         transitions = episode_data.reshape(-1)
-        kept = transitions.select(*self.replay_keys)
+        dropped = torch.zeros(transitions.batch_size, dtype=torch.bool)
         if not self.store_violating:
             violated = transitions.get(self.violation_key, None)
             if violated is None:
                 raise KeyError(f"algo.store_violating=false: the episode has no {self.violation_key} entry "
                                "(the constraint monitor's flag); set algo.store_violating=true to store every transition")
-            kept = kept[~(violated.flatten(1).any(-1) if violated.ndim > 1 else violated)]
-        self.replay.extend(kept.detach())
+            dropped |= _per_transition(violated)
+        physics_error = transitions.get(self.physics_error_key, None)
+        if physics_error is not None:
+            dropped |= _per_transition(physics_error)
+        self.replay.extend(transitions.select(*self.replay_keys)[~dropped].detach())
 
     def _step(self, losses: TensorDictBase, names, optimizers, params) -> None:
         """One gradient step on the sum of the named losses (each optimizer owns its own parameters;
