@@ -30,7 +30,7 @@ import numpy as np
 from omegaconf import OmegaConf
 
 from nullspace_rl.training.agents import IGNORED_SCHEDULE
-from nullspace_rl.training.provenance import code_info, first_difference, read_run_info, run_settings
+from nullspace_rl.training.provenance import code_info, first_difference, read_run_info, run_command, run_config, run_settings
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
@@ -57,12 +57,15 @@ def load_runs(dirs: list[Path]) -> list[dict]:
             if run_dir.resolve() in seen:
                 continue
             seen.add(run_dir.resolve())
-            cfg = OmegaConf.load(run_dir / ".hydra" / "config.yaml")
+            cfg = run_config(run_dir)
             episodes = [json.loads(ln) for ln in (run_dir / "episodes.jsonl").read_text().splitlines() if ln.strip()]
             finished = json.loads(summary.read_text())
-            if finished.get("episodes") != len(episodes):
-                raise SystemExit(f"report: {summary} counts {finished.get('episodes')} episodes, its episodes.jsonl "
-                                 f"{len(episodes)}: the run was resumed and has not finished; finish it or leave it out")
+            numbers, planned = [e.get("episode") for e in episodes], int(cfg.train.episodes)
+            if finished.get("episodes") != len(episodes) or numbers != list(range(planned)):
+                raise SystemExit(f"report: {run_dir}: summary.json counts {finished.get('episodes')} episodes, "
+                                 f"episodes.jsonl holds {len(episodes)} (numbered {_ranges(numbers)}), the run's "
+                                 f"train.episodes is {planned}: a run resumed and not finished, or a log that lost "
+                                 "episodes; finish it or leave it out")
             settings = run_settings(cfg, SETTINGS)
             for name, keys in GROUPED_BY.items():
                 settings[name] = {k: v for k, v in settings[name].items() if k not in keys}
@@ -77,13 +80,29 @@ def load_runs(dirs: list[Path]) -> list[dict]:
     return runs
 
 
-def train_command(hydra_cfg) -> str:
-    """The ``scripts/train.py`` command line Hydra recorded for a run or a multirun: ``-m`` for a
-    multirun or one job of one, the task's overrides, then Hydra's own (output directory,
-    launcher, ...) without the ``hydra.mode`` Hydra adds itself."""
-    multirun = str(hydra_cfg.get("mode")) == "MULTIRUN"
-    own = [o for o in hydra_cfg.overrides.hydra if not o.startswith("hydra.mode=")]
-    return " ".join(["python scripts/train.py", *(["-m"] if multirun else []), *hydra_cfg.overrides.task, *own])
+def _ranges(numbers: list) -> str:
+    """``[0, 1, 2, 5, 6]`` as ``"0-2, 5-6"``."""
+    spans: list[list] = []
+    for n in numbers:
+        if spans and isinstance(n, int) and n == spans[-1][1] + 1:
+            spans[-1][1] = n
+        else:
+            spans.append([n, n])
+    return ", ".join(str(a) if a == b else f"{a}-{b}" for a, b in spans) or "none"
+
+
+def train_command(mode, task, hydra) -> str:
+    """The ``scripts/train.py`` command line of a run or a multirun: ``-m`` for a multirun or one job
+    of one (``mode``), the task's overrides, then Hydra's own (output directory, launcher, ...)
+    without the ``hydra.mode`` Hydra adds itself."""
+    own = [o for o in hydra if not o.startswith("hydra.mode=")]
+    return " ".join(["python scripts/train.py", *(["-m"] if str(mode) == "MULTIRUN" else []), *task, *own])
+
+
+def hydra_file_command(path: Path) -> str:
+    """:func:`train_command` of the Hydra config saved at ``path`` (``multirun.yaml``, ``.hydra/hydra.yaml``)."""
+    hydra_cfg = OmegaConf.load(path).hydra
+    return train_command(hydra_cfg.get("mode"), hydra_cfg.overrides.task, hydra_cfg.overrides.hydra)
 
 
 def code_label(starts: list[dict]) -> str:
@@ -339,12 +358,16 @@ def main(argv=None) -> None:
     for d in args.dirs:
         mr = Path(d) / "multirun.yaml"
         if mr.is_file():
-            lines.append(train_command(OmegaConf.load(mr).hydra))
+            lines.append(hydra_file_command(mr))
             continue
-        for r in runs:  # single runs: each one's own command line
-            recorded = r["dir"] / ".hydra" / "hydra.yaml"
-            if r["dir"].is_relative_to(Path(d)) and recorded.is_file():
-                lines.append(train_command(OmegaConf.load(recorded).hydra))
+        for r in runs:  # single runs: each one's own command line, as its first start recorded it
+            if not r["dir"].is_relative_to(Path(d)):
+                continue
+            command, recorded = run_command(r["dir"]), r["dir"] / ".hydra" / "hydra.yaml"
+            if command is not None:
+                lines.append(train_command(command["mode"], command["task"], command["hydra"]))
+            elif recorded.is_file():  # runs made before starts recorded their command
+                lines.append(hydra_file_command(recorded))
     lines += ["python scripts/report.py " + " ".join(shlex.quote(a) for a in argv), "```", ""]
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text("\n".join(lines))

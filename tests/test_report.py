@@ -121,7 +121,7 @@ def _finished_run(run_dir: Path, *overrides: str, episodes: int = 2) -> Path:
     from hydra import compose, initialize_config_dir
 
     with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
-        cfg = compose(config_name="config", overrides=list(overrides))
+        cfg = compose(config_name="config", overrides=[f"train.episodes={episodes}", *overrides])
     (run_dir / ".hydra").mkdir(parents=True)
     OmegaConf.save(cfg, run_dir / ".hydra" / "config.yaml")
     lines = [{"episode": i, "episode_return": -1.0, "success": False, "max_error": -0.1, "wall_s": 1.0}
@@ -174,7 +174,13 @@ def test_report_reads_each_run_once_and_refuses_mixed_or_unfinished_cells(tmp_pa
         f.write(json.dumps({"episode": 2, "episode_return": -1.0, "success": False, "max_error": -0.1,
                             "wall_s": 1.0}) + "\n")
     proc, _ = _report(tmp_path, runs)
-    assert proc.returncode != 0 and "counts 2 episodes, its episodes.jsonl 3" in proc.stderr
+    assert proc.returncode != 0 and "counts 2 episodes, episodes.jsonl holds 3 (numbered 0-2)" in proc.stderr
+    # A log that lost an episode, with a summary that counts what is left.
+    log, summary = runs / "seed1" / "episodes.jsonl", runs / "seed1" / "summary.json"
+    log.write_text(log.read_text().splitlines(keepends=True)[1])
+    summary.write_text(json.dumps({**json.loads(summary.read_text()), "episodes": 1}))
+    proc, _ = _report(tmp_path, runs)
+    assert proc.returncode != 0 and "holds 1 (numbered 1), the run's train.episodes is 2" in proc.stderr
 
 
 def test_seeds_may_differ_in_settings_their_algorithm_does_not_read(tmp_path):

@@ -12,10 +12,11 @@ import numpy as np
 import pytest
 import torch
 from hydra import compose, initialize_config_dir
+from omegaconf import OmegaConf
 
 from nullspace_rl.training import TrainingError, train
 from nullspace_rl.training.episode_log import read_episodes
-from nullspace_rl.training.provenance import read_run_info
+from nullspace_rl.training.provenance import read_run_info, run_command, run_config
 
 ROOT = Path(__file__).resolve().parents[1]
 SMALL = ["train.episodes=3", "episode.max_policy_steps=8", "++algo.batch_size=8", "++algo.updates_per_episode=3",
@@ -66,6 +67,7 @@ def test_resume_continues_without_losing_or_duplicating_episodes(tmp_path):
     # An interrupted episode 2 that logged but never checkpointed must not survive the resume.
     with open(part / "episodes.jsonl", "a") as f:
         f.write(json.dumps({"episode": 2, "stale": True}) + "\n")
+        f.write('{"episode": 3, "episode_ret')  # and one cut short as the process stopped
     scalars = sorted((part / "logs").glob("**/scalars/**/*.csv"))
     assert any(csv.parent.name == "max_error" for csv in scalars)  # one CSV per constraint, a level deeper
     for csv in scalars:
@@ -87,6 +89,24 @@ def test_resume_continues_without_losing_or_duplicating_episodes(tmp_path):
     head = subprocess.run(["git", "rev-parse", "HEAD"], cwd=ROOT, capture_output=True, text=True).stdout.strip()
     assert all(r["commit"] == (head or None) for r in starts)
     assert starts[0]["versions"]["torch"] == torch.__version__
+
+
+def test_a_damaged_episode_log_is_refused_by_line_and_the_finished_run_keeps_its_summary(tmp_path):
+    train(config("train.episodes=2"), tmp_path)
+    log, summary = tmp_path / "episodes.jsonl", (tmp_path / "summary.json").read_text()
+    first, second = log.read_text().splitlines(keepends=True)
+    log.write_text(first[:20] + "\n" + second)  # not the last line: not a write cut short
+    with pytest.raises(ValueError, match=r"episodes.jsonl, line 1: not a JSON record"):
+        train(config("train.episodes=3", "resume=true"), tmp_path)
+    assert (tmp_path / "summary.json").read_text() == summary
+    assert [r["start_episode"] for r in read_run_info(tmp_path)] == [0]
+
+
+def test_resume_without_a_checkpoint_says_the_run_starts_afresh(tmp_path, caplog):
+    with caplog.at_level("WARNING", logger="nullspace_rl.training.loop"):
+        train(config("train.episodes=1", "resume=true"), tmp_path)
+    assert "holds no checkpoint: the run starts from its first episode" in caplog.text
+    assert [r["start_episode"] for r in read_run_info(tmp_path)] == [0]
 
 
 def test_same_seed_same_metrics(tmp_path):
@@ -570,6 +590,16 @@ def test_evaluate_a_run_on_its_own_settings(tmp_path):
                "++algo.updates_per_episode=1", "progress_bar=false", "safety=baseline", "safety.threshold=0.05",
                f"hydra.run.dir={run}")
     env = {**os.environ, "MUJOCO_GL": "osmesa"}
+    # A start with other settings is refused, after Hydra has written them into the run's .hydra/;
+    # the run's settings and command are those its accepted start recorded.
+    other = subprocess.run([sys.executable, str(ROOT / "scripts" / "train.py"), "algo=naf", "train.episodes=2",
+                            "safety=nullspace", "seed=4", "resume=true", f"hydra.run.dir={run}"],
+                           cwd=ROOT, capture_output=True, text=True, timeout=600, env=env)
+    assert other.returncode != 0 and "started with other settings" in other.stderr
+    assert OmegaConf.load(run / ".hydra" / "config.yaml").seed == 4
+    cfg = run_config(run)
+    assert (cfg.seed, cfg.safety.mode, cfg.safety.threshold, cfg.train.episodes) == (0, "baseline", 0.05, 1)
+    assert "safety=baseline" in run_command(run)["task"] and run_command(run)["mode"] == "RUN"
     evaluate = [sys.executable, str(ROOT / "scripts" / "evaluate.py"), f"run={run}", "episodes=1"]
     ev = subprocess.run(evaluate, cwd=tmp_path, capture_output=True, text=True, timeout=600, env=env)
     assert ev.returncode == 0, ev.stderr[-3000:]

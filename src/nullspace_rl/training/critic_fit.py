@@ -18,7 +18,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import torch
-from omegaconf import DictConfig, OmegaConf
+from omegaconf import DictConfig
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from nullspace_rl.evaluation import run_episode
@@ -27,16 +27,18 @@ from nullspace_rl.objectives import discounted_returns
 from nullspace_rl.training.agents import make_agent
 from nullspace_rl.training.checkpoint import load_checkpoint
 from nullspace_rl.training.loop import TrainingError
+from nullspace_rl.training.provenance import run_config
 
 QUANTILES = (0.01, 0.5, 0.99)
 
 
 def load_run_config(run_dir: Path) -> DictConfig:
-    """The configuration Hydra saved for the run in ``run_dir``."""
-    path = Path(run_dir) / ".hydra" / "config.yaml"
-    if not path.is_file():
-        raise TrainingError(f"{run_dir}: not a training run directory (no {path.relative_to(run_dir)})")
-    return OmegaConf.load(path)
+    """The configuration of the run in ``run_dir`` (:func:`~nullspace_rl.training.provenance.run_config`:
+    its settings as its accepted starts recorded them); ``TrainingError`` for a directory without one."""
+    try:
+        return run_config(run_dir)
+    except FileNotFoundError as exc:
+        raise TrainingError(str(exc)) from None
 
 
 def _load_run(run_dir: Path):

@@ -2,8 +2,9 @@
 
 Each line of ``episodes.jsonl`` is one episode: return, success, violated, largest error per
 constraint, phase switches, steps, wall time and the update's losses. Resuming after ``k`` episodes
-first drops anything logged for episodes ``≥ k`` (from the JSONL file and the CSV scalars), so an
-interrupted run never logs an episode twice there. TensorBoard event files are append-only and are
+first drops anything logged for episodes ``≥ k`` (from the JSONL file and the CSV scalars, each
+rewritten atomically), and a last JSONL line cut short by a stopped process, so an interrupted run
+never logs an episode twice there. TensorBoard event files are append-only and are
 not truncated: with ``logger=tensorboard`` a resumed run's events may repeat the episodes after its
 last checkpoint (``episodes.jsonl`` stays exact).
 """
@@ -11,6 +12,7 @@ last checkpoint (``episodes.jsonl`` stays exact).
 from __future__ import annotations
 
 import json
+import os
 from collections.abc import Mapping
 from pathlib import Path
 
@@ -19,18 +21,38 @@ from torchrl.record.loggers import CSVLogger
 LOGGERS = ("csv", "tensorboard")
 
 
+def replace_text(path: Path, text: str) -> None:
+    """Write ``text`` to ``path`` atomically: a process stopped meanwhile leaves the old file whole."""
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(text)
+    os.replace(tmp, path)
+
+
+def _lines(path: Path) -> list[tuple[str, dict]]:
+    """Each line of ``path`` with its record; a last line cut short (the process stopped while writing
+    it, before that episode's checkpoint) is left out, any other line that does not parse is refused."""
+    lines = [ln for ln in path.read_text().splitlines() if ln.strip()]
+    parsed = []
+    for i, line in enumerate(lines):
+        try:
+            parsed.append((line, json.loads(line)))
+        except json.JSONDecodeError as exc:
+            if i == len(lines) - 1:
+                break
+            raise ValueError(f"{path}, line {i + 1}: not a JSON record ({exc}); the log is damaged") from None
+    return parsed
+
+
 def _truncate_jsonl(path: Path, keep: int) -> None:
     if not path.is_file():
         return
-    lines = [ln for ln in path.read_text().splitlines() if ln.strip()]
-    kept = [ln for ln in lines if json.loads(ln)["episode"] < keep]
-    path.write_text("".join(ln + "\n" for ln in kept))
+    replace_text(path, "".join(line + "\n" for line, record in _lines(path) if record["episode"] < keep))
 
 
 def _truncate_csv_scalars(folder: Path, keep: int) -> None:
     for csv in folder.glob("**/scalars/**/*.csv"):  # with the nested ones, max_error/<constraint>.csv
         rows = [r for r in csv.read_text().splitlines() if r.strip()]
-        csv.write_text("".join(r + "\n" for r in rows if int(float(r.split(",")[0])) < keep))
+        replace_text(csv, "".join(r + "\n" for r in rows if int(float(r.split(",")[0])) < keep))
 
 
 def check_logger(logger: str) -> None:

@@ -25,8 +25,9 @@ from nullspace_rl.experiment import OBSERVATION_KEY, make_experiment_env
 from nullspace_rl.objectives import NonFiniteLossError
 from nullspace_rl.training.agents import make_agent
 from nullspace_rl.training.checkpoint import load_checkpoint, save_checkpoint, save_policy
-from nullspace_rl.training.episode_log import EpisodeLog, check_logger, read_episodes
-from nullspace_rl.training.provenance import first_difference, read_run_info, record_start, run_lock, run_settings
+from nullspace_rl.training.episode_log import EpisodeLog, check_logger, read_episodes, replace_text
+from nullspace_rl.training.provenance import (first_difference, read_run_info, record_start, recorded_settings, run_lock,
+                                              run_settings)
 
 log = logging.getLogger(__name__)
 
@@ -98,24 +99,24 @@ def _train(cfg: DictConfig, run_dir: Path) -> dict:
         if not cfg.resume:
             raise TrainingError(f"{run_dir} already holds a run; pass resume=true to continue it, "
                                 "or choose another hydra.run.dir")
-        # The latest start: an attempt that failed before its first checkpoint and was started
-        # afresh left a record of its own settings before it.
-        recorded = next((r["settings"] for r in reversed(read_run_info(run_dir)) if r.get("settings")), None)
+        recorded = recorded_settings(read_run_info(run_dir))
         diff = None if recorded is None else first_difference(_resumable(recorded), _resumable(settings))
         if diff is not None:
             raise TrainingError(f"{run_dir} was started with other settings, {diff} (then vs now); "
                                 "resume it with the settings it was started with")
         start_episode = load_checkpoint(run_dir, agent)
         log.info("resuming after %d episodes", start_episode)
+    elif cfg.resume:  # e.g. a run directory named by the time of the start: the same command makes a new one
+        log.warning("resume=true, but %s holds no checkpoint: the run starts from its first episode", run_dir)
     episodes = int(cfg.train.episodes)
     if episodes < start_episode:
         raise TrainingError(f"train.episodes={episodes}: {run_dir} has already trained {start_episode} episodes; "
                             f"a run is resumed to train as long or longer")
+    records = EpisodeLog(run_dir, cfg.logger, resume_from=start_episode)
     # summary.json marks a finished run (scripts/report.py reads only those): a run resumed to train
     # for longer is unfinished again until it writes its new one.
     (run_dir / "summary.json").unlink(missing_ok=True)
     record_start(run_dir, start_episode, settings)
-    records = EpisodeLog(run_dir, cfg.logger, resume_from=start_episode)
     names = constraint_names(env)
     explore = _CheckedPolicy(agent.explore)
     bar = tqdm(range(start_episode, episodes), initial=start_episode, total=episodes, desc="episodes",
@@ -152,5 +153,5 @@ def _train(cfg: DictConfig, run_dir: Path) -> dict:
         "qp_failed_steps": sum(r.get("qp_failed_steps", 0) for r in history),
         "wall_s": round(sum(r["wall_s"] for r in history), 1),
     }
-    (run_dir / "summary.json").write_text(json.dumps(summary) + "\n")
+    replace_text(run_dir / "summary.json", json.dumps(summary) + "\n")
     return summary

@@ -1,11 +1,17 @@
 """Which code a run was made with: ``run_info.json`` in the run directory.
 
 Every start of a run (the first one and every ``resume=true``) appends one record
-``{"started", "start_episode", "commit", "dirty", "versions", "settings"}``: the git commit of the
-source tree the package was imported from (``None`` when it is not a git checkout), whether tracked
-files had uncommitted changes, the versions of the packages that decide the numbers, and the run's
-settings (the config groups that decide what is trained). A run whose records name different
-commits was resumed with other code; :func:`first_difference` compares two runs' settings.
+``{"started", "start_episode", "commit", "dirty", "versions", "settings", "command"}``: the git
+commit of the source tree the package was imported from (``None`` when it is not a git checkout),
+whether tracked files had uncommitted changes, the versions of the packages that decide the
+numbers, the run's settings (the config groups that decide what is trained) and, in a Hydra job,
+its command-line overrides. A run whose records name different commits was resumed with other
+code; :func:`first_difference` compares two runs' settings.
+
+Only starts the training loop accepted are recorded. Hydra writes the job's ``.hydra/`` files
+before the loop can refuse a start (a directory another process holds, a resume with other
+settings), so after a refused start they hold the refused settings: :func:`run_config` and
+:func:`run_command` read a run's settings and command from its records.
 """
 
 from __future__ import annotations
@@ -19,7 +25,8 @@ import subprocess
 from importlib import metadata
 from pathlib import Path
 
-from omegaconf import OmegaConf
+from hydra.core.hydra_config import HydraConfig
+from omegaconf import DictConfig, OmegaConf
 
 INFO_FILE = "run_info.json"
 RUN_SETTINGS = ("seed", "env", "safety", "algo", "train", "episode")  # what decides the numbers a run makes
@@ -107,12 +114,24 @@ def _running(pid: int) -> bool:
     return True
 
 
+def hydra_command() -> dict | None:
+    """``{"mode", "task", "hydra"}`` of the Hydra job running now: ``RUN`` or ``MULTIRUN``, the task's
+    command-line overrides and Hydra's own; ``None`` outside a Hydra job."""
+    if not HydraConfig.initialized():
+        return None
+    hydra_cfg = HydraConfig.get()
+    return {"mode": str(hydra_cfg.mode.name), "task": list(hydra_cfg.overrides.task),
+            "hydra": list(hydra_cfg.overrides.hydra)}
+
+
 def record_start(run_dir: Path, start_episode: int, settings: dict | None = None) -> list[dict]:
-    """Append this start's record to ``run_dir/run_info.json`` (written atomically); returns all records."""
+    """Append this start's record to ``run_dir/run_info.json`` (written atomically), with the Hydra
+    job's command when there is one; returns all records."""
     path = Path(run_dir) / INFO_FILE
     records = read_run_info(run_dir)
     started = datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds")
-    records.append({"started": started, "start_episode": int(start_episode), **code_info(), "settings": settings})
+    records.append({"started": started, "start_episode": int(start_episode), **code_info(), "settings": settings,
+                    "command": hydra_command()})
     tmp = path.with_name(path.name + ".tmp")
     tmp.write_text(json.dumps(records, indent=1) + "\n")
     os.replace(tmp, path)
@@ -131,6 +150,33 @@ def read_run_info(run_dir: Path) -> list[dict]:
     if not isinstance(records, list):
         raise ValueError(f"{path}: expected a list of start records, got {type(records).__name__}")
     return records
+
+
+def recorded_settings(records: list[dict]) -> dict | None:
+    """The settings of the latest start that recorded them (a start that failed before its first
+    checkpoint and was started afresh left a record of its own settings before it); ``None`` for
+    runs made before starts recorded them."""
+    return next((r["settings"] for r in reversed(records) if r.get("settings")), None)
+
+
+def run_config(run_dir: Path) -> DictConfig:
+    """The configuration of the run in ``run_dir``: Hydra's ``.hydra/config.yaml`` with the settings
+    that decide what the run trains (:data:`RUN_SETTINGS`) as its latest start recorded them (see
+    the module docstring); Hydra's file alone for runs made before starts recorded them.
+    ``FileNotFoundError`` when the directory holds no Hydra config."""
+    path = Path(run_dir) / ".hydra" / "config.yaml"
+    if not path.is_file():
+        raise FileNotFoundError(f"{run_dir}: not a training run directory (no .hydra/config.yaml)")
+    cfg = OmegaConf.load(path)
+    for key, value in (recorded_settings(read_run_info(run_dir)) or {}).items():
+        cfg[key] = value  # the whole group, not merged into the one Hydra wrote
+    return cfg
+
+
+def run_command(run_dir: Path) -> dict | None:
+    """The command (:func:`hydra_command`) of the run's first recorded start: the one that made it
+    (a resume repeats it with ``resume=true``); ``None`` when no start recorded one."""
+    return next((r["command"] for r in read_run_info(run_dir) if r.get("command")), None)
 
 
 def run_settings(cfg, keys=RUN_SETTINGS) -> dict:
