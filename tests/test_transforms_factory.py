@@ -133,3 +133,19 @@ def test_settings_of_the_transforms_are_checked_by_name():
     env = TransformedEnv(KinematicEnv(), Compose(NullSpaceProjection(ctrl), monitor, HoldCommand(3, action_keys=["act"])))
     with pytest.raises(TransformConfigError, match="action_keys 'act' is not among the environment's actions"):
         env.observation_spec
+
+
+def test_the_safety_layer_cloned_into_a_replay_buffer_leaves_the_recorded_data_alone(robot):
+    """TorchRL users reuse ``env.transform.clone()`` on a replay buffer, whose ``extend`` runs the
+    inverse passes: outside an env the transforms are identities (the data hold what they wrote)."""
+    from torchrl.data import LazyTensorStorage, ReplayBuffer
+
+    from test_transforms_env import KinematicEnv
+
+    env = make_safe_env(KinematicEnv(), robot, STACK, dt=DT, policy_steps=2)
+    data = env.rollout(3, lambda td: td.set("action", torch.full((2,), 0.3, dtype=torch.float64))).reshape(-1)
+    for transform in (env.transform.clone(), *(t.clone() for t in env.transform)):
+        buffer = ReplayBuffer(storage=LazyTensorStorage(10), transform=transform)
+        buffer.extend(data)
+        assert (buffer.storage[: len(data)] == data).all(), type(transform).__name__
+        assert buffer.sample(2).batch_size == (2,)

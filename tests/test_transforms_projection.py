@@ -4,7 +4,7 @@
 import pytest
 import torch
 from tensordict import TensorDict
-from torchrl.data import Bounded
+from torchrl.data import Bounded, Unbounded
 from torchrl.envs import Compose, TransformedEnv
 from torchrl.envs.utils import check_env_specs
 
@@ -120,6 +120,28 @@ def test_acceleration_and_callable_joint_commands(robot):
     assert torch.equal(torch.stack([s[3] for s in seen]), r["joint_position"])
     expected = 0.5 * r["joint_velocity"] + 0.01 * r["next", "nullspace", "qdd"]
     assert torch.allclose(r["next", "nullspace", "joint_command"], expected)
+
+
+def test_a_callable_joint_command_may_write_a_base_action_of_several_dimensions(robot):
+    class TwoColumnEnv(KinematicEnv):
+        """Action (3, 2): column 0 the joint velocity, column 1 ignored."""
+
+        def __init__(self):
+            super().__init__()
+            self.action_spec = Unbounded(shape=(3, 2), dtype=torch.float64)
+
+        def _step(self, td):
+            qd = td["action"][..., 0].clone()
+            return self._out(td["joint_position"] + qd * DT, qd, td.batch_size, reward=True)
+
+    def velocity_column(qdd, q, qd, td):
+        return torch.stack([qd + qdd * DT, torch.zeros_like(qd)], -1)
+
+    env = TransformedEnv(TwoColumnEnv(), NullSpaceProjection(table1(robot), joint_command=velocity_column))
+    assert env.action_spec.shape == (2,)  # the command's, not the base action's dimensions
+    check_env_specs(env)
+    r = env.rollout(2, replay(commands(2)))
+    assert r["next", "nullspace", "joint_command"].shape == (2, 3, 2)
 
 
 def test_separate_policy_and_base_action_keys(robot):

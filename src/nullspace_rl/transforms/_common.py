@@ -18,14 +18,30 @@ from nullspace_rl.tasks.base import Checked
 
 class EnvStepTransform(Transform):
     """Base of the transforms that act only inside an env's ``step``/``reset`` (``_step``, ``_reset``,
-    ``_inv_call``): outside an env — on recorded data in a replay buffer or a module chain — they are
-    identities, since the data already hold what they wrote."""
+    ``_env_inv_call``): outside an env — on recorded data in a replay buffer (its ``extend`` and
+    ``sample``) or a module chain — they are identities, since the data already hold what they wrote."""
 
     def _call(self, next_tensordict: TensorDictBase) -> TensorDictBase:
         return next_tensordict
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         return tensordict
+
+    def _inv_call(self, tensordict: TensorDictBase) -> TensorDictBase:
+        # ReplayBuffer.extend inverts recorded data too, which already hold what the step wrote.
+        return self._env_inv_call(tensordict) if _env_of(self) is not None else tensordict
+
+    def _env_inv_call(self, tensordict: TensorDictBase) -> TensorDictBase:
+        """The inverse pass of an env's step (the input on its way to the base env)."""
+        return tensordict
+
+
+def _env_of(transform: Transform):
+    """The env holding ``transform`` (through its ``Compose`` chain), ``None`` outside an env."""
+    try:
+        return transform.container
+    except (AttributeError, ValueError):  # never attached; attached to a Compose outside an env
+        return None
 
 
 class TransformConfigError(ValueError):

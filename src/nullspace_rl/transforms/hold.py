@@ -217,7 +217,7 @@ class HoldCommand(EnvStepTransform):
                     f"command would be reused for all {self.num_steps} control steps)"
                 )
 
-    def _inv_call(self, tensordict: TensorDictBase) -> TensorDictBase:
+    def _env_inv_call(self, tensordict: TensorDictBase) -> TensorDictBase:
         # Runs before the inner transforms' inverse passes (Compose inverts last to first): keep the
         # policy's own action for the repeats.
         if self.num_steps > 1:

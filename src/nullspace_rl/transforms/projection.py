@@ -81,7 +81,9 @@ class NullSpaceProjection(EnvStepTransform):
         clip_command: clip the command to ``[-command_bound, command_bound]`` before solving
             (exploration noise may leave the box); a NaN/inf command or one of the wrong shape is
             always a ``ValueError`` naming ``action_key``.
-        joint_command: ``"velocity"`` → ``q̇ + q̈·dt``; ``"acceleration"`` → ``q̈``; or a callable
+        joint_command: ``"velocity"`` → ``q̇ + q̈·dt``; ``"acceleration"`` → ``q̈``, one value per
+            robot joint in the robot's order (that of ``joint_indices``: a base action whose joints
+            come in another order needs a callable); or a callable
             ``(qdd, q, qd, tensordict) -> action`` (float64 ``batch + (n,)`` inputs; e.g. torques by
             inverse dynamics), which must return the base action of every batch element (shape
             ``batch`` + the base action's shape), all finite. The result is clipped to the base action
@@ -247,7 +249,7 @@ class NullSpaceProjection(EnvStepTransform):
             )
         base = actions[self.base_action_key]
         self._check_base_spec(base)
-        batch = tuple(base.shape[:-1])
+        batch = tuple(base.shape[: len(self.parent.batch_size)])  # the env's batch; the action's own dims follow
         bound = self.command_bound.to(device=base.device, dtype=base.dtype).expand(*batch, self.command_dim)
         command = Bounded(
             low=-bound.clone(), high=bound.clone(), shape=(*batch, self.command_dim),
@@ -374,7 +376,7 @@ class NullSpaceProjection(EnvStepTransform):
             action = torch.maximum(torch.minimum(action, base.space.high), base.space.low)
         return action
 
-    def _inv_call(self, tensordict: TensorDictBase) -> TensorDictBase:
+    def _env_inv_call(self, tensordict: TensorDictBase) -> TensorDictBase:
         out = self.project(tensordict)
         tensordict.set(self.base_action_key, out.get(self.base_action_key))
         tensordict.set(_STASH, out.exclude(self.base_action_key))
