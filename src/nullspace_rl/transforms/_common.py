@@ -217,8 +217,9 @@ def read_phase(td: TensorDictBase, key: NestedKey, num_phases: int, default: int
     if value is None:
         if default is None:
             raise MissingEntryError(
-                f"the phase entry {key_name(key)} is missing from the tensordict; put ConstraintPhases "
-                f"in the transforms (it writes the phase on reset and at every step) or set phase_key=None"
+                f"the phase entry {key_name(key)} is missing from the tensordict: step with the tensordict "
+                f"env.reset() returned (or the 'next' of the previous step), where ConstraintPhases writes it; "
+                f"without ConstraintPhases in the transforms, put it there (one stack: or set phase_key=None)"
             )
         return torch.full((n,), int(default), dtype=torch.int64)
     if value.dtype.is_floating_point or value.dtype == torch.bool or value.numel() != n:

@@ -60,7 +60,9 @@ def make_safe_env(
         policy_steps: control steps per policy step, an integer ≥ 1 (:class:`HoldCommand` when
             above 1), e.g. 10 for a 10 Hz policy over a 100 Hz controller.
         switches: phase switches (see :class:`ConstraintPhases`), when ``stacks`` is a mapping.
-        double_to_float: append ``DoubleToFloat`` (float32 networks over a float64 env).
+        double_to_float: append ``DoubleToFloat`` (float32 networks over a float64 env); it casts
+            every float64 entry, so the first control step of each policy step is solved at the
+            float32-rounded ``q, q̇`` the tensordict then holds (the repeats at the env's float64 ones).
         qp_solver: the hierarchical QP's solver, ``"piqp"`` or ``"daqp"`` (see ``docs/performance.md``).
 
     The remaining keywords are passed to the transforms of the same name.
