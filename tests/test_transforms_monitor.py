@@ -220,3 +220,25 @@ def test_a_stack_without_constraints_measures_nothing():
     out = monitor.measure(TensorDict({"joint_position": zeros, "joint_velocity": zeros}, [2]))
     assert out["constraint_errors"].shape == (2, 0) and not out["violation"].any()
     assert torch.equal(out["constraint_penalty"], torch.zeros(2, 1, dtype=out["constraint_penalty"].dtype))
+
+
+def test_a_partial_step_neither_penalizes_nor_ends_the_elements_it_leaves_alone(robot):
+    """TorchRL's "_step" mask: an element the step does not advance keeps the base env's reward (its
+    penalty is not subtracted again) and is not terminated by this step; the others are as usual."""
+    full = table1(robot)
+    base = Planar3Env(batch_size=(2,))
+    env = TransformedEnv(base, Compose(NullSpaceProjection(baseline_controller(full)), ConstraintMonitor.from_controllers(full)))
+    td = env.reset()
+    push = torch.stack([PUSH_RIGHT, PUSH_RIGHT])
+    for _ in range(200):
+        td = env.step(td.set("action", push.clone()))["next"]
+        if td["violation"].all():
+            break
+    assert td["violation"].all() and (td["constraint_penalty"] > 0).all()
+    out = env.step(td.set("action", push.clone()).set("_step", torch.tensor([False, True])))["next"]
+    ee = out["ee_position"][:, :2]
+    base_reward = -torch.linalg.vector_norm(ee - torch.as_tensor(GOAL, dtype=ee.dtype), dim=-1)
+    assert out["reward"][0].item() == pytest.approx(base_reward[0].item(), abs=1e-12)
+    assert not out["done"][0].item() and not out["terminated"][0].item()
+    assert out["reward"][1].item() == pytest.approx((base_reward[1] - out["constraint_penalty"][1]).item(), abs=1e-12)
+    assert out["violation"][1].item() and out["terminated"][1].item()

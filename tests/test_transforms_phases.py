@@ -93,6 +93,15 @@ def test_batched_elements_switch_independently(robot):
     assert r["next", "phase_switched"][0].sum().item() == 1 and not r["next", "phase_switched"][1].any()
 
 
+def test_a_partial_step_switches_only_the_elements_it_advances(robot):
+    env = phased_env(robot, [{"from": "C0", "to": "C1", "condition": {"type": "callable", "fn": "test_transforms_phases:always"}}],
+                     batch=(2,))
+    td = env.reset().set("action", torch.zeros(2, 2, dtype=torch.float64))
+    out = env.step(td.set("_step", torch.tensor([False, True])))["next"]
+    assert out["phase"].flatten().tolist() == [0, 1] and out["phase_switched"].flatten().tolist() == [False, True]
+    assert out["phase_switches_fired"].flatten().tolist() == [False, True]
+
+
 def test_projection_and_monitor_follow_the_phase(robot):
     ee = robot.site("ee")
     from nullspace_rl.tasks import PlaneConstraint

@@ -273,3 +273,13 @@ def set_spec(composite: Composite, key: NestedKey, spec: TensorSpec) -> None:
         node[key[-1]] = spec
     else:
         composite[key] = spec
+
+
+def stepped_rows(tensordict: TensorDictBase, n_rows: int) -> torch.Tensor | None:
+    """``(N,)`` mask of the batch elements the step advances (TorchRL's ``"_step"`` entry of a partial
+    step), or ``None`` when it advances all of them."""
+    mask = tensordict.get("_step", None)
+    if mask is None:
+        return None
+    mask = mask.reshape(n_rows).to(torch.bool)
+    return None if bool(mask.all()) else mask

@@ -44,6 +44,7 @@ from nullspace_rl.transforms._common import (
     real,
     require_spec_key,
     set_spec,
+    stepped_rows,
 )
 
 
@@ -340,6 +341,10 @@ class ConstraintMonitor(EnvStepTransform):
             phase = read_phase(source, self.phase_key, len(self.phase_names))
         out, penalty = self._measure(next_tensordict, phase)
         violation = out.get(self.violation_key)
+        stepped = stepped_rows(tensordict, phase.shape[0])
+        if stepped is not None:  # a partial step: the elements it leaves alone keep their reward and flags
+            penalty = torch.where(stepped, penalty, torch.zeros_like(penalty))
+            violation = violation & stepped.reshape(violation.shape)
         reward = get_entry(next_tensordict, self.reward_key, "reward")
         next_tensordict.set(self.reward_key, reward - penalty.reshape(reward.shape).to(reward.dtype))
         if self.terminate:

@@ -52,6 +52,7 @@ from nullspace_rl.transforms._common import (
     read_joint_state,
     read_phase,
     set_spec,
+    stepped_rows,
 )
 
 Condition = Callable[[Any, TensorDictBase], torch.Tensor]
@@ -437,9 +438,12 @@ class ConstraintPhases(EnvStepTransform):
         fired = torch.zeros(n, s, dtype=torch.bool) if fired is None else fired.reshape(n, s).clone()
         new_phase = phase.clone()
         switched = torch.zeros(n, dtype=torch.bool)
+        stepped = stepped_rows(tensordict, n)  # a partial step: the elements it leaves alone do not switch
         state = None
         for i, sw in enumerate(self.switches):
             eligible = (phase == sw.source) & ~fired[:, i] & ~switched
+            if stepped is not None:
+                eligible &= stepped
             if not bool(eligible.any()):
                 continue
             if state is None:

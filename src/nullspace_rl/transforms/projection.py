@@ -43,6 +43,7 @@ from nullspace_rl.transforms._common import (
     read_phase,
     real,
     set_spec,
+    stepped_rows,
 )
 
 #: Signature of a custom joint command: ``(qdd, q, qd, tensordict) -> base action``; ``qdd``, ``q``,
@@ -317,7 +318,7 @@ class NullSpaceProjection(EnvStepTransform):
         slacks = [torch.zeros(n_rows, m, dtype=torch.float64) for m in self.slack_sizes]
         failed_level = torch.full((n_rows,), -1, dtype=torch.int64)
         braked = torch.zeros(n_rows, dtype=torch.bool)
-        stepped = _stepped_rows(tensordict, n_rows)
+        stepped = stepped_rows(tensordict, n_rows)
         with torch.no_grad():
             for p in torch.unique(phase if stepped is None else phase[stepped]).tolist():
                 if stepped is None:
@@ -413,13 +414,3 @@ class NullSpaceProjection(EnvStepTransform):
             f"action_key={self.action_key}, base_action_key={self.base_action_key}, "
             f"joint_command={self.joint_command if isinstance(self.joint_command, str) else 'callable'}, dt={self.dt})"
         )
-
-
-def _stepped_rows(tensordict: TensorDictBase, n_rows: int) -> torch.Tensor | None:
-    """``(N,)`` mask of the batch elements the step advances (TorchRL's ``"_step"`` entry of a partial
-    step), or ``None`` when it advances all of them."""
-    mask = tensordict.get("_step", None)
-    if mask is None:
-        return None
-    mask = mask.reshape(n_rows).to(torch.bool)
-    return None if bool(mask.all()) else mask
