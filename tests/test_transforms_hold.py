@@ -154,6 +154,43 @@ def test_no_sub_step_penalty_or_error_peak_is_lost(robot, reward):
     assert penalised > 0, "some held step had a penalty before its last sub-step"
 
 
+class TwoRewardPlanar3Env(Planar3Env):
+    """Planar3Env with a second reward entry, ``bonus`` (1 at every step)."""
+
+    def __init__(self):
+        super().__init__()
+        self.full_reward_spec = Composite(reward=Unbounded(shape=(1,), dtype=torch.float64),
+                                          bonus=Unbounded(shape=(1,), dtype=torch.float64))
+
+    def _step(self, tensordict):
+        return super()._step(tensordict).set("bonus", torch.ones(1, dtype=torch.float64))
+
+
+def test_reward_last_adds_the_earlier_penalties_to_the_reward_the_monitor_penalizes(robot):
+    full = table1(robot)
+
+    def env(hold):
+        ts = [NullSpaceProjection(baseline_controller(full)), ConstraintMonitor.from_controllers(full, terminate=False)]
+        return TransformedEnv(TwoRewardPlanar3Env(), Compose(*ts, *([HoldCommand(hold, reward="last")] if hold > 1 else [])))
+
+    held, plain = env(10), env(1)
+    assert len(held.reward_keys) == 2
+    td_h, td_p = held.reset(), plain.reset()
+    penalised = 0
+    for cmd in [PUSH_RIGHT] * 12:
+        out_h = held.step(td_h.set("action", cmd.clone()))["next"]
+        subs = []
+        for _ in range(10):
+            td_p = plain.step(td_p.set("action", cmd.clone()))["next"]
+            subs.append(td_p)
+        penalties = torch.stack([x["constraint_penalty"] for x in subs])
+        assert torch.allclose(out_h["reward"], subs[-1]["reward"] - penalties[:-1].sum(0), atol=1e-12)
+        assert out_h["bonus"].item() == 1.0
+        penalised += int(bool((penalties[:-1] > 0).any()))
+        td_h = out_h
+    assert penalised > 0, "some held step had a penalty before its last sub-step"
+
+
 def test_errors_are_maxed_over_the_sub_steps_their_phase_was_active():
     """A constraint active only in the later sub-steps (a phase switch inside the held step)
     reports its largest error there, not the 0 it reads while inactive."""

@@ -294,11 +294,12 @@ class HoldCommand(EnvStepTransform):
         if reward_sum is not None:
             for k, v in reward_sum.items():
                 cur.set(k, v)
-        elif penalty_sum is not None and len(reward_keys) == 1:
+        elif penalty_sum is not None:
             # "last": the last sub-step's reward carries its own penalty; add the earlier ones'.
-            r = cur.get(reward_keys[0])
+            key = self._penalized_reward_key(reward_keys)
+            r = cur.get(key)
             earlier = (penalty_sum - cur.get(self.penalty_key)).reshape(r.shape)
-            cur.set(reward_keys[0], r - earlier.to(r.dtype))
+            cur.set(key, r - earlier.to(r.dtype))
         if penalty_sum is not None:
             cur.set(self.penalty_key, penalty_sum)
         for k, v in {**anys, **maxes}.items():
@@ -307,6 +308,19 @@ class HoldCommand(EnvStepTransform):
             cur.set(k, torch.where(seen, best, torch.zeros_like(best)))
             cur.set(self.masked_max_keys[k], seen)
         return cur
+
+    def _penalized_reward_key(self, reward_keys: list[NestedKey]) -> NestedKey:
+        """The reward the penalty entry is subtracted from: that of the monitor writing it, else the
+        env's only reward."""
+        for t in self._earlier_transforms():
+            if isinstance(t, ConstraintMonitor) and t.penalty_key == self.penalty_key:
+                return t.reward_key
+        if len(reward_keys) != 1:
+            raise TransformConfigError(
+                f"HoldCommand(reward='last'): no ConstraintMonitor before it writes {key_name(self.penalty_key)}, and "
+                f"the env has the rewards {[key_name(k) for k in reward_keys]}: which one carries the penalty is "
+                "unknown; use reward='sum'")
+        return reward_keys[0]
 
     def _sync_repeated(self, parent) -> None:
         """Set every attribute, parameter, buffer and submodule of the clones that ``parent`` steps to
