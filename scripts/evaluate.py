@@ -7,9 +7,9 @@
     python scripts/evaluate.py run=multirun/table3/panda_book/naf/nullspace_0.05/seed0 episodes=3
 
 ``run=<training run directory>`` evaluates that run's ``policy.pt`` on the run's own env, safety
-and episode settings (from its ``.hydra/config.yaml``: its phases, its threshold), whatever
-``conf/`` says today; ``env``, ``safety``, ``episode``, ``policy`` and ``command`` are then not to
-be given.
+and episode settings (as its accepted starts recorded them in ``run_info.json``, for older runs
+its ``.hydra/config.yaml``: its phases, its threshold), whatever ``conf/`` says today; ``env``,
+``safety``, ``episode``, ``policy`` and ``command`` are then not to be given.
 
 Writes ``episodes.jsonl`` (one line per episode) into the Hydra run directory and prints, as its
 last line, JSON ``{"env", "safety", "episodes", "violation_rate", "max_error", "success_rate", ...}``.

@@ -3,8 +3,8 @@
     python scripts/inspect_switch.py run=multirun/table3/panda_book/naf/nullspace_0.02/seed0
 
 Plays one episode of the run's saved greedy policy (``policy.pt``) on the run's own env (its
-``.hydra/config.yaml``, seeded with its seed) and prints, as its last line, JSON: the episode's
-steps, return, success and switches, the phase it ended in, its last command and the largest
+recorded settings, :func:`nullspace_rl.training.provenance.run_config`; seeded with its seed) and
+prints, as its last line, JSON: the episode's steps, return, success and switches, the phase it ended in, its last command and the largest
 error of each active constraint over its last policy step, and for every switch out of that phase
 whether its conditions other than the safe entry hold at the episode's last state, and the rows of
 the target phase's constraints that fail the safe-entry check there

@@ -8,7 +8,8 @@ The reading of the numbers (where they differ from the paper's and why) is hand-
 from the runs read or, for the paper's columns, from ``conf/report.yaml``.
 
 Reads every run under the given directories (``summary.json``, ``episodes.jsonl``, the run's
-``.hydra/config.yaml`` and ``run_info.json``, the commit each run was made with); writes the page,
+settings and command as its ``run_info.json`` recorded them, else its ``.hydra/`` files, and the
+commit each run was made with); writes the page,
 its figures, and ``results.json`` beside the page with every number the page shows. The paper's
 numbers come from ``conf/report.yaml``.
 """
@@ -210,7 +211,8 @@ def render_pictures(runs, figures: Path) -> list[tuple[str, str]]:
         policy = None if best is None else best["dir"] / "policy.pt"
         label = "random commands" if best is None else f"trained NAF policy (seed {best['seed']}, threshold {best['threshold']:g} m)"
         cmd = [sys.executable, str(ROOT / "scripts" / "render.py"), f"env={env}", f"policy={policy or 'random'}",
-               "frames=[0,300]", f"out_dir={figures}", f"hydra.run.dir={figures / '.render' / env}"]
+               "frames=[0,300]", f"out_dir={figures}", f"hydra.run.dir={figures / '.render' / env}",
+               *([] if best is None else [f"safety.threshold={best['threshold']}"])]  # the run's, as the caption says
         proc = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True)
         if proc.returncode != 0:
             raise SystemExit(f"report: rendering {env} failed:\n{proc.stderr[-2000:]}")
