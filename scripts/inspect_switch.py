@@ -4,10 +4,11 @@
 
 Plays one episode of the run's saved greedy policy (``policy.pt``) on the run's own env (its
 recorded settings, :func:`nullspace_rl.training.provenance.run_config`; seeded with its seed) and
-prints, as its last line, JSON: the episode's steps, return, success and switches, the phase it ended in, its last command and the largest
-error of each active constraint over its last policy step, and for every switch out of that phase
-whether its conditions other than the safe entry hold at the episode's last state, and the rows of
-the target phase's constraints that fail the safe-entry check there
+prints, as its last line, JSON: the episode's steps, return, success and switches, the phase it
+ended in, its last command and the largest error of each active constraint over its last policy
+step, and for every switch out of that phase whether its conditions other than the safe entry hold
+at the episode's last state, and the rows of the target phase's constraints that fail the
+safe-entry check there
 (:func:`nullspace_rl.transforms.unsafe_entry_rows` with the margin and tolerance of the switch's
 ``target_phase_safe``, or none of either when it has no such part): ``{"task", "row", "error",
 "rate"}``, largest error first, at most ``max_rows``.

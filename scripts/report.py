@@ -31,7 +31,8 @@ import numpy as np
 from omegaconf import OmegaConf
 
 from nullspace_rl.training.agents import IGNORED_SCHEDULE
-from nullspace_rl.training.provenance import code_info, first_difference, read_run_info, run_command, run_config, run_settings
+from nullspace_rl.training.provenance import (code_info, first_difference, read_run_info, run_command, run_config,
+                                              run_settings)
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
