@@ -28,6 +28,8 @@ from pathlib import Path
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, OmegaConf
 
+from nullspace_rl.training.episode_log import replace_text
+
 INFO_FILE = "run_info.json"
 RUN_SETTINGS = ("seed", "env", "safety", "algo", "train", "episode")  # what decides the numbers a run makes
 _PACKAGES = ("nullspace_rl", "torch", "torchrl", "tensordict", "mujoco", "dm_control", "piqp", "daqp", "pytorch_kinematics")
@@ -132,9 +134,7 @@ def record_start(run_dir: Path, start_episode: int, settings: dict | None = None
     started = datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds")
     records.append({"started": started, "start_episode": int(start_episode), **code_info(), "settings": settings,
                     "command": hydra_command()})
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(json.dumps(records, indent=1) + "\n")
-    os.replace(tmp, path)
+    replace_text(path, json.dumps(records, indent=1) + "\n")
     return records
 
 
