@@ -178,8 +178,7 @@ def test_tasks_stay_differentiable_after_solving(controller):
         assert torch.isfinite(q.grad).all() and q.grad.abs().sum() > 0
 
 
-def test_non_finite_rows_are_refused_by_the_qp_levels(model):
-    from nullspace_rl.hqp import HQPConfigError
+def test_non_finite_rows_are_refused_before_the_qp_levels(model):
     from nullspace_rl.tasks import Rows, Task
 
     class Broken(Task):
@@ -194,7 +193,7 @@ def test_non_finite_rows_are_refused_by_the_qp_levels(model):
 
     robot = Robot.from_model(model)
     c = HierarchicalController(robot, [[Broken("broken")], [Posture(START)]], DT)
-    with pytest.raises(HQPConfigError, match="A_ineq contains NaN"):
+    with pytest.raises(ValueError, match=r"the rows of task 'broken' \(level 0, its row 0\) are not finite at batch element 0"):
         c.solve(torch.as_tensor(START), torch.zeros(3, dtype=torch.float64))
 
 
@@ -388,3 +387,25 @@ def test_velocity_actuators_refuses_other_actuator_kinds():
     # With gear g it drives the joint to ctrl / g: the commanded velocity would not be tracked.
     with pytest.raises(ValueError, match="joint 'j' has gear 2"):
         velocity_actuators(mujoco.MjModel.from_xml_string(xml.format('<velocity joint="j" kv="10" gear="2"/>')), robot)
+
+
+def test_closed_loop_refuses_a_period_other_than_the_controllers(model):
+    """The velocity rows bound q̇ + q̈·dt for the controller's dt; integrating q̈ over another period
+    would break them, so the loop refuses it by name."""
+    data, _, controller = at_start(model)
+    with pytest.raises(ValueError, match=rf"control_dt={2 * DT} differs from the controller's dt={DT}"):
+        run_closed_loop(model, data, controller, 1, 2 * DT)
+
+
+def test_rows_that_are_not_finite_are_refused_naming_the_task_and_the_state(controller):
+    """A joint velocity so large that the rows overflow: the error names the first task whose rows
+    overflow, its level, the batch element and its state."""
+    q = torch.as_tensor(np.stack([START, START]))
+    qd = torch.zeros(2, 3, dtype=torch.float64)
+    qd[1, 0] = 1e160  # its square (the curved constraints' J̇q̇) overflows
+    first = next(t for level in controller.levels for t in level
+                 if not torch.isfinite(t.rows(controller.state(q[1:], qd[1:])).b).all())
+    level = next(p for p, tasks in enumerate(controller.levels) if first in tasks)
+    with pytest.raises(ValueError, match=rf"the rows of task '{first.name}' \(level {level}, its row \d+\) are not "
+                                         r"finite at batch element 1, q = \[0.3, -0.8, -1.3\], q̇ = \[1e\+160, 0.0, 0.0\]"):
+        controller.solve(q, qd, torch.zeros(2, 2, dtype=torch.float64))

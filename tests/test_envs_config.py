@@ -136,6 +136,13 @@ BAD = {
     "end effector not in the model": ("planar_reach", {"robot": {"end_effector": "tip"}}, "robot.end_effector"),
     "end effector a world site": ("planar_reach", {"robot": {"end_effector": "goal"}}, "robot.end_effector"),
     "end effector a body (reaching)": ("panda_reach", {"robot": {"end_effector": "link7"}}, "robot.end_effector"),
+    "unknown robot asset": ("planar_reach", {"robot": {"asset": "foo"}}, "robot.asset: no shipped robot named 'foo'"),
+    "book attached to no name": ("panda_book", {"book": {"attach_to": None}}, "book.attach_to: expected the name of a body"),
+    "end effector not a name": ("panda_reach", {"robot": {"end_effector": None}},
+                                "robot.end_effector = None, robot.limits = 'controller': end effector must be a name"),
+    "end effector other than the RL task's point": ("panda_reach", {"robot": {"end_effector": "flange"}},
+                                                    "robot.end_effector = 'flange' (on link 'hand' at [0.0, 0.0, 0.0]) "
+                                                    "is not the point the RL task 'rl_command'"),
     "book target line out of reach": (
         "panda_book", {"target_lines": [[-1.6, 0.78], [-0.25, 0.78], [-0.25, 0.58], [-0.39, 0.58]]}, "target_lines[0]"
     ),
@@ -219,6 +226,8 @@ def test_bad_cfg_type_is_refused():
         make_env("planar_reach", cfg=42)
     with pytest.raises(EnvConfigError, match="no such configuration file"):
         make_env("planar_reach", cfg="/nonexistent/planar_reach.yaml")
+    with pytest.raises(EnvConfigError, match="cfg: no such configuration file '/nonexistent/planar_reach.yaml'"):
+        make_env(cfg="/nonexistent/planar_reach.yaml")  # no name given: the file is named, not the name
 
 
 def test_a_yaml_file_as_cfg(tmp_path):

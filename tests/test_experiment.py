@@ -44,6 +44,14 @@ def test_specs_and_random_commands_never_violate_with_the_null_space(name):
     assert not stats.violated and stats.max_error <= 0.02, stats
 
 
+@pytest.mark.parametrize("name, error_key", [("planar_reach", "goal_error"), ("panda_book", "corner_error")])
+def test_the_policy_observation_is_the_error_then_the_joint_state(name, error_key):
+    """As docs/envs.md says: the task's error, then q and q̇, in float32."""
+    td = experiment_env(name, "nullspace", steps=2).reset()
+    expected = torch.cat([td[k] for k in (error_key, "joint_position", "joint_velocity")], -1)
+    torch.testing.assert_close(td["observation"], expected.to(torch.float32), atol=0, rtol=0)
+
+
 def test_baseline_is_measured_by_the_same_monitor():
     torch.manual_seed(0)
     env = experiment_env("planar_reach", "baseline", steps=300)

@@ -216,6 +216,11 @@ def test_robot_in_a_scene():
     # a site on a body that is not attached to the chain is refused, naming the links
     with pytest.raises(RobotModelError, match=r"cabinet_site.*cabinet.*links: \['table'"):
         robot.site("cabinet_site")
+    # a name that is not a string is refused (MuJoCo's name lookup crashes the interpreter on None)
+    with pytest.raises(RobotModelError, match="site must be a name .a string., got None"):
+        robot.site(None)
+    with pytest.raises(RobotModelError, match="end effector must be a name .a string., got None"):
+        Robot.from_model(model, end_effector=None)
 
 
 def test_moved_base_through_model_body_pos():

@@ -453,6 +453,48 @@ def test_assigned_parameters_are_checked_as_at_construction():
     assert cylinder.height is None
 
 
+def test_joint_limit_posture_target_and_axes_assignments_act_like_the_constructor():
+    """A joint-limit task's new dt sets the default velocity gain (1/dt) as a fresh task's; its limits
+    change only together, checked as at construction; a posture's, target's and command's vectors
+    assigned anew are checked and used."""
+    robot, q, qd, _ = _setup("planar3", batch=2, seed=28)
+    state = robot.state(q, qd)
+    limits = JointLimits(robot.limits, 0.01)
+    limits.rows(state)
+    limits.dt = 0.1
+    assert limits.velocity_gain == pytest.approx(10.0)
+    torch.testing.assert_close(limits.rows(state).b, JointLimits(robot.limits, 0.1).rows(state).b, atol=0, rtol=0)
+    limits.velocity_gain = 2.0
+    torch.testing.assert_close(limits.rows(state).b, JointLimits(robot.limits, 0.1, velocity_gain=2.0).rows(state).b,
+                               atol=0, rtol=0)
+    with pytest.raises(TaskConfigError, match="velocity_gain must be a finite positive number"):
+        limits.velocity_gain = -5.0
+    with pytest.raises(AttributeError):
+        limits.q_max = torch.full((robot.dof,), -3.0, dtype=F64)
+    tighter = robot.limits._replace(position_upper=robot.limits.position_upper - 0.5)
+    limits.limits = tighter
+    torch.testing.assert_close(limits.rows(state).b, JointLimits(tighter, 0.1, velocity_gain=2.0).rows(state).b,
+                               atol=0, rtol=0)
+    with pytest.raises(TaskConfigError, match="position_lower must be < limits.position_upper"):
+        limits.limits = robot.limits._replace(position_upper=robot.limits.position_lower - 1.0)
+    posture = Posture(torch.zeros(robot.dof, dtype=F64))
+    with pytest.raises(TaskConfigError, match=r"nominal_q must have shape \(n,\)"):
+        posture.nominal_q = [[0.1, 0.2, 0.3]]
+    posture.nominal_q = [0.1, 0.2, 0.3]  # converted as the constructor does
+    torch.testing.assert_close(posture.rows(state).b, Posture([0.1, 0.2, 0.3]).rows(state).b, atol=0, rtol=0)
+    ee = robot.site("ee")
+    target = PointTarget(ee, [0.4, 0.0, 0.0])
+    target.target = [0.1, 0.2, 0.0]
+    torch.testing.assert_close(target.rows(state).b, PointTarget(ee, [0.1, 0.2, 0.0]).rows(state).b, atol=0, rtol=0)
+    with pytest.raises(TaskConfigError, match="target must have shape"):
+        target.target = [0.1, 0.2]
+    command = AccelerationCommand(ee, [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
+    with pytest.raises(TaskConfigError, match="axes must be a"):
+        command.axes = [[1.0, 0.0]]
+    command.axes = [[1.0, 0.0, 0.0]]
+    assert command.dim == 1
+
+
 def test_a_robot_used_by_point_tasks_is_released():
     """Point tasks share one robot PointSet per distinct set of points, and once the robot and its
     tasks are unreferenced the robot is garbage-collected."""

@@ -255,6 +255,8 @@ def test_exploration_noise_is_the_reference_discrete_ou_process(algo):
     ("ddpg", "algo.grad_clip=-1", "algo.grad_clip"),
     ("naf", "algo.noise.theta=-0.5", "algo.noise.theta"),
     ("naf", "algo.noise.theta=2.5", "theta \\* dt must be below 2"),
+    ("naf", "algo.noise.theta=0", "algo.noise.theta"),  # a random walk: its spread grows without bound
+    ("ddpg", "train.noise_scale_end=5.0", r"train.noise_scale_end \(5.0\) must not exceed train.noise_scale"),
     ("ddpg", "algo.noise.sigma=-0.2", "algo.noise.sigma"),
     ("naf", "train.exploration_end=-10", "train.exploration_end"),
     ("reinforce", "algo.grad_clip=-40", "algo.grad_clip"),
@@ -510,6 +512,44 @@ def test_a_transition_ended_by_a_physics_error_is_not_stored():
     stored = agent.replay[:]
     torch.testing.assert_close(stored["observation"], episode["observation"][:2])
     assert not stored["next", "terminated"].any()
+
+
+def test_a_first_episode_with_nothing_to_store_leaves_the_replay_empty_and_usable():
+    """An episode whose every transition is left out (its one step violated) stores nothing, and the
+    next episode's transitions are stored as usual."""
+    from omegaconf import OmegaConf
+    from tensordict import TensorDict
+
+    from nullspace_rl.training.agents import make_agent
+    from torchrl.data import Bounded
+
+    cfg = config("algo=naf")
+    agent = make_agent(OmegaConf.to_container(cfg.algo), 4, Bounded(-1.0, 1.0, shape=(2,)),
+                       OmegaConf.to_container(cfg.train))
+
+    def episode(steps, violated):
+        flags = torch.zeros(steps, 1, dtype=torch.bool)
+        flags[-1] = violated
+        return TensorDict({"observation": torch.randn(steps, 4), "action": torch.rand(steps, 2),
+                           "next": {"observation": torch.randn(steps, 4), "reward": -torch.rand(steps, 1),
+                                    "done": flags.clone(), "terminated": flags.clone(), "violation": flags.clone()}},
+                          batch_size=[steps])
+
+    assert agent.update(episode(1, violated=True)) == {}
+    assert len(agent.replay) == 0
+    second = episode(3, violated=False)
+    agent.update(second)
+    torch.testing.assert_close(agent.replay[:]["observation"], second["observation"])
+
+
+def test_violating_transitions_left_out_need_violations_to_end_the_episode(tmp_path):
+    """With safety.terminate=false the penalty is only on the violating transitions: leaving them out
+    would train on no penalty at all, so the combination is refused before the run directory is touched."""
+    with pytest.raises(TrainingError, match="algo.store_violating=false with safety.terminate=false"):
+        train(config("algo=naf", "safety.terminate=false"), tmp_path)
+    assert not any(tmp_path.iterdir())
+    with pytest.raises(TrainingError, match="algo.store_violating=false with safety.terminate=false"):
+        train(config("algo=ddpg", "safety.terminate=false"), tmp_path)
 
 
 def test_reinforce_greedy_is_its_mean_and_the_saved_policy_acts_the_same(tmp_path):

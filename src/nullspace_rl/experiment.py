@@ -8,7 +8,9 @@
    baseline, the constraint monitor, the constraint phases, and the command hold that makes one
    policy step out of ``control_rate / policy_rate`` controller steps;
 3. ``StepCounter`` (at most ``max_policy_steps`` policy steps: truncation), the policy's
-   observation ``observation`` (the env's float observations concatenated, float32) and
+   observation ``observation`` (the env's float observations concatenated in the alphabetical order
+   of their keys, ``CatTensors``' default: ``goal_error`` or ``corner_error`` before
+   ``joint_position`` and ``joint_velocity``; float32) and
    ``DoubleToFloat`` for the action.
 
 With ``num_envs > 1`` the task envs are a TorchRL ``SerialEnv`` of that many copies under one
@@ -75,7 +77,7 @@ def policy_steps_per_decision(control_timestep: float, policy_rate_hz: float) ->
 
 def policy_observation_keys(base_env) -> list[str]:
     """The base env's floating-point observation keys, in spec order (flags such as
-    ``physics_error`` are left out)."""
+    ``physics_error`` are left out); the policy's ``observation`` concatenates them sorted by key."""
     spec = base_env.observation_spec
     return [k for k in spec.keys(True, True) if spec[k].dtype.is_floating_point]
 

@@ -77,8 +77,13 @@ def run_closed_loop(
     """Simulate ``steps`` control steps; ``command(step)`` gives the RL task's command at each step.
 
     The errors recorded are those of the inequality tasks (``constraints_only``) or of all tasks.
+    ``control_dt`` must be the controller's ``dt`` and a whole multiple of the model's timestep
+    (``ValueError`` otherwise).
     """
     robot = controller.robot
+    if abs(control_dt - controller.dt) > 1e-12:  # the rows' one-step velocity bounds assume the controller's dt
+        raise ValueError(f"control_dt={control_dt} differs from the controller's dt={controller.dt}: the joint "
+                         "velocity rows bound q̇ + q̈·dt for the controller's dt, and the command integrates q̈ over control_dt")
     substeps = round(control_dt / model.opt.timestep)
     if substeps < 1 or abs(substeps * model.opt.timestep - control_dt) > 1e-9:
         raise ValueError(

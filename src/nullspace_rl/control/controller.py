@@ -169,9 +169,10 @@ class HierarchicalController:
         """Per level, the stacked ``(A_ineq, b_ineq, A_eq, b_eq)`` as numpy arrays with a batch axis.
 
         A task's rows are inequalities or equalities by its ``equality`` flag; within a level, the
-        inequality tasks come first, each group in task order.
+        inequality tasks come first, each group in task order. ``ValueError`` naming the task when a
+        row is not finite.
         """
-        return self._level_rows(state)[0]
+        return self._level_rows(state)
 
     @property
     def levels(self) -> tuple[tuple[Task, ...], ...]:
@@ -180,19 +181,19 @@ class HierarchicalController:
         controller."""
         return self._levels
 
-    def _level_rows(self, state) -> tuple[list[tuple[np.ndarray | None, ...]], bool]:
-        """:meth:`level_rows`, and whether every entry is finite."""
+    def _level_rows(self, state) -> list[tuple[np.ndarray | None, ...]]:
+        """:meth:`level_rows`."""
         groups, stack = self._groups, self._stack
         if not stack.tasks:
-            return [(None, None, None, None) for _ in self.levels], True
+            return [(None, None, None, None) for _ in self.levels]
         A, b, counts = stack.rows(state)
-        return self._split_levels(groups, A, b, counts)
+        return self._split_levels(groups, A, b, counts, state.q, state.qd)
 
     def _compiled_level_rows(self, q: torch.Tensor, qd: torch.Tensor):
         """:meth:`_level_rows` at checked ``(q, q̇)``, kinematics and rows from the compiled graph."""
         groups, stack = self._groups, self._stack
         if not stack.tasks:
-            return [(None, None, None, None) for _ in self.levels], True
+            return [(None, None, None, None) for _ in self.levels]
         union = self._point_union()
         compiled = self._compiled
         if compiled is None or compiled[0] is not union:
@@ -224,14 +225,15 @@ class HierarchicalController:
         counts = [t.dim for t in stack.tasks]
         if sum(counts) != A.shape[1]:
             raise RuntimeError(f"the compiled rows have {A.shape[1]} rows, the tasks {sum(counts)}")
-        return self._split_levels(groups, A, b, counts)
+        return self._split_levels(groups, A, b, counts, q, qd)
 
-    def _split_levels(self, groups, A: torch.Tensor, b: torch.Tensor, counts):
-        """Per level the ``(A_ineq, b_ineq, A_eq, b_eq)`` views of the stacked rows, and whether
-        every entry is finite."""
+    def _split_levels(self, groups, A: torch.Tensor, b: torch.Tensor, counts, q: torch.Tensor, qd: torch.Tensor):
+        """Per level the ``(A_ineq, b_ineq, A_eq, b_eq)`` views of the stacked rows; ``ValueError``
+        naming the task, the batch element and its ``(q, q̇)`` when an entry is not finite."""
         # Converted to numpy once; each level's blocks are views of the arrays.
         A, b = _numpy(A), _numpy(b)
-        finite = bool(np.isfinite(A).all() and np.isfinite(b).all())
+        if not (np.isfinite(A).all() and np.isfinite(b).all()):
+            raise ValueError(self._non_finite_rows(A, b, counts, q, qd))
         blocks, start, t = [], 0, 0
         for group in groups:
             if group:
@@ -240,7 +242,18 @@ class HierarchicalController:
                 start, t = stop, t + len(group)
             else:
                 blocks += [None, None]
-        return [tuple(blocks[4 * p : 4 * p + 4]) for p in range(len(self.levels))], finite
+        return [tuple(blocks[4 * p : 4 * p + 4]) for p in range(len(self.levels))]
+
+    def _non_finite_rows(self, A: np.ndarray, b: np.ndarray, counts, q: torch.Tensor, qd: torch.Tensor) -> str:
+        """Which task's row is not finite, at which batch element and joint state (the first one found)."""
+        bad = ~(np.isfinite(A).all(-1) & np.isfinite(b))  # (B, rows), rows in the stack's task order
+        i, r = (int(v[0]) for v in np.nonzero(bad))
+        ends = np.cumsum(counts)
+        t = int(np.searchsorted(ends, r, side="right"))
+        task = self._stack.tasks[t]
+        level = next(p for p, tasks in enumerate(self.levels) if any(x is task for x in tasks))
+        return (f"the rows of task {task.name!r} (level {level}, its row {r - int(ends[t] - counts[t])}) are not finite "
+                f"at batch element {i}, q = {_numpy(q[i]).tolist()}, q̇ = {_numpy(qd[i]).tolist()}")
 
     def solve(self, q, qd, command: torch.Tensor | None = None) -> ControlOutput:
         """Joint accelerations for joint states ``q``, ``qd`` (``(B, n)`` or ``(n,)``).
@@ -258,29 +271,26 @@ class HierarchicalController:
         with torch.inference_mode():
             if self.compile:
                 q, qd = self.robot.joint_state(q, qd)
-                rows, finite = self._compiled_level_rows(q, qd)
+                rows = self._compiled_level_rows(q, qd)
             else:
                 state = self.state(q, qd)
                 q, qd = state.q, state.qd
-                rows, finite = self._level_rows(state)
+                rows = self._level_rows(state)
         batch, n = q.shape
         qdd = np.zeros((batch, n))
         slacks = [np.zeros((batch, _rows_count(r))) for r in rows]
         failed_level = np.full(batch, -1, dtype=np.int64)
         braked = np.zeros(batch, dtype=bool)
         qd_np = acc_limit = None  # for braking, on the first failure
-        # Rows checked once for the whole batch (float64 from torch, shapes by construction): then
-        # each element's levels are views, built without copies or further checks.
+        # Rows checked once for the whole batch (finite, float64 from torch, shapes by construction):
+        # then each element's levels are views, built without copies or further checks.
         empty = (None, None)
         for i in range(batch):
-            if finite:
-                levels = [
-                    Level(*(empty if Ai is None else (Ai[i], bi[i])), *(empty if Ae is None else (Ae[i], be[i])),
-                          copy=False, validate=False)
-                    for Ai, bi, Ae, be in rows
-                ]
-            else:  # Level names the offending array
-                levels = [Level(*(None if a is None else a[i] for a in r)) for r in rows]
+            levels = [
+                Level(*(empty if Ai is None else (Ai[i], bi[i])), *(empty if Ae is None else (Ae[i], be[i])),
+                      copy=False, validate=False)
+                for Ai, bi, Ae, be in rows
+            ]
             result = self.qp.solve(levels)
             if result.ok:
                 qdd[i] = result.x

@@ -265,8 +265,18 @@ def _rl_task(safety: Mapping, built: Mapping) -> AccelerationCommand:
 
 
 def _check_goal(cfg: Mapping, physics, robot: Robot, end_effector: str, rl_task: AccelerationCommand) -> None:
-    """A goal of one finite number per axis of the RL task, within the arm's reach; the RL task's
-    axes must be the leading world axes (x, y[, z]), in which the reach task measures the goal."""
+    """A goal of one finite number per axis of the RL task, within the arm's reach; the RL task must
+    command the end effector (the point whose distance to the goal is rewarded) along the leading
+    world axes (x, y[, z]), in which the reach task measures the goal."""
+    site = robot.site(end_effector)
+    link, offset = rl_task.points.links[0], rl_task.points.offsets[0].detach().cpu().numpy()
+    if link != site.link or not np.allclose(offset, site.offset.detach().cpu().numpy(), rtol=0.0, atol=1e-12):
+        raise EnvConfigError(
+            f"robot.end_effector = {end_effector!r} (on link {site.link!r} at {site.offset.tolist()}) is not the point "
+            f"the RL task {rl_task.name!r} of the initial phase commands (on link {link!r} at {offset.tolist()}): the "
+            f"reward would measure one point while the policy moves another; set the RL task's point in the env's "
+            f"safety config to the same site"
+        )
     dim = rl_task.dim
     axes = rl_task.axes.detach().cpu().numpy()
     if not np.array_equal(axes, np.eye(3)[:dim]):
@@ -332,8 +342,8 @@ class ArmEnvironment(control.Environment):
 def make_dm_env(name: str | None = None, cfg: Any = None, **overrides) -> ArmEnvironment:
     """The dm_control environment of ``name`` (no time limit; control timestep from the config)."""
     if name is None:
-        if isinstance(cfg, (str, os.PathLike)) and Path(cfg).is_file():
-            cfg = load_env_config(str(cfg), cfg)  # a YAML file: its own name
+        if isinstance(cfg, (str, os.PathLike)):
+            cfg = load_env_config(str(cfg), cfg)  # a YAML file: its own name (a missing one is named)
         if isinstance(cfg, Mapping) and "name" in cfg:
             name = cfg["name"]
         else:

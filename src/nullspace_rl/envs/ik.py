@@ -13,6 +13,8 @@ from typing import NamedTuple
 import mujoco
 import numpy as np
 
+from nullspace_rl.robot.model import name_to_id
+
 
 class IKResult(NamedTuple):
     q: np.ndarray  # (n,) joint positions, within [lower, upper]
@@ -53,7 +55,7 @@ def solve_site_ik(
     targets = np.asarray(targets, dtype=np.float64).reshape(len(sites), 3)
     site_ids = []
     for s in sites:
-        sid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, s)
+        sid = name_to_id(model, mujoco.mjtObj.mjOBJ_SITE, s, "site")
         if sid < 0:
             raise ValueError(f"no site named {s!r}")
         site_ids.append(sid)

@@ -34,7 +34,7 @@ from dm_control import mjcf
 
 from nullspace_rl.envs.config import require
 from nullspace_rl.envs.errors import EnvConfigError
-from nullspace_rl.robot import asset_path
+from nullspace_rl.robot import RobotModelError, asset_path
 
 _VISUAL = {"contype": 0, "conaffinity": 0}
 _DEFAULT_RGBA = (0.3, 0.5, 1.0, 0.2)
@@ -104,7 +104,11 @@ def look_at(pos, target) -> np.ndarray:
 
 def new_scene(robot_asset: str, model_name: str) -> mjcf.RootElement:
     """The shipped robot asset as the root of a new scene model."""
-    model = mjcf.from_path(asset_path(robot_asset))
+    try:
+        path = asset_path(robot_asset)
+    except (RobotModelError, TypeError) as exc:
+        raise EnvConfigError(f"robot.asset: {exc}") from None
+    model = mjcf.from_path(path)
     model.model = model_name
     return model
 
@@ -271,7 +275,10 @@ def add_cabinet(model: mjcf.RootElement, cab: Mapping) -> None:
 
 def add_book(model: mjcf.RootElement, book: Mapping) -> list[str]:
     """Body ``book`` welded to the hand, geom ``book``, corner sites ``book_corner_<i>``; returns their names."""
-    hand = model.find("body", book.get("attach_to", "hand"))
+    attach_to = book.get("attach_to", "hand")
+    if not isinstance(attach_to, str):
+        raise EnvConfigError(f"book.attach_to: expected the name of a body of the robot, got {attach_to!r}")
+    hand = model.find("body", attach_to)
     if hand is None:
         raise EnvConfigError(f"book.attach_to: the robot has no body {book.get('attach_to', 'hand')!r}")
     size = _vec(book["size"], 3, "book.size", positive=True)

@@ -8,8 +8,8 @@
   episode; why not TorchRL's ``ReinforceLoss`` is explained in :mod:`.reinforce`),
   :func:`make_reinforce_policy`, :func:`discounted_returns`; :class:`DeterministicActor` acts with
   the policy's mean (the greedy policy evaluated and saved).
-- :class:`ObservationBatchNorm`: batch normalization of a network's input whose target copy
-  ``SoftUpdate`` can move (NAF's ``input_norm="batch"``).
+- :class:`ObservationBatchNorm`: batch normalization of a network's input over any leading batch
+  shape (NAF's ``input_norm="batch"``).
 - Helpers: :func:`make_target_updater` (``SoftUpdate`` with a checked ``tau``),
   :func:`check_finite_losses`.
 

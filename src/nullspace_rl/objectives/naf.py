@@ -252,7 +252,8 @@ class NAFQValueNetwork(TensorDictModuleBase):
         It shares the parameters of this network (an optimiser stepping the loss moves the actor
         too) and carries the action box as its spec, so it can be followed by an exploration
         module, e.g. ``TensorDictSequential(actor, OrnsteinUhlenbeckProcessModule(spec=actor.spec,
-        theta=0.15, sigma=0.2))`` as in the reference.
+        theta=0.15, sigma=0.2, dt=1.0))`` as in the reference (TorchRL's default ``dt=0.01`` would
+        scale the noise's steps down by 10).
         """
         return Actor(
             _GreedyAction(self.heads),

@@ -9,10 +9,14 @@ r"""Batch normalization of a network's input, usable inside TorchRL losses with 
 with :math:`(m, v)` the mean and the biased variance of the current batch in training mode, and the
 running estimates :math:`m \leftarrow (1-\rho) m + \rho\,\bar x`, :math:`v \leftarrow (1-\rho) v +
 \rho\, s^2` (:math:`s^2` the unbiased batch variance) in evaluation mode -- the arithmetic of
-:class:`torch.nn.BatchNorm1d`. Unlike ``BatchNorm1d`` it keeps no integer ``num_batches_tracked``
-counter, so every tensor it holds is floating point and a TorchRL
-:class:`~torchrl.objectives.SoftUpdate` can move a target copy of it (``lerp_`` is undefined on
-integers). Any leading batch shape is accepted; training mode needs at least two samples.
+:class:`torch.nn.BatchNorm1d`, over any leading batch shape (``BatchNorm1d`` takes ``(N, C)`` or
+``(N, C, L)`` with the features in dimension 1); training mode needs at least two samples.
+
+In a target network: TorchRL's :class:`~torchrl.objectives.SoftUpdate` moves the target copy's
+parameters (:math:`\gamma, \beta`) towards the online ones, not its running statistics (buffers);
+a target copy evaluated in training mode, as :class:`~nullspace_rl.objectives.NAFLoss` evaluates
+it, normalizes with the batch's own statistics and updates its running estimates from the batches it
+sees, with momentum :math:`\rho`.
 """
 
 from __future__ import annotations

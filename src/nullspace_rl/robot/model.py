@@ -181,7 +181,7 @@ class Robot:
 
     @staticmethod
     def _resolve_end_effector(model: mujoco.MjModel, name: str) -> tuple[int, np.ndarray]:
-        sid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, name)
+        sid = name_to_id(model, mujoco.mjtObj.mjOBJ_SITE, name, "end effector")
         if sid >= 0:
             return int(model.site_bodyid[sid]), np.array(model.site_pos[sid], dtype=np.float64)
         bid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, name)
@@ -303,7 +303,7 @@ class Robot:
         The site may sit on a chain link or on a body rigidly attached (no joints) below one.
         """
         model = self.model
-        sid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, name)
+        sid = name_to_id(model, mujoco.mjtObj.mjOBJ_SITE, name, "site")
         if sid < 0:
             sites = [model.site(i).name for i in range(model.nsite)]
             raise RobotModelError(f"no site named {name!r}; sites: {sites}")
@@ -497,6 +497,15 @@ class Robot:
         if x.ndim != 2 or x.shape[-1] != n:
             raise ValueError(f"{name} must have shape (B, {n}) or ({n},), got {tuple(x.shape)}")
         return x
+
+
+def name_to_id(model: mujoco.MjModel, kind: mujoco.mjtObj, name, what: str) -> int:
+    """``mujoco.mj_name2id(model, kind, name)`` (-1 for no such object), with a ``name`` that is not a
+    string refused by a :class:`RobotModelError` naming ``what`` (MuJoCo's binding crashes the
+    interpreter on ``None``)."""
+    if not isinstance(name, str):
+        raise RobotModelError(f"{what} must be a name (a string), got {name!r}")
+    return mujoco.mj_name2id(model, kind, name)
 
 
 def _checked_limits(limits: JointLimits, joint_names: Sequence[str], prefix: str) -> JointLimits:

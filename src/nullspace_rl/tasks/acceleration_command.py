@@ -6,7 +6,7 @@ import math
 
 import torch
 
-from .base import CommandError, Rows, Task, TaskConfigError, TaskKinematics
+from .base import Checked, CommandError, Rows, Task, TaskConfigError, TaskKinematics
 from .geometry import OnPoints, PointSet, as_axes
 
 
@@ -30,12 +30,14 @@ class AccelerationCommand(OnPoints, Task):
 
     equality = True
 
+    axes = Checked(as_axes)
+
     def __init__(self, point, axes, *, name: str = "acceleration_command"):
         super().__init__(name)
         self.points = PointSet(point, "point")
         if len(self.points) != 1:
             raise TaskConfigError(f"point must be a single PointRef, got {len(self.points)}")
-        self.axes = as_axes("axes", axes)
+        self.axes = axes
         self.command: torch.Tensor | None = None
 
     @property

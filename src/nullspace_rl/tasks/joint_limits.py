@@ -63,7 +63,11 @@ class JointLimits(Task):
             ``position_lower < position_upper`` and ``velocity``, ``acceleration`` ``> 0``.
         dt: control period in seconds (``> 0``).
         kp, kd: positive gains of the position rows.
-        velocity_gain: ``k_v > 0`` (1/s); ``None`` means ``1/dt``.
+        velocity_gain: ``k_v > 0`` (1/s); ``None`` means ``1/dt`` (and follows a new ``dt``).
+
+    ``dt``, ``kp``, ``kd`` and ``velocity_gain`` may be assigned later (checked as here); the limits
+    are changed together, by assigning ``limits`` a new record (checked as here): ``q_min``,
+    ``q_max``, ``qd_max`` and ``qdd_max`` are read-only views of it.
     """
 
     equality = False
@@ -84,6 +88,20 @@ class JointLimits(Task):
         name: str = "joint_limits",
     ):
         super().__init__(name)
+        self.limits = limits
+        self.dt = dt
+        self.kp = kp
+        self.kd = kd
+        self.velocity_gain = velocity_gain
+        self._cached = None  # see _constants
+
+    @property
+    def limits(self) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+        """``(q_min, q_max, qd_max, qdd_max)``; assign a ``JointLimits`` record to replace them all."""
+        return self._limits
+
+    @limits.setter
+    def limits(self, limits) -> None:
         fields = ("position_lower", "position_upper", "velocity", "acceleration")
         if not all(hasattr(limits, f) for f in fields):
             raise TaskConfigError(f"limits must be a JointLimits record with fields {fields}, got {type(limits).__name__}")
@@ -99,15 +117,23 @@ class JointLimits(Task):
             bad = (vals[f] <= 0).nonzero().flatten().tolist()
             if bad:
                 raise TaskConfigError(f"limits.{f} must be > 0; not for joints {bad}")
-        self.q_min, self.q_max = vals["position_lower"], vals["position_upper"]
-        self.qd_max, self.qdd_max = vals["velocity"], vals["acceleration"]
-        self.dt = dt
-        self.kp = kp
-        self.kd = kd
-        self.velocity_gain = 1.0 / self.dt if velocity_gain is None else check_positive("velocity_gain", velocity_gain)
+        self._limits = tuple(vals[f] for f in fields)
         eye = torch.eye(n, dtype=torch.float64)
         self._A = torch.cat([eye, -eye] * 3)  # (6n, n)
-        self._cached = None  # see _constants
+
+    q_min = property(lambda self: self._limits[0], doc="Lower position limits, ``(n,)`` (read-only).")
+    q_max = property(lambda self: self._limits[1], doc="Upper position limits, ``(n,)`` (read-only).")
+    qd_max = property(lambda self: self._limits[2], doc="Velocity limits, ``(n,)`` (read-only).")
+    qdd_max = property(lambda self: self._limits[3], doc="Acceleration limits, ``(n,)`` (read-only).")
+
+    @property
+    def velocity_gain(self) -> float:
+        """``k_v`` (1/s) of the velocity rows: the one given, else ``1/dt``."""
+        return 1.0 / self.dt if self._velocity_gain is None else self._velocity_gain
+
+    @velocity_gain.setter
+    def velocity_gain(self, value: float | None) -> None:
+        self._velocity_gain = None if value is None else check_positive("velocity_gain", value)
 
     @property
     def n(self) -> int:

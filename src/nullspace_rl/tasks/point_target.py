@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import torch
 
-from .base import TaskConfigError
+from .base import Checked, TaskConfigError
 from .geometry import OnPoints, PointSet, Quantity, QuantityTask, as_axes, as_tensor
 
 
@@ -24,21 +24,32 @@ class PointTarget(OnPoints, QuantityTask):
 
     equality = True
 
+    axes = Checked(as_axes)
+
     def __init__(self, point, target, *, kp: float = 1.0, kd: float = 2.0, axes=None, name: str = "point_target"):
         super().__init__(name, kp, kd)
         self.points = PointSet(point, "point")
-        self.axes = torch.eye(3, dtype=torch.float64) if axes is None else as_axes("axes", axes)
+        self.axes = torch.eye(3, dtype=torch.float64) if axes is None else axes
         self.set_target(target)
 
     def set_target(self, target) -> None:
-        """Replace the goal: ``(3,)`` or ``(K, 3)``."""
+        """Replace the goal: ``(3,)`` or ``(K, 3)``; assigning ``target`` does the same."""
         g = as_tensor("target", target)
         k = len(self.points)
         if g.shape == (3,):
             g = g.expand(k, 3).clone()
         if g.shape != (k, 3):
             raise TaskConfigError(f"target must have shape (3,) or ({k}, 3), got shape {tuple(g.shape)}")
-        self.target = g
+        self._target = g
+
+    @property
+    def target(self) -> torch.Tensor:
+        """The goals, ``(K, 3)``, world frame."""
+        return self._target
+
+    @target.setter
+    def target(self, value) -> None:
+        self.set_target(value)
 
     @property
     def dim(self) -> int:

@@ -4,8 +4,15 @@ from __future__ import annotations
 
 import torch
 
-from .base import PDTask, Rows, TaskConfigError, TaskKinematics
+from .base import Checked, PDTask, Rows, TaskConfigError, TaskKinematics
 from .geometry import as_tensor
+
+
+def _joint_vector(name: str, value) -> torch.Tensor:
+    q0 = as_tensor(name, value)
+    if q0.ndim != 1 or q0.numel() == 0:
+        raise TaskConfigError(f"{name} must have shape (n,), got shape {tuple(q0.shape)}")
+    return q0
 
 
 class Posture(PDTask):
@@ -21,13 +28,12 @@ class Posture(PDTask):
 
     equality = True
 
+    nominal_q = Checked(_joint_vector)
+
     def __init__(self, nominal_q, *, kp: float = 1.0, kd: float = 2.0, name: str = "posture"):
         super().__init__(name, kp, kd)
-        q0 = as_tensor("nominal_q", nominal_q)
-        if q0.ndim != 1 or q0.numel() == 0:
-            raise TaskConfigError(f"nominal_q must have shape (n,), got shape {tuple(q0.shape)}")
-        self.nominal_q = q0
-        self._eye = torch.eye(q0.numel(), dtype=torch.float64)
+        self.nominal_q = nominal_q
+        self._eye = torch.eye(self.nominal_q.numel(), dtype=torch.float64)
 
     @property
     def dim(self) -> int:

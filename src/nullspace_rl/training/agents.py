@@ -4,8 +4,9 @@ An agent has ``explore`` (the policy that acts during training), ``greedy`` (the
 policy that is evaluated and saved; REINFORCE's is its Gaussian policy's mean, a
 :class:`~nullspace_rl.objectives.DeterministicActor`), ``begin_episode(episode)`` (exploration schedule) and
 ``update(episode_data) -> dict`` (store the episode, then the learning step at the end of an
-episode, Algorithm 1 line 16; it returns the mean losses and raises :class:`NonFiniteUpdateError`
-when a step leaves a parameter non-finite). ``modules()`` lists what a checkpoint must hold.
+episode, Algorithm 1 line 16; it returns the mean losses and raises :class:`NonFiniteLossError`
+when a step's loss is not finite, its subclass :class:`NonFiniteUpdateError` when the episode's
+steps leave a parameter non-finite). ``modules()`` lists what a checkpoint must hold.
 
 - DDPG: TorchRL's ``DDPGLoss``; Ornstein–Uhlenbeck noise whose scale decays linearly per episode.
   Both losses of a step come from one ``DDPGLoss`` call and one ``backward``, so the actor's
@@ -139,13 +140,15 @@ class _OUExploration:
         if missing:
             raise AgentConfigError(f"algo.noise: missing {missing} (Ornstein-Uhlenbeck theta, sigma, dt)")
         dt = _number("algo.noise.dt", cfg["dt"], low=0.0, low_inclusive=False)
-        theta = _number("algo.noise.theta", cfg["theta"], low=0.0)
+        theta = _number("algo.noise.theta", cfg["theta"], low=0.0, low_inclusive=False)
         if not theta * dt < 2.0:  # x ← (1 − θ dt) x + …: |1 − θ dt| ≥ 1 makes the noise grow
             raise AgentConfigError(f"algo.noise: theta * dt must be below 2 for the noise to stay bounded, "
                                    f"got theta={theta}, dt={dt}")
         _number("algo.noise.sigma", cfg["sigma"], low=0.0)
-        for key in ("noise_scale", "noise_scale_end"):
-            _number(f"train.{key}", schedule[key], low=0.0)
+        start, end = (_number(f"train.{key}", schedule[key], low=0.0) for key in ("noise_scale", "noise_scale_end"))
+        if end > start:  # TorchRL's annealing only decreases
+            raise AgentConfigError(f"train.noise_scale_end ({end}) must not exceed train.noise_scale ({start}): "
+                                   "the exploration scale decays from the one to the other")
         _count("train.exploration_end", schedule["exploration_end"], minimum=0)
         self.ou = OrnsteinUhlenbeckProcessModule(
             spec=action_spec.clone(), theta=cfg["theta"], sigma=cfg["sigma"], mu=0.0, dt=dt,
@@ -210,7 +213,9 @@ class _ReplayAgent:
         physics_error = transitions.get(self.physics_error_key, None)
         if physics_error is not None:
             dropped |= _per_transition(physics_error)
-        self.replay.extend(transitions.select(*self.replay_keys)[~dropped].detach())
+        kept = transitions.select(*self.replay_keys)[~dropped].detach()
+        if kept.shape[0]:  # the storage takes its layout from the first transition it is given
+            self.replay.extend(kept)
 
     def _step(self, losses: TensorDictBase, names, optimizers, params) -> None:
         """One gradient step on the sum of the named losses (each optimizer owns its own parameters;

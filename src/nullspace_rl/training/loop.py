@@ -60,8 +60,9 @@ def _resumable(settings: dict) -> dict:
 def check_run_settings(cfg: DictConfig) -> None:
     """``TrainingError`` naming the first top-level setting of the wrong kind (``train.episodes`` and
     ``torch_threads`` integers >= 1, ``seed`` an integer, ``resume`` and ``progress_bar`` True or
-    False), or ``ValueError`` for a ``logger`` that is not one of ``LOGGERS`` or cannot be imported;
-    checked before the run directory is touched."""
+    False, and not ``algo.store_violating=false`` with ``safety.terminate=false``), or ``ValueError`` for
+    a ``logger`` that is not one of ``LOGGERS`` or cannot be imported; checked before the run directory
+    is touched."""
     for name, value, minimum in (("train.episodes", cfg.train.episodes, 1), ("torch_threads", cfg.torch_threads, 1),
                                  ("seed", cfg.seed, None)):
         if isinstance(value, bool) or not isinstance(value, int) or (minimum is not None and value < minimum):
@@ -69,6 +70,11 @@ def check_run_settings(cfg: DictConfig) -> None:
     for name in ("resume", "progress_bar"):
         if not isinstance(cfg[name], bool):
             raise TrainingError(f"{name} must be true or false, got {cfg[name]!r}")
+    if cfg.algo.get("store_violating") is False and cfg.safety.get("terminate") is False:
+        raise TrainingError(
+            "algo.store_violating=false with safety.terminate=false: the monitor's penalty falls only on the "
+            "violating transitions, which are then not stored, so the learner would never see a penalty; "
+            "set algo.store_violating=true, or safety.terminate=true")
     check_logger(cfg.logger)
 
 
