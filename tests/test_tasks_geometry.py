@@ -473,6 +473,7 @@ def test_joint_limit_posture_target_and_axes_assignments_act_like_the_constructo
         limits.q_max = torch.full((robot.dof,), -3.0, dtype=F64)
     tighter = robot.limits._replace(position_upper=robot.limits.position_upper - 0.5)
     limits.limits = tighter
+    torch.testing.assert_close(limits.limits.position_upper, tighter.position_upper, atol=0, rtol=0)
     torch.testing.assert_close(limits.rows(state).b, JointLimits(tighter, 0.1, velocity_gain=2.0).rows(state).b,
                                atol=0, rtol=0)
     with pytest.raises(TaskConfigError, match="position_lower must be < limits.position_upper"):

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import torch
 
+from nullspace_rl.robot.types import JointLimits as LimitRecord
+
 from .base import Checked, Rows, Task, TaskConfigError, check_positive
 from .geometry import as_tensor
 
@@ -96,9 +98,10 @@ class JointLimits(Task):
         self._cached = None  # see _constants
 
     @property
-    def limits(self) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
-        """``(q_min, q_max, qd_max, qdd_max)``; assign a ``JointLimits`` record to replace them all."""
-        return self._limits
+    def limits(self) -> LimitRecord:
+        """The limits as a :class:`~nullspace_rl.robot.types.JointLimits` record (float64 tensors);
+        assign such a record to replace them all."""
+        return LimitRecord(*self._limits)
 
     @limits.setter
     def limits(self, limits) -> None:

@@ -6,7 +6,10 @@ For every stored transition ``(s, a, r, s')`` of a DDPG or NAF run, the critic's
 module from the checkpoint the run saved last. The summary splits the transitions into the
 terminal ones (an episode's last, e.g. the goal reached) and the others, because a critic can fit
 the many ordinary transitions and still miss the few that carry the success bonus. NAF's network
-is evaluated as it acts (an input normalization uses its running statistics, not the batch's).
+is evaluated as it acts (an input normalization uses its running statistics, not the batch's); the
+target network's ``V`` then uses the target copy's own running statistics, which the training's
+target passes updated from the batches they saw (soft updates move only its parameters), where the
+training's targets were computed with each batch's statistics.
 
 :func:`greedy_episode_values` asks the converse question on one episode of the run's greedy policy
 (no exploration noise): does the critic's ``Q(s_t, a_t)`` there agree with the discounted return
