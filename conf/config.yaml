@@ -1,6 +1,6 @@
 # scripts/train.py: Algorithm 1 on one task with one algorithm and one safety mode.
 #   python scripts/train.py env=panda_reach algo=naf safety=nullspace seed=1
-#   python scripts/train.py -m algo=ddpg,naf,reinforce safety=nullspace,baseline seed=0,1,2 hydra/launcher=joblib
+#   python scripts/train.py -m algo=ddpg,naf,reinforce safety=nullspace,baseline seed=0,1,2 hydra/launcher=parallel
 defaults:
   - env: planar_reach
   - algo: naf
