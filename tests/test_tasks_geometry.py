@@ -444,7 +444,9 @@ def test_assigned_parameters_are_checked_as_at_construction():
                                PlaneConstraint(ee, [0.0, 1.0, 0.0], -0.6).rows(robot.state(q, qd)).b, atol=0, rtol=0)
     cylinder = CylinderConstraint(ee, [0.3, 0.2, 0.0], [0.0, 0.0, 1.0], 0.1, height=0.2)
     for task, name, bad in ((plane, "kp", -5.0), (plane, "kd", float("nan")), (cylinder, "radius", -0.1),
-                            (cylinder, "height", 0.0), (plane, "normal", [0.0, 0.0, 0.0]), (plane, "offset", [1.0, 2.0])):
+                            (cylinder, "height", 0.0), (plane, "normal", [0.0, 0.0, 0.0]), (plane, "offset", [1.0, 2.0]),
+                            (plane.points, "offsets", "abc"), (plane.points, "offsets", torch.zeros(5)),
+                            (plane.points, "links", ["link1", "link2"])):
         old = getattr(task, name)
         with pytest.raises(TaskConfigError, match=name):
             setattr(task, name, bad)

@@ -232,12 +232,38 @@ class PointSet:
             if not isinstance(ref.link, str) or not ref.link:
                 raise TaskConfigError(f"{param}[{i}].link must be a non-empty link name, got {ref.link!r}")
             offsets.append(as_vector(f"{param}[{i}].offset", ref.offset, 3))
-        self.links: list[str] = [r.link for r in refs]
-        self.offsets: torch.Tensor = torch.stack(offsets)  # (K, 3)
+        self._links = [r.link for r in refs]
+        self._offsets = torch.stack(offsets)  # (K, 3)
         self._robot_set = None  # (links, offsets, the robot's PointSet of them), built on first use
 
+    @property
+    def links(self) -> list[str]:
+        """The points' link names; assign a list of as many as there are offsets."""
+        return self._links
+
+    @links.setter
+    def links(self, links) -> None:
+        if (not isinstance(links, (list, tuple)) or len(links) != len(self._offsets)
+                or not all(isinstance(link, str) and link for link in links)):
+            raise TaskConfigError(f"links must be a list of {len(self._offsets)} non-empty link names (one per "
+                                  f"offset; assign offsets of another count first), got {links!r}")
+        self._links = list(links)
+
+    @property
+    def offsets(self) -> torch.Tensor:
+        """``(K, 3)`` float64, each point's offset in its link's frame; assign ``(K', 3)`` to change them
+        (with ``K' != K``, assign ``links`` of the new count next)."""
+        return self._offsets
+
+    @offsets.setter
+    def offsets(self, offsets) -> None:
+        t = as_tensor("offsets", offsets)
+        if t.ndim != 2 or t.shape[1] != 3 or t.shape[0] == 0:
+            raise TaskConfigError(f"offsets must have shape (K, 3), got shape {tuple(t.shape)}")
+        self._offsets = t
+
     def __len__(self) -> int:
-        return len(self.links)
+        return len(self._links)
 
     def for_robot(self, robot):
         """The points as ``robot.point_set(...)``: validated and laid out once, then reused.

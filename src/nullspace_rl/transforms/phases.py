@@ -317,7 +317,7 @@ class ConstraintPhases(EnvStepTransform):
             conditions and computes the kinematic state given to conditions; required with switches.
         phase_key: observation with the active phase, int64 ``(1,)`` (Categorical spec).
         switched_key: ``(1,)`` bool, True at the step a switch fired.
-        fired_key: ``(S,)`` bool, which switches have fired this episode (carried in the data so
+        fired_key: ``(max(S, 1),)`` bool, which switches have fired this episode (carried in the data so
             the transform keeps no state across steps).
         joint_position_key, joint_velocity_key, joint_indices: where ``q, q̇`` of the new state are read.
 
