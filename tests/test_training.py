@@ -447,6 +447,28 @@ def test_a_run_stopped_while_saving_a_checkpoint_resumes_from_the_previous_one(t
     assert json.loads((tmp_path / "summary.json").read_text())["episodes"] == 3
 
 
+def test_a_damaged_replay_or_checkpoint_is_refused_naming_the_file(tmp_path):
+    """A memory-mapped replay file cut short (it would load padded with zeros) and a checkpoint cut
+    short are refused by CheckpointError naming the file, not resumed from."""
+    from nullspace_rl.training.checkpoint import CheckpointError
+
+    train(config("algo=naf", "train.episodes=2"), tmp_path)
+    action = tmp_path / "replay-2" / "transitions" / "action.memmap"
+    data = action.read_bytes()
+    action.write_bytes(data[: len(data) // 2])
+    with pytest.raises(CheckpointError, match=r"replay-2: damaged, .*'transitions/action.memmap'"):
+        train(config("algo=naf", "train.episodes=3", "resume=true"), tmp_path)
+    action.write_bytes(data)
+    ckpt = tmp_path / "checkpoint.pt"
+    whole = ckpt.read_bytes()
+    ckpt.write_bytes(whole[: len(whole) // 2])
+    with pytest.raises(CheckpointError, match=r"checkpoint.pt: unreadable"):
+        train(config("algo=naf", "train.episodes=3", "resume=true"), tmp_path)
+    ckpt.write_bytes(whole)
+    train(config("algo=naf", "train.episodes=3", "resume=true"), tmp_path)
+    assert json.loads((tmp_path / "summary.json").read_text())["episodes"] == 3
+
+
 @pytest.mark.parametrize("store_violating", [False, True])
 def test_the_replay_keeps_violating_transitions_only_when_asked(store_violating):
     """As the reference: the transition that violated a constraint (and ended the episode) is not

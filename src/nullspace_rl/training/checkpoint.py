@@ -6,7 +6,11 @@
   filled part of its storage as a memory-mapped TensorDict (``transitions/``; the storage itself is
   allocated at full capacity, 10⁶ transitions, and most of it is empty). That directory is written
   before the checkpoint that names it and the previous one removed after it, so a run stopped at any
-  moment keeps a checkpoint and the replay that belongs to it.
+  moment keeps a checkpoint and the replay that belongs to it. Both are flushed to disk (``fsync``)
+  before the checkpoint is renamed into place, so that a machine that went down does not leave a
+  checkpoint naming data that never reached the disk; the checkpoint also records the size of every
+  file of the replay, and a replay whose files do not have them is refused on loading (a damaged
+  memory-mapped file would otherwise load padded with zeros).
 - ``policy.pt``: what evaluation needs to rebuild the greedy policy (algorithm, sizes, bounds,
   network width) and its weights.
 
@@ -41,9 +45,26 @@ _TRANSITIONS = "transitions"  # the filled part of the replay's storage, in a ch
 
 
 def _atomic_save(obj, path: Path) -> None:
+    """``torch.save`` to a temporary file, flushed to disk, then renamed to ``path``."""
     tmp = path.with_name(path.name + ".tmp")
     torch.save(obj, tmp)
+    _fsync(tmp)
     os.replace(tmp, path)
+    _fsync(path.parent)
+
+
+def _fsync(path: Path) -> None:
+    """Flush a file's (or a directory's entries') writes to disk."""
+    fd = os.open(path, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
+def _file_sizes(directory: Path) -> dict[str, int]:
+    """``{path relative to directory: size in bytes}`` of every file below ``directory``."""
+    return {f.relative_to(directory).as_posix(): f.stat().st_size for f in sorted(directory.rglob("*")) if f.is_file()}
 
 
 def save_checkpoint(run_dir: Path, agent, episodes_done: int) -> None:
@@ -58,8 +79,11 @@ def save_checkpoint(run_dir: Path, agent, episodes_done: int) -> None:
         tmp.mkdir()
         if len(replay):
             replay.storage[: len(replay)].memmap(tmp / _TRANSITIONS)
+        for path in [*tmp.rglob("*"), tmp]:
+            _fsync(path)
         shutil.rmtree(run_dir / replay_dir, ignore_errors=True)
         os.replace(tmp, run_dir / replay_dir)
+        replay_files = _file_sizes(run_dir / replay_dir)
     state = {
         "format": CHECKPOINT_FORMAT,
         "episodes_done": int(episodes_done),
@@ -68,6 +92,7 @@ def save_checkpoint(run_dir: Path, agent, episodes_done: int) -> None:
         "replay_len": 0 if replay is None else len(replay),
         "replay_writer": None if replay is None else replay.writer.state_dict(),
         "replay_dir": replay_dir,
+        "replay_files": replay_files if replay_dir is not None else None,
     }
     _atomic_save(state, run_dir / "checkpoint.pt")
     for old in [run_dir / "replay", *run_dir.glob("replay-*")]:  # "replay": runs saved before replay-<n>
@@ -80,7 +105,11 @@ def load_checkpoint(run_dir: Path, agent) -> int:
     path = run_dir / "checkpoint.pt"
     if not path.is_file():
         raise CheckpointError(f"no checkpoint at {path} (a run saves one after each episode)")
-    state = torch.load(path, weights_only=True)
+    try:
+        state = torch.load(path, weights_only=True)
+    except Exception as exc:  # noqa: BLE001  (a cut-short or overwritten file: torch's own error names no path)
+        raise CheckpointError(f"{path}: unreadable ({type(exc).__name__}: {str(exc)[:200]}); the run cannot be "
+                              "resumed from it") from exc
     if state.get("format") != CHECKPOINT_FORMAT:
         raise CheckpointError(f"{path}: not a {CHECKPOINT_FORMAT} checkpoint (format {state.get('format')!r})")
     for name, module in agent.modules().items():
@@ -92,6 +121,7 @@ def load_checkpoint(run_dir: Path, agent) -> int:
         if not directory.is_dir():
             raise CheckpointError(f"{path} names the replay buffer {directory}, which is missing")
         if (directory / _TRANSITIONS).is_dir():
+            _check_sizes(directory, state.get("replay_files"))
             replay.extend(TensorDict.load_memmap(directory / _TRANSITIONS))
             replay.writer.load_state_dict(state["replay_writer"])  # where the next transition goes
         else:  # the whole buffer, written by ReplayBuffer.dumps (checkpoints of earlier versions)
@@ -99,6 +129,19 @@ def load_checkpoint(run_dir: Path, agent) -> int:
         if len(replay) != state["replay_len"]:
             raise CheckpointError(f"{directory}: holds {len(replay)} transitions, the checkpoint {state['replay_len']}")
     return int(state["episodes_done"])
+
+
+def _check_sizes(directory: Path, expected: dict[str, int] | None) -> None:
+    """``CheckpointError`` naming the files of ``directory`` whose sizes are not those recorded
+    (``None``: a checkpoint saved before it recorded them)."""
+    if expected is None:
+        return
+    found = _file_sizes(directory)
+    bad = sorted(k for k in set(expected) | set(found) if expected.get(k) != found.get(k))
+    if bad:
+        raise CheckpointError(f"{directory}: damaged, these files do not have the sizes the checkpoint recorded: "
+                              f"{bad[:5]} (bytes recorded {[expected.get(k) for k in bad[:5]]}, found "
+                              f"{[found.get(k) for k in bad[:5]]})")
 
 
 def save_policy(path: Path, algo: str, agent, obs_dim: int, action_spec, hidden: int,
