@@ -682,6 +682,7 @@ def test_top_level_settings_are_checked_before_the_run_directory_is_touched(tmp_
     train(config("train.episodes=1"), tmp_path)
     summary = (tmp_path / "summary.json").read_text()
     for override, match in (("resume=no", "resume must be true or false"), ("seed=1.5", "seed must be an integer"),
+                            ("seed=-1", r"seed must lie in \[0, 2\*\*32\)"),
                             ("torch_threads=0", "torch_threads must be an integer >= 1"),
                             ("logger=csvv", "unknown logger 'csvv'"), ("progress_bar=maybe", "progress_bar")):
         with pytest.raises((TrainingError, ValueError), match=match):
@@ -706,3 +707,13 @@ def test_a_run_is_not_resumed_to_fewer_episodes_nor_trained_by_two_processes(tmp
     (tmp_path / ".lock").write_text(f"{__import__('socket').gethostname()} 999999999")  # left by an ended process
     train(config("train.episodes=3", "resume=true"), tmp_path)
     assert not (tmp_path / ".lock").exists()
+
+
+def test_the_command_of_a_run_is_that_of_its_latest_start_from_the_first_episode(tmp_path):
+    """A start that failed before its first checkpoint, a fresh start with other settings, then a
+    resume: the run was made by the fresh start."""
+    records = [{"start_episode": 0, "command": {"task": ["algo.lr=1e38"]}},
+               {"start_episode": 0, "command": {"task": []}},
+               {"start_episode": 2, "command": {"task": ["resume=true"]}}]
+    (tmp_path / "run_info.json").write_text(json.dumps(records))
+    assert run_command(tmp_path) == {"task": []}

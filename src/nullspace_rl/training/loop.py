@@ -59,7 +59,7 @@ def _resumable(settings: dict) -> dict:
 
 def check_run_settings(cfg: DictConfig) -> None:
     """``TrainingError`` naming the first top-level setting of the wrong kind (``train.episodes`` and
-    ``torch_threads`` integers >= 1, ``seed`` an integer, ``resume`` and ``progress_bar`` True or
+    ``torch_threads`` integers >= 1, ``seed`` an integer in [0, 2**32), ``resume`` and ``progress_bar`` True or
     False, and not ``algo.store_violating=false`` with ``safety.terminate=false``), or ``ValueError`` for
     a ``logger`` that is not one of ``LOGGERS`` or cannot be imported; checked before the run directory
     is touched."""
@@ -67,6 +67,8 @@ def check_run_settings(cfg: DictConfig) -> None:
                                  ("seed", cfg.seed, None)):
         if isinstance(value, bool) or not isinstance(value, int) or (minimum is not None and value < minimum):
             raise TrainingError(f"{name} must be an integer{f' >= {minimum}' if minimum is not None else ''}, got {value!r}")
+    if not 0 <= cfg.seed < 2**32:  # numpy's seeds, which the env's is
+        raise TrainingError(f"seed must lie in [0, 2**32), got {cfg.seed}")
     for name in ("resume", "progress_bar"):
         if not isinstance(cfg[name], bool):
             raise TrainingError(f"{name} must be true or false, got {cfg[name]!r}")

@@ -174,9 +174,12 @@ def run_config(run_dir: Path) -> DictConfig:
 
 
 def run_command(run_dir: Path) -> dict | None:
-    """The command (:func:`hydra_command`) of the run's first recorded start: the one that made it
-    (a resume repeats it with ``resume=true``); ``None`` when no start recorded one."""
-    return next((r["command"] for r in read_run_info(run_dir) if r.get("command")), None)
+    """The command (:func:`hydra_command`) of the run's latest start from its first episode: the one
+    that made it (a resume repeats it with ``resume=true``; an earlier start from the first episode
+    failed before its first checkpoint, and the run was started afresh); ``None`` when no such start
+    recorded one."""
+    return next((r["command"] for r in reversed(read_run_info(run_dir))
+                 if r.get("command") and r.get("start_episode") == 0), None)
 
 
 def run_settings(cfg, keys=RUN_SETTINGS) -> dict:
