@@ -28,6 +28,7 @@ from pathlib import Path
 
 import matplotlib
 import numpy as np
+import yaml
 from omegaconf import OmegaConf
 
 from nullspace_rl.training.agents import IGNORED_SCHEDULE
@@ -54,7 +55,10 @@ def load_runs(dirs: list[Path]) -> list[dict]:
     many of ``dirs`` hold it; a summary that does not count the run's logged episodes is refused."""
     runs, seen = [], set()
     for d in dirs:
-        for summary in sorted(Path(d).glob("**/summary.json")):
+        summaries = sorted(Path(d).glob("**/summary.json"))
+        if not summaries:  # a mistyped directory would otherwise only leave its table cells empty
+            raise SystemExit(f"report: {d}: {'no finished runs (summary.json) in it' if Path(d).is_dir() else 'no such directory'}")
+        for summary in summaries:
             run_dir = summary.parent
             if run_dir.resolve() in seen:
                 continue
@@ -77,8 +81,6 @@ def load_runs(dirs: list[Path]) -> list[dict]:
                          "env": cfg.env.name, "algo": cfg.algo.name, "safety": cfg.safety.mode, "seed": int(cfg.seed),
                          "threshold": float(cfg.safety.threshold), "code": code_label(read_run_info(run_dir)),
                          "settings": settings})
-    if not runs:
-        raise SystemExit(f"report: no runs (summary.json) under {[str(d) for d in dirs]}")
     return runs
 
 
@@ -96,15 +98,52 @@ def _ranges(numbers: list) -> str:
 def train_command(mode, task, hydra) -> str:
     """The ``scripts/train.py`` command line of a run or a multirun: ``-m`` for a multirun or one job
     of one (``mode``), the task's overrides, then Hydra's own (output directory, launcher, ...)
-    without the ``hydra.mode`` Hydra adds itself."""
+    without the ``hydra.mode`` Hydra adds itself; each quoted for the shell where it needs it."""
     own = [o for o in hydra if not o.startswith("hydra.mode=")]
-    return " ".join(["python scripts/train.py", *(["-m"] if str(mode) == "MULTIRUN" else []), *task, *own])
+    return " ".join(["python scripts/train.py", *(["-m"] if str(mode) == "MULTIRUN" else []),
+                     *(shlex.quote(o) for o in [*task, *own])])
+
+
+def saved_hydra(path: Path) -> dict:
+    """The ``hydra`` node of a Hydra config saved at ``path`` (``multirun.yaml``, ``.hydra/hydra.yaml``),
+    unresolved: its interpolations (``${hydra:...}`` in a sweep's subdir) resolve only inside a job."""
+    return OmegaConf.to_container(OmegaConf.load(path).hydra, resolve=False)
 
 
 def hydra_file_command(path: Path) -> str:
-    """:func:`train_command` of the Hydra config saved at ``path`` (``multirun.yaml``, ``.hydra/hydra.yaml``)."""
-    hydra_cfg = OmegaConf.load(path).hydra
-    return train_command(hydra_cfg.get("mode"), hydra_cfg.overrides.task, hydra_cfg.overrides.hydra)
+    """:func:`train_command` of the Hydra config saved at ``path``."""
+    hydra_cfg = saved_hydra(path)
+    return train_command(hydra_cfg.get("mode"), hydra_cfg["overrides"]["task"], hydra_cfg["overrides"]["hydra"])
+
+
+def job_overrides(run_dir: Path) -> list[str] | None:
+    """The task overrides of the job that made the run (its recorded command, else its
+    ``.hydra/hydra.yaml``); ``None`` when neither is there."""
+    command, saved = run_command(run_dir), run_dir / ".hydra" / "hydra.yaml"
+    if command is not None:
+        return command["task"]
+    return saved_hydra(saved)["overrides"]["task"] if saved.is_file() else None
+
+
+def sweep_covers(multirun: dict, task: list[str]) -> bool:
+    """Whether a job's task overrides are one combination of a multirun's (``multirun``: its saved
+    ``hydra`` node): each ``k=v`` is one of the multirun's, or ``v`` is one of the values it swept
+    ``k`` over on its command line (``k=a,b,c``) or in its sweeper's params (an experiment file's)."""
+    swept = dict(o.split("=", 1) for o in multirun["overrides"]["task"] if "=" in o)
+    swept.update({k: str(v) for k, v in ((multirun.get("sweeper") or {}).get("params") or {}).items()})
+    for o in task:
+        key, _, value = o.partition("=")
+        if key not in swept or _value(value) not in [_value(swept[key]), *map(_value, swept[key].split(","))]:
+            return False
+    return True
+
+
+def _value(text: str):
+    """An override's value as YAML reads it (a job's saved ``False`` is the command line's ``false``)."""
+    try:
+        return yaml.safe_load(text)
+    except yaml.YAMLError:
+        return text
 
 
 def code_label(starts: list[dict]) -> str:
@@ -358,19 +397,21 @@ def main(argv=None) -> None:
 
     lines += ["", "## Provenance", "", f"Generated at commit `{code['commit'] or 'unknown'}`{' (with uncommitted changes)' if code['dirty'] else ''}.", "",
               "Commands:", "", "```bash"]
+    commands = []
     for d in args.dirs:
         mr = Path(d) / "multirun.yaml"
-        if mr.is_file():
-            lines.append(hydra_file_command(mr))
-            continue
-        for r in runs:  # single runs: each one's own command line, as its first start recorded it
-            if not r["dir"].is_relative_to(Path(d)):
-                continue
+        own = [r for r in runs if r["dir"].is_relative_to(Path(d))]
+        if mr.is_file():  # the directory's last multirun; runs another one made there keep their own line
+            commands.append(hydra_file_command(mr))
+            multirun = saved_hydra(mr)
+            own = [r for r in own if (task := job_overrides(r["dir"])) is not None and not sweep_covers(multirun, task)]
+        for r in own:  # each run's own command line, as the start that made it recorded it
             command, recorded = run_command(r["dir"]), r["dir"] / ".hydra" / "hydra.yaml"
             if command is not None:
-                lines.append(train_command(command["mode"], command["task"], command["hydra"]))
+                commands.append(train_command(command["mode"], command["task"], command["hydra"]))
             elif recorded.is_file():  # runs made before starts recorded their command
-                lines.append(hydra_file_command(recorded))
+                commands.append(hydra_file_command(recorded))
+    lines += list(dict.fromkeys(commands))
     lines += ["python scripts/report.py " + " ".join(shlex.quote(a) for a in argv), "```", ""]
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text("\n".join(lines))

@@ -193,3 +193,26 @@ def test_seeds_may_differ_in_settings_their_algorithm_does_not_read(tmp_path):
     _finished_run(tmp_path / "d", "algo=naf", "seed=1")
     proc, _ = _report(tmp_path, tmp_path / "c", tmp_path / "d")
     assert proc.returncode != 0 and "train.updates_per_episode" in proc.stderr
+
+
+def test_a_multirun_names_the_jobs_it_made_and_its_saved_interpolations_are_kept(tmp_path):
+    """A job is one combination of its multirun's overrides (command line or an experiment's sweeper
+    params, ``False`` as ``false``), another multirun's job in the same directory is not; a saved
+    ``${hydra:...}`` override is printed as given, quoted for the shell, not resolved."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("report_script", ROOT / "scripts" / "report.py")
+    report = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(report)
+    multirun = {"overrides": {"task": ["env=panda_reach", "algo=naf,ddpg", "seed=0,1,2", "progress_bar=false"],
+                              "hydra": []}, "sweeper": {"params": None}}
+    assert report.sweep_covers(multirun, ["env=panda_reach", "algo=ddpg", "seed=2", "progress_bar=False"])
+    assert not report.sweep_covers(multirun, ["env=planar_reach", "algo=ddpg", "seed=2", "progress_bar=False"])
+    assert not report.sweep_covers(multirun, ["env=panda_reach", "algo=naf", "seed=0", "safety=baseline"])
+    experiment = {"overrides": {"task": ["+experiment=quick"], "hydra": []}, "sweeper": {"params": {"algo": "naf,ddpg"}}}
+    assert report.sweep_covers(experiment, ["+experiment=quick", "algo=naf"])
+    saved = tmp_path / "multirun.yaml"
+    subdir = "hydra.sweep.subdir=${hydra:runtime.choices.env}/seed${seed}"
+    saved.write_text(OmegaConf.to_yaml({"hydra": {"mode": "MULTIRUN", "overrides": {
+        "task": ["seed=0,1"], "hydra": ["hydra.mode=MULTIRUN", subdir]}}}))
+    assert report.hydra_file_command(saved) == f"python scripts/train.py -m seed=0,1 '{subdir}'"
