@@ -160,13 +160,14 @@ def test_report_reads_each_run_once_and_refuses_mixed_or_unfinished_cells(tmp_pa
     _finished_run(tmp_path / "loose", "seed=0", "safety.threshold=0.05")
     proc, _ = _report(tmp_path, runs, tmp_path / "loose")
     assert proc.returncode == 0, proc.stderr
-    assert "in neither table" not in proc.stderr  # 0.05 m is a column of Table III
+    # Table III's 0.05 m column is the book's: a planar run at 0.05 m is in neither table, and said so
+    assert "1 runs are in neither table" in proc.stderr and str(tmp_path / "loose") in proc.stderr
     page = (tmp_path / "docs" / "results.md").read_text()
     assert "| NAF | 0.0 (0.0–0.0), 2 seeds | 0.0 |" in page  # each cell says how many seeds it averages
     # A run at a threshold of neither table is said to be left out of them.
     _finished_run(tmp_path / "odd", "seed=0", "safety.threshold=0.03")
     proc, numbers = _report(tmp_path, runs, tmp_path / "odd")
-    assert proc.returncode == 0 and "runs at thresholds [0.03] m are in neither table" in proc.stderr
+    assert proc.returncode == 0 and "1 runs are in neither table" in proc.stderr and str(tmp_path / "odd") in proc.stderr
     assert len(numbers["runs"]) == 3 and numbers["table2"]["planar_reach"]["naf"]["nullspace"] == [0.0, 0.0]
 
     # A summary that does not count the logged episodes (a run resumed and not finished).
