@@ -198,6 +198,17 @@ def check_config(cfg: DictConfig) -> None:
                          f"{list(cfg.parallel_workers)}")
     if cfg.batch_env not in cfg.envs:  # its controller also gives controller_over_physics
         raise ValueError(f"batch_env {cfg.batch_env!r} must be one of envs {list(cfg.envs)}")
+    schedule_path = CONF / "train" / f"{cfg.train_env}.yaml"
+    if not schedule_path.is_file():
+        raise ValueError(f"train_env {cfg.train_env!r}: no schedule {schedule_path}")
+    schedule = OmegaConf.load(schedule_path)
+    for algo in cfg.train_algos:
+        if algo not in ("ddpg", "naf"):  # the gradient steps are timed on a replay
+            raise ValueError(f"train_algos: {algo!r}; the gradient steps are timed for ddpg and naf (replay learners)")
+        batch = schedule.get("batch_size", OmegaConf.load(CONF / "algo" / f"{algo}.yaml").batch_size)
+        if int(cfg.gradient_replay) < int(batch):  # the agent would make no step at all
+            raise ValueError(f"gradient_replay ({cfg.gradient_replay}) must hold at least one batch of {algo} "
+                             f"({batch}, on {cfg.train_env})")
 
 
 @hydra.main(config_path="../conf", config_name="bench", version_base="1.3")

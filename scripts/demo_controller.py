@@ -36,7 +36,10 @@ def main(cfg: DictConfig) -> None:
     mujoco.mj_forward(model, data)
 
     rng = np.random.default_rng(cfg.seed)
-    hold = round(cfg.control_rate_hz / cfg.command_rate_hz)
+    hold = cfg.control_rate_hz / cfg.command_rate_hz if cfg.command_rate_hz > 0 else 0.0
+    if hold < 1 or hold != round(hold):  # each command held for a whole number of control steps
+        raise ValueError(f"command_rate_hz ({cfg.command_rate_hz}) must divide control_rate_hz ({cfg.control_rate_hz})")
+    hold = round(hold)
     dim = controller.command_task.dim
     commands = rng.uniform(-cfg.command_bound, cfg.command_bound, size=(int(cfg.duration_s * cfg.command_rate_hz) + 1, dim))
     steps = int(round(cfg.duration_s * cfg.control_rate_hz))

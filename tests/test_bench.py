@@ -6,6 +6,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 ROOT = Path(__file__).resolve().parents[1]
 
 
@@ -98,3 +100,24 @@ def test_bench_qp_solvers_refuses_an_unknown_backend_before_any_work(tmp_path):
     done = subprocess.run([sys.executable, str(ROOT / "scripts" / "bench_qp_solvers.py"), "backends=[piqp]",
                            f"hydra.run.dir={tmp_path}"], capture_output=True, text=True, cwd=tmp_path, timeout=300)
     assert done.returncode != 0 and "reference 'daqp' must be one of backends ['piqp']" in done.stderr
+
+
+@pytest.mark.parametrize("override, match", [
+    ("train_algos=[reinforce]", "train_algos: 'reinforce'"),
+    ("gradient_replay=100", r"gradient_replay \(100\) must hold at least one batch of ddpg \(512, on planar_reach\)"),
+    ("train_env=planar", "train_env 'planar': no schedule"),
+])
+def test_bench_refuses_gradient_settings_it_could_not_time(override, match):
+    """Checked before any section runs: a learner without a replay, a replay smaller than a batch (no
+    step would run, and the step time would be that of no step), an unknown training env."""
+    import importlib.util
+
+    from hydra import compose, initialize_config_dir
+
+    spec = importlib.util.spec_from_file_location("bench_script", ROOT / "scripts" / "bench.py")
+    bench = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bench)
+    with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
+        cfg = compose(config_name="bench", overrides=[override])
+    with pytest.raises(ValueError, match=match):
+        bench.check_config(cfg)
