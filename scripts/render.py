@@ -61,8 +61,7 @@ def main(cfg: DictConfig) -> None:
     out = Path(cfg.out_dir) if cfg.out_dir else Path(HydraConfig.get().runtime.output_dir)
     out.mkdir(parents=True, exist_ok=True)
     written = []
-    for k in cfg.frames:
-        k = min(k, len(frames) - 1)
+    for k in dict.fromkeys(min(k, len(frames) - 1) for k in cfg.frames):  # past the episode's end: its last frame, once
         path = out / f"{cfg.env.name}_step{k:03d}.png"
         mpimg.imsave(path, frames[k])
         written.append(str(path))

@@ -190,10 +190,10 @@ def learned_at(run: dict, rate: float, window: int) -> int | None:
 
 def paper_learned(cfg: dict, run: dict) -> str:
     """The paper's "learned within about N episodes" for a null-space run's task (Fig. 2 a, c, d), "—"
-    for a baseline: the paper gives no such figure for them."""
-    if run["safety"] != "nullspace":
-        return "—"
-    return f"~{cfg['paper']['learned_within_episodes'][run['env']]}"
+    for a baseline (the paper gives no such figure for them) and for a task without one in
+    ``conf/report.yaml``."""
+    within = cfg["paper"].get("learned_within_episodes", {}).get(run["env"])
+    return "—" if run["safety"] != "nullspace" or within is None else f"~{within}"
 
 
 def spread(values: list[float]) -> str:
@@ -278,7 +278,8 @@ def render_pictures(runs, figures: Path) -> list[tuple[str, str]]:
 def check_report_config(cfg: dict) -> None:
     """``SystemExit`` naming the first setting of ``conf/report.yaml`` out of its range:
     ``parallel_jobs`` and ``learned_window`` integers >= 1, ``learned_success_rate`` in (0, 1],
-    ``table2_threshold`` and every one of ``thresholds`` a number > 0."""
+    ``table2_threshold`` and every one of ``thresholds`` a number > 0, no threshold twice, and the
+    paper's Table III number for each threshold and mode."""
     def number(x) -> bool:
         return not isinstance(x, bool) and isinstance(x, (int, float)) and math.isfinite(x)
 
@@ -295,6 +296,14 @@ def check_report_config(cfg: dict) -> None:
     for key, value in [("table2_threshold", cfg.get("table2_threshold"))] + [(f"thresholds[{i}]", t) for i, t in enumerate(thresholds)]:
         if not number(value) or value <= 0:
             raise SystemExit(f"conf/report.yaml: {key} must be a number > 0, got {value!r}")
+    if len(set(thresholds)) != len(thresholds):
+        raise SystemExit(f"conf/report.yaml: thresholds has a value twice: {thresholds}")
+    paper = (cfg.get("paper") or {}).get("table3", {}).get("naf", {})
+    for mode in ("nullspace", "baseline"):  # Table III prints the paper's number beside each of ours
+        for t in thresholds:
+            if str(t) not in (paper.get(mode) or {}):
+                raise SystemExit(f"conf/report.yaml: paper.table3.naf.{mode} has no entry for the threshold {t} "
+                                 f"(thresholds); give the paper's number, or leave the threshold out")
 
 
 def main(argv=None) -> None:

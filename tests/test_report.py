@@ -94,7 +94,8 @@ def test_quick_profile_multirun_to_report(tmp_path):
 
 
 GOOD_REPORT_CFG = {"parallel_jobs": 2, "learned_window": 10, "learned_success_rate": 0.5, "table2_threshold": 0.02,
-                   "thresholds": [0.02, 0.05]}
+                   "thresholds": [0.02, 0.05],
+                   "paper": {"table3": {"naf": {m: {"0.02": 1.0, "0.05": 1.0} for m in ("nullspace", "baseline")}}}}
 
 
 @pytest.mark.parametrize("key, bad, match", [
@@ -103,6 +104,8 @@ GOOD_REPORT_CFG = {"parallel_jobs": 2, "learned_window": 10, "learned_success_ra
     ("learned_success_rate", 0.0, r"learned_success_rate must be in \(0, 1\]"), ("learned_success_rate", 1.5, "learned_success_rate"),
     ("table2_threshold", -0.02, "table2_threshold must be a number > 0"), ("thresholds", [0.02, "x"], r"thresholds\[1\]"),
     ("thresholds", [], "thresholds must be a list"),
+    ("thresholds", [0.02, 0.02], "thresholds has a value twice"),
+    ("thresholds", [0.02, 0.03], "paper.table3.naf.nullspace has no entry for the threshold 0.03"),
 ])
 def test_report_refuses_a_bad_setting_of_its_config(key, bad, match):
     import importlib.util
