@@ -704,9 +704,28 @@ def test_a_run_is_not_resumed_to_fewer_episodes_nor_trained_by_two_processes(tmp
     with run_lock(tmp_path):
         with pytest.raises(RunDirectoryInUse, match="is in use by process"):
             train(config("train.episodes=3", "resume=true"), tmp_path)
-    (tmp_path / ".lock").write_text(f"{__import__('socket').gethostname()} 999999999")  # left by an ended process
     train(config("train.episodes=3", "resume=true"), tmp_path)
-    assert not (tmp_path / ".lock").exists()
+    assert (tmp_path / ".lock").read_text() == ""  # released: the file stays, the lock is the OS's
+
+
+def test_a_killed_run_leaves_its_directory_free(tmp_path):
+    """A process killed while it holds a run directory (SIGKILL: no clean-up runs) leaves no lock
+    behind: the next start takes the directory at once."""
+    from nullspace_rl.training.provenance import RunDirectoryInUse, run_lock
+
+    holder = subprocess.Popen([sys.executable, "-c", "import sys, time\nfrom nullspace_rl.training.provenance import run_lock\n"
+                               f"with run_lock({str(tmp_path)!r}):\n    print('held', flush=True)\n    time.sleep(600)"],
+                              stdout=subprocess.PIPE, text=True)
+    try:
+        assert holder.stdout.readline().strip() == "held"
+        with pytest.raises(RunDirectoryInUse, match=f"in use by process {holder.pid} on"):
+            with run_lock(tmp_path):
+                pass
+    finally:
+        holder.kill()
+        holder.wait()
+    with run_lock(tmp_path):
+        assert (tmp_path / ".lock").read_text().endswith(f" {os.getpid()}")
 
 
 def test_the_command_of_a_run_is_that_of_its_latest_start_from_the_first_episode(tmp_path):

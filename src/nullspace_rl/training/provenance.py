@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import contextlib
 import datetime
+import fcntl
 import json
 import os
 import socket
@@ -77,43 +78,34 @@ class RunDirectoryInUse(RuntimeError):
 
 @contextlib.contextmanager
 def run_lock(run_dir: Path):
-    """Hold ``run_dir/.lock`` (created exclusively; it names this host and process) for the block.
-    :class:`RunDirectoryInUse` names the holder when another live process holds it; a lock left on
-    this host by a process that is no longer running is taken over."""
+    """Hold an exclusive lock on ``run_dir/.lock`` (``fcntl.flock``) for the block; the file names
+    the holder (host and process). :class:`RunDirectoryInUse` names the holder when another process
+    holds it. The operating system releases the lock when its process ends, however it ends (a
+    killed job, a node that went down: on a network filesystem, once its server sees the client
+    gone), so nothing left behind blocks a later start; the file itself stays, emptied on release.
+    ``OSError`` naming the file on a filesystem that cannot lock."""
     run_dir = Path(run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
     path = run_dir / LOCK_FILE
-    me = f"{socket.gethostname()} {os.getpid()}"
-    for _ in range(2):
+    fd = os.open(path, os.O_CREAT | os.O_RDWR, 0o644)
+    try:
         try:
-            fd = os.open(path, os.O_CREAT | os.O_EXCL | os.O_WRONLY)
-            break
-        except FileExistsError:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
             host, _, pid = path.read_text().strip().partition(" ")
-            if host != socket.gethostname() or not pid.isdigit() or _running(int(pid)):
-                raise RunDirectoryInUse(
-                    f"{run_dir} is in use by process {pid or '?'} on {host or '?'} (another run in the same directory, "
-                    f"e.g. a sweep whose run directories omit a swept setting); if that run has ended, remove {path}"
-                ) from None
-            path.unlink(missing_ok=True)  # left by a process of this host that ended without releasing it
-    else:
-        raise RunDirectoryInUse(f"{run_dir}: could not take {path}")
-    with os.fdopen(fd, "w") as f:
-        f.write(me)
-    try:
-        yield
+            raise RunDirectoryInUse(
+                f"{run_dir} is in use by process {pid or '?'} on {host or '?'} (another run in the same directory, "
+                f"e.g. a sweep whose run directories omit a swept setting)") from None
+        except OSError as exc:
+            raise OSError(exc.errno, f"{path}: the run directory's filesystem cannot lock files ({exc.strerror})") from None
+        os.ftruncate(fd, 0)
+        os.write(fd, f"{socket.gethostname()} {os.getpid()}".encode())
+        try:
+            yield
+        finally:
+            os.ftruncate(fd, 0)
     finally:
-        path.unlink(missing_ok=True)
-
-
-def _running(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:  # alive, another user's
-        pass
-    return True
+        os.close(fd)  # releases the lock
 
 
 def hydra_command() -> dict | None:
