@@ -73,8 +73,10 @@ def run_setup(run: Path) -> tuple[DictConfig, str]:
 
 @hydra.main(config_path="../conf", config_name="evaluate", version_base="1.3")
 def main(cfg: DictConfig) -> None:
-    if int(cfg.episodes) < 1:
-        raise ValueError(f"episodes must be >= 1, got {cfg.episodes}")
+    for key, low in (("episodes", 1), ("seed", 0)):
+        value = cfg[key]
+        if isinstance(value, bool) or not isinstance(value, int) or value < low:
+            raise ValueError(f"{key} must be an integer >= {low}, got {value!r}")
     torch.manual_seed(cfg.seed)
     setup, policy_spec = (cfg, cfg.policy) if cfg.run is None else run_setup(Path(cfg.run))
     env = make_experiment_env(setup.env, setup.safety, policy_rate_hz=setup.episode.policy_rate_hz,

@@ -147,6 +147,11 @@ def test_evaluate_script_refuses_a_missing_checkpoint(tmp_path):
     proc = subprocess.run([sys.executable, str(ROOT / "scripts" / "evaluate.py"), f"policy={tmp_path / 'none.pt'}",
                            f"hydra.run.dir={tmp_path}"], cwd=ROOT, env=env, capture_output=True, text=True, timeout=600)
     assert proc.returncode != 0 and "none.pt" in proc.stderr
+    for override, message in (("episodes=2.5", "episodes must be an integer >= 1, got 2.5"),
+                              ("seed=-1", "seed must be an integer >= 0, got -1")):
+        proc = subprocess.run([sys.executable, str(ROOT / "scripts" / "evaluate.py"), "policy=toward_goal", override,
+                               f"hydra.run.dir={tmp_path}"], cwd=ROOT, env=env, capture_output=True, text=True, timeout=600)
+        assert proc.returncode != 0 and message in proc.stderr, proc.stderr[-2000:]
 
 
 def test_scripted_policies():
