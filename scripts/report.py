@@ -4,8 +4,9 @@
     python scripts/report.py multirun/quick --out /tmp/results.md --figures /tmp/figures --no-render
 
 The reading of the numbers (where they differ from the paper's and why) is hand-written in
-``docs/results_notes.md`` and put on the page as it is; every number in the page's tables comes
-from the runs read or, for the paper's columns, from ``conf/report.yaml``.
+``docs/results_notes.md`` and put on the page as it is when the page is ``docs/results.md`` (it
+reads the runs of that page; ``--notes`` puts another file on any page); every number in the
+page's tables comes from the runs read or, for the paper's columns, from ``conf/report.yaml``.
 
 Reads every run under the given directories (``summary.json``, ``episodes.jsonl``, the run's
 settings and command as its ``run_info.json`` recorded them, else its ``.hydra/`` files, and the
@@ -312,8 +313,9 @@ def main(argv=None) -> None:
     ap.add_argument("--out", type=Path, default=ROOT / "docs" / "results.md")
     ap.add_argument("--figures", type=Path, default=None, help="default: <out dir>/figures")
     ap.add_argument("--no-render", action="store_true", help="skip the rendered pictures of the tasks")
-    ap.add_argument("--notes", type=Path, default=ROOT / "docs" / "results_notes.md",
-                    help="hand-written reading of the numbers, put on the page as it is (skipped when missing)")
+    ap.add_argument("--notes", type=Path, default=None,
+                    help="hand-written reading of the numbers, put on the page as it is (default: "
+                         "docs/results_notes.md on docs/results.md, none on another page)")
     argv = sys.argv[1:] if argv is None else list(argv)
     args = ap.parse_args(argv)
     code = code_info(ROOT)  # before this report writes its own outputs (tracked files themselves)
@@ -321,6 +323,11 @@ def main(argv=None) -> None:
     check_report_config(cfg)
     jobs = cfg["parallel_jobs"]
     args.out = args.out.resolve()
+    notes = args.notes
+    if notes is None and args.out == (ROOT / "docs" / "results.md").resolve():
+        notes = ROOT / "docs" / "results_notes.md"
+    if notes is not None and not notes.is_file():
+        raise SystemExit(f"report: --notes {notes}: no such file")
     figures = (args.figures or args.out.parent / "figures").resolve()
     figures.mkdir(parents=True, exist_ok=True)
     runs = load_runs(args.dirs)
@@ -414,8 +421,8 @@ def main(argv=None) -> None:
         for caption, path in render_pictures(runs, figures):
             lines += [f"![{caption}]({Path(path).relative_to(args.out.parent) if Path(path).is_relative_to(args.out.parent) else path})", ""]
 
-    if args.notes.is_file():
-        lines += ["", args.notes.read_text().strip(), ""]
+    if notes is not None:
+        lines += ["", notes.read_text().strip(), ""]
 
     lines += ["", "## Provenance", "", f"Generated at commit `{code['commit'] or 'unknown'}`{' (with uncommitted changes)' if code['dirty'] else ''}.", "",
               "Commands:", "", "```bash"]
