@@ -6,6 +6,7 @@ defaults:
   - _self_
 
 policy: random          # "random" or a checkpoint path (.pt)
+run: null               # a training run's directory: its policy.pt on its own env, safety and episode settings
 seed: 0
 frames: [0, 25, 100]    # policy steps whose state is written as PNG (step 0 = after reset); past the end: the last
 width: 640

@@ -33,7 +33,7 @@ from nullspace_rl.experiment import make_experiment_env
 from nullspace_rl.policies import load_policy
 from nullspace_rl.training.critic_fit import load_run_config
 from nullspace_rl.training.loop import TrainingError
-from nullspace_rl.training.provenance import override_keys
+from nullspace_rl.training.provenance import run_setup
 
 log = logging.getLogger(__name__)
 
@@ -44,7 +44,7 @@ RUN_SETTINGS = ("env", "safety", "episode", "policy", "command")
 
 def output_subdir(run: str | None, env: str, safety: str) -> str:
     """``<env>/<safety>`` of the output directory (``conf/evaluate.yaml``'s ``hydra.run.dir``): with
-    ``run=``, the run's own (``run`` if the run has no configuration, which :func:`run_setup` reports)."""
+    ``run=``, the run's own (``run`` if the run has no configuration, which :func:`evaluation_setup` reports)."""
     if run is None:
         return f"{env}/{safety}"
     try:
@@ -57,18 +57,11 @@ def output_subdir(run: str | None, env: str, safety: str) -> str:
 OmegaConf.register_new_resolver("evaluate_subdir", output_subdir)
 
 
-def run_setup(run: Path) -> tuple[DictConfig, str]:
+def evaluation_setup(run: Path) -> tuple[DictConfig, str]:
     """The run's own configuration and its ``policy.pt``; ``ValueError`` naming an override of
     :data:`RUN_SETTINGS` given with ``run=`` or a missing policy file."""
-    overrides = HydraConfig.get().overrides.task
-    given = [o for o, key in zip(overrides, override_keys(overrides)) if key.split(".")[0] in RUN_SETTINGS]
-    if given:
-        raise ValueError(f"run={run}: its env, safety, episode settings and policy are the run's own; "
-                         f"drop {given}")
-    policy = run / "policy.pt"
-    if not policy.is_file():
-        raise FileNotFoundError(f"run={run}: no policy.pt (a run writes it when it finishes)")
-    return load_run_config(run), str(policy)
+    setup, policy = run_setup(run, HydraConfig.get().overrides.task, RUN_SETTINGS)
+    return setup, str(policy)
 
 
 @hydra.main(config_path="../conf", config_name="evaluate", version_base="1.3")
@@ -78,7 +71,7 @@ def main(cfg: DictConfig) -> None:
         if isinstance(value, bool) or not isinstance(value, int) or value < low:
             raise ValueError(f"{key} must be an integer >= {low}, got {value!r}")
     torch.manual_seed(cfg.seed)
-    setup, policy_spec = (cfg, cfg.policy) if cfg.run is None else run_setup(Path(cfg.run))
+    setup, policy_spec = (cfg, cfg.policy) if cfg.run is None else evaluation_setup(Path(cfg.run))
     env = make_experiment_env(setup.env, setup.safety, policy_rate_hz=setup.episode.policy_rate_hz,
                               max_policy_steps=setup.episode.max_policy_steps)
     env.set_seed(int(cfg.seed))

@@ -4,6 +4,7 @@ MuJoCo's offscreen renderer works without a display or GPU through OSMesa (``MUJ
 Debian's ``libosmesa6``; ``scripts/setup_env.sh`` sets both up).
 
     python scripts/render.py env=panda_book frames=[0,50,299] mp4=true
+    python scripts/render.py run=<run directory>     # its policy.pt on its own env, safety and episode settings
 
 Writes ``<env>_step<k>.png`` for each requested policy step (and ``<env>.mp4``) and prints their
 paths, the last line as JSON.
@@ -28,6 +29,10 @@ from matplotlib import image as mpimg  # noqa: E402
 
 from nullspace_rl.experiment import make_experiment_env  # noqa: E402
 from nullspace_rl.policies import load_policy  # noqa: E402
+from nullspace_rl.training.provenance import run_setup  # noqa: E402
+
+#: What ``run=`` takes from the run: settings that must not be given with it.
+RUN_SETTINGS = ("env", "safety", "episode", "policy")
 
 
 def render_episode(env, policy, max_steps: int, width: int, height: int, camera: str):
@@ -53,26 +58,28 @@ def main(cfg: DictConfig) -> None:
     if bad:
         raise ValueError(f"frames: policy steps are integers >= 0 (0 = after reset), got {bad}")
     torch.manual_seed(cfg.seed)
-    env = make_experiment_env(cfg.env, cfg.safety, policy_rate_hz=cfg.episode.policy_rate_hz,
-                              max_policy_steps=cfg.episode.max_policy_steps)
+    setup, policy_spec = (cfg, cfg.policy) if cfg.run is None else run_setup(cfg.run, HydraConfig.get().overrides.task,
+                                                                            RUN_SETTINGS)
+    env = make_experiment_env(setup.env, setup.safety, policy_rate_hz=setup.episode.policy_rate_hz,
+                              max_policy_steps=setup.episode.max_policy_steps)
     env.set_seed(int(cfg.seed))
-    policy = load_policy(cfg.policy, env)
-    frames = render_episode(env, policy, int(cfg.episode.max_policy_steps), cfg.width, cfg.height, cfg.camera)
+    policy = load_policy(str(policy_spec), env)
+    frames = render_episode(env, policy, int(setup.episode.max_policy_steps), cfg.width, cfg.height, cfg.camera)
     out = Path(cfg.out_dir) if cfg.out_dir else Path(HydraConfig.get().runtime.output_dir)
     out.mkdir(parents=True, exist_ok=True)
     written = []
     for k in dict.fromkeys(min(k, len(frames) - 1) for k in cfg.frames):  # past the episode's end: its last frame, once
-        path = out / f"{cfg.env.name}_step{k:03d}.png"
+        path = out / f"{setup.env.name}_step{k:03d}.png"
         mpimg.imsave(path, frames[k])
         written.append(str(path))
     if cfg.mp4:
         import imageio.v2 as imageio
 
-        path = out / f"{cfg.env.name}.mp4"
+        path = out / f"{setup.env.name}.mp4"
         imageio.mimsave(path, frames, fps=cfg.fps)
         written.append(str(path))
     env.base_env.physics.free()  # release the GL context now rather than at interpreter exit
-    print(json.dumps({"env": cfg.env.name, "safety": cfg.safety.mode, "policy_steps": len(frames) - 1, "files": written}))
+    print(json.dumps({"env": setup.env.name, "safety": setup.safety.mode, "policy_steps": len(frames) - 1, "files": written}))
 
 
 if __name__ == "__main__":

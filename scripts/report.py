@@ -253,6 +253,11 @@ def plot_panel(ax, groups, env, safety, algos, title):
     return drawn
 
 
+def _quoted_value(path: Path) -> str:
+    """A path as a Hydra override's value, quoted (a ``,`` or ``=`` in it would split the override)."""
+    return "'" + str(path).replace("\\", "\\\\").replace("'", "\\'") + "'"
+
+
 def render_pictures(runs, figures: Path) -> list[tuple[str, str]]:
     """Fig. 1/3/4-like pictures of each task, from the policy of the null-space NAF run with the
     highest success rate over its last episodes (among equals the lowest seed, then the lowest
@@ -262,11 +267,10 @@ def render_pictures(runs, figures: Path) -> list[tuple[str, str]]:
         candidates = [r for r in runs if r["env"] == env and r["safety"] == "nullspace" and r["algo"] == "naf"
                       and (r["dir"] / "policy.pt").exists()]
         best = min(candidates, key=lambda r: (-r["summary"]["success_rate_last20"], r["seed"], r["threshold"]), default=None)
-        policy = None if best is None else best["dir"] / "policy.pt"
         label = "random commands" if best is None else f"trained NAF policy (seed {best['seed']}, threshold {best['threshold']:g} m)"
-        cmd = [sys.executable, str(ROOT / "scripts" / "render.py"), f"env={env}", f"policy={policy or 'random'}",
-               "frames=[0,300]", f"out_dir={figures}", f"hydra.run.dir={figures / '.render' / env}",
-               *([] if best is None else [f"safety.threshold={best['threshold']}"])]  # the run's, as the caption says
+        source = [f"env={env}", "policy=random"] if best is None else [f"run={_quoted_value(best['dir'])}"]  # its own settings
+        cmd = [sys.executable, str(ROOT / "scripts" / "render.py"), *source,
+               "frames=[0,300]", f"out_dir={_quoted_value(figures)}", f"hydra.run.dir={_quoted_value(figures / '.render' / env)}"]
         proc = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True)
         if proc.returncode != 0:
             raise SystemExit(f"report: rendering {env} failed:\n{proc.stderr[-2000:]}")

@@ -226,6 +226,22 @@ def test_render_script_writes_pictures(tmp_path):
     assert files[2].stat().st_size > 1000
 
 
+def test_render_script_draws_a_run_on_its_own_settings(tmp_path):
+    """``run=``: the run's policy on its env and episode settings (its episodes of 2 policy steps, so
+    a frame asked for past them is its last), and an override of those settings is refused."""
+    run = tmp_path / "run"
+    _script("train.py", "algo=naf", "train.episodes=1", "episode.max_policy_steps=2", "++algo.batch_size=4",
+            "++algo.updates_per_episode=1", "progress_bar=false", f"hydra.run.dir={run}")
+    out = _script("render.py", f"run={run}", "frames=[0,9]", "width=80", "height=60", f"out_dir={tmp_path}",
+                  f"hydra.run.dir={tmp_path / 'render'}")
+    assert out["env"] == "planar_reach" and out["policy_steps"] <= 2
+    assert [Path(f).name for f in out["files"]] == ["planar_reach_step000.png", f"planar_reach_step{out['policy_steps']:03d}.png"]
+    proc = subprocess.run([sys.executable, str(ROOT / "scripts" / "render.py"), f"run={run}", "env=panda_reach",
+                           f"hydra.run.dir={tmp_path / 'refused'}"], cwd=ROOT, capture_output=True, text=True, timeout=600,
+                          env={**os.environ, "MUJOCO_GL": "osmesa"})
+    assert proc.returncode != 0 and "settings are the run's own; drop ['env=panda_reach']" in proc.stderr
+
+
 def test_the_qp_solver_is_chosen_in_the_safety_config():
     torch.manual_seed(1)
     c = cfg("planar_reach", "nullspace", "safety.qp_solver=daqp")

@@ -165,6 +165,21 @@ def run_config(run_dir: Path) -> DictConfig:
     return cfg
 
 
+def run_setup(run_dir: Path, overrides, owned) -> tuple[DictConfig, Path]:
+    """The configuration of the finished run in ``run_dir`` (:func:`run_config`) and its
+    ``policy.pt``, for a script that evaluates or renders it on the run's own settings: ``ValueError``
+    naming the command-line ``overrides`` of the settings ``owned`` (top-level keys such as ``env``,
+    ``safety``) that the run decides; ``FileNotFoundError`` for a run without a policy or a config."""
+    run_dir = Path(run_dir)
+    given = [o for o, key in zip(overrides, override_keys(overrides)) if key.split(".")[0] in owned]
+    if given:
+        raise ValueError(f"run={run_dir}: its {', '.join(owned)} settings are the run's own; drop {given}")
+    policy = run_dir / "policy.pt"
+    if not policy.is_file():
+        raise FileNotFoundError(f"run={run_dir}: no policy.pt (a run writes it when it finishes)")
+    return run_config(run_dir), policy
+
+
 def run_command(run_dir: Path) -> dict | None:
     """The command (:func:`hydra_command`) of the run's latest start from its first episode: the one
     that made it (a resume repeats it with ``resume=true``; an earlier start from the first episode
