@@ -124,19 +124,23 @@ def saved_hydra(path: Path) -> dict:
     return OmegaConf.to_container(OmegaConf.load(path).hydra, resolve=False)
 
 
+def saved_command(path: Path) -> dict:
+    """``{"mode", "task", "hydra"}`` of the Hydra config saved at ``path``, as a start records its
+    command (:func:`~nullspace_rl.training.provenance.hydra_command`)."""
+    hydra_cfg = saved_hydra(path)
+    return {"mode": hydra_cfg.get("mode"), "task": hydra_cfg["overrides"]["task"], "hydra": hydra_cfg["overrides"]["hydra"]}
+
+
 def hydra_file_command(path: Path) -> str:
     """:func:`train_command` of the Hydra config saved at ``path``."""
-    hydra_cfg = saved_hydra(path)
-    return train_command(hydra_cfg.get("mode"), hydra_cfg["overrides"]["task"], hydra_cfg["overrides"]["hydra"])
+    return train_command(**saved_command(path))
 
 
-def job_overrides(run_dir: Path) -> list[str] | None:
-    """The task overrides of the job that made the run (its recorded command, else its
-    ``.hydra/hydra.yaml``); ``None`` when neither is there."""
+def job_command(run_dir: Path) -> dict | None:
+    """The command of the job that made the run: as the start that made it recorded it, else its
+    ``.hydra/hydra.yaml`` (runs made before starts recorded their command); ``None`` when neither."""
     command, saved = run_command(run_dir), run_dir / ".hydra" / "hydra.yaml"
-    if command is not None:
-        return command["task"]
-    return saved_hydra(saved)["overrides"]["task"] if saved.is_file() else None
+    return command if command is not None else (saved_command(saved) if saved.is_file() else None)
 
 
 def sweep_covers(multirun: dict, task: list[str]) -> bool:
@@ -433,17 +437,13 @@ def main(argv=None) -> None:
     commands = []
     for d in args.dirs:
         mr = Path(d) / "multirun.yaml"
-        own = [r for r in runs if r["dir"].is_relative_to(Path(d))]
+        jobs = [job_command(r["dir"]) for r in runs if r["dir"].is_relative_to(Path(d))]
+        jobs = [c for c in jobs if c is not None]
         if mr.is_file():  # the directory's last multirun; runs another one made there keep their own line
             commands.append(hydra_file_command(mr))
             multirun = saved_hydra(mr)
-            own = [r for r in own if (task := job_overrides(r["dir"])) is not None and not sweep_covers(multirun, task)]
-        for r in own:  # each run's own command line, as the start that made it recorded it
-            command, recorded = run_command(r["dir"]), r["dir"] / ".hydra" / "hydra.yaml"
-            if command is not None:
-                commands.append(train_command(command["mode"], command["task"], command["hydra"]))
-            elif recorded.is_file():  # runs made before starts recorded their command
-                commands.append(hydra_file_command(recorded))
+            jobs = [c for c in jobs if not sweep_covers(multirun, c["task"])]
+        commands += [train_command(**c) for c in jobs]
     lines += list(dict.fromkeys(commands))
     lines += ["python scripts/report.py " + " ".join(shlex.quote(a) for a in argv), "```", ""]
     args.out.parent.mkdir(parents=True, exist_ok=True)

@@ -32,6 +32,7 @@ from nullspace_rl.objectives import (
     make_naf_network,
     make_reinforce_policy,
 )
+from nullspace_rl.training.files import fsync, replace_with
 
 POLICY_FORMAT = "nullspace_rl.policy/1"
 CHECKPOINT_FORMAT = "nullspace_rl.checkpoint/1"
@@ -45,21 +46,7 @@ _TRANSITIONS = "transitions"  # the filled part of the replay's storage, in a ch
 
 
 def _atomic_save(obj, path: Path) -> None:
-    """``torch.save`` to a temporary file, flushed to disk, then renamed to ``path``."""
-    tmp = path.with_name(path.name + ".tmp")
-    torch.save(obj, tmp)
-    _fsync(tmp)
-    os.replace(tmp, path)
-    _fsync(path.parent)
-
-
-def _fsync(path: Path) -> None:
-    """Flush a file's (or a directory's entries') writes to disk."""
-    fd = os.open(path, os.O_RDONLY)
-    try:
-        os.fsync(fd)
-    finally:
-        os.close(fd)
+    replace_with(path, lambda tmp: torch.save(obj, tmp))
 
 
 def _file_sizes(directory: Path) -> dict[str, int]:
@@ -80,7 +67,7 @@ def save_checkpoint(run_dir: Path, agent, episodes_done: int) -> None:
         if len(replay):
             replay.storage[: len(replay)].memmap(tmp / _TRANSITIONS)
         for path in [*tmp.rglob("*"), tmp]:
-            _fsync(path)
+            fsync(path)
         shutil.rmtree(run_dir / replay_dir, ignore_errors=True)
         os.replace(tmp, run_dir / replay_dir)
         replay_files = _file_sizes(run_dir / replay_dir)

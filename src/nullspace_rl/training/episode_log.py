@@ -12,20 +12,14 @@ last checkpoint (``episodes.jsonl`` stays exact).
 from __future__ import annotations
 
 import json
-import os
 from collections.abc import Mapping
 from pathlib import Path
 
 from torchrl.record.loggers import CSVLogger
 
+from nullspace_rl.training.files import replace_text
+
 LOGGERS = ("csv", "tensorboard")
-
-
-def replace_text(path: Path, text: str) -> None:
-    """Write ``text`` to ``path`` atomically: a process stopped meanwhile leaves the old file whole."""
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(text)
-    os.replace(tmp, path)
 
 
 def _lines(path: Path) -> list[tuple[str, dict]]:

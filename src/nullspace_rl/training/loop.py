@@ -25,7 +25,8 @@ from nullspace_rl.experiment import OBSERVATION_KEY, make_experiment_env
 from nullspace_rl.objectives import NonFiniteLossError
 from nullspace_rl.training.agents import make_agent
 from nullspace_rl.training.checkpoint import load_checkpoint, save_checkpoint, save_policy
-from nullspace_rl.training.episode_log import EpisodeLog, check_logger, read_episodes, replace_text
+from nullspace_rl.training.episode_log import EpisodeLog, check_logger, read_episodes
+from nullspace_rl.training.files import replace_text
 from nullspace_rl.training.provenance import (first_difference, read_run_info, record_start, recorded_settings, run_lock,
                                               run_settings)
 

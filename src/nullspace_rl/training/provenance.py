@@ -29,7 +29,7 @@ from pathlib import Path
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, OmegaConf
 
-from nullspace_rl.training.episode_log import replace_text
+from nullspace_rl.training.files import replace_text
 
 INFO_FILE = "run_info.json"
 RUN_SETTINGS = ("seed", "env", "safety", "algo", "train", "episode")  # what decides the numbers a run makes
