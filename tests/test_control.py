@@ -18,7 +18,7 @@ from nullspace_rl.control import (
     build_task,
     run_closed_loop,
 )
-from nullspace_rl.hqp import HQPResult
+from nullspace_rl.hqp import HQPBatchResult
 from nullspace_rl.robot import KinematicState, Robot, asset_path
 from nullspace_rl.tasks import AccelerationCommand, CommandError, PlaneConstraint, Posture
 
@@ -198,8 +198,13 @@ def test_non_finite_rows_are_refused_before_the_qp_levels(model):
 
 
 def test_level0_failure_brakes_within_acceleration_limits(controller, monkeypatch, caplog):
-    failed = HQPResult(x=None, slacks=[None] * 4, ok=False, failed_level=0, status=("x",) * 4, iterations=(0,) * 4)
-    monkeypatch.setattr(controller.qp, "solve", lambda levels: failed)
+    def failed(levels, batch_size):
+        return HQPBatchResult(x=np.full((1, 3), np.nan), has_x=np.zeros(1, dtype=bool),
+                              slacks=[np.full((1, lv.m_ineq + lv.m_eq), np.nan) for lv in levels],
+                              failed_level=np.zeros(1, dtype=np.int64), status=np.full((1, 4), "x", dtype=object),
+                              iterations=np.zeros((1, 4), dtype=np.int64))
+
+    monkeypatch.setattr(controller.qp, "solve_batch", failed)
     qd = torch.tensor([3.0, -0.001, 0.0], dtype=torch.float64)
     with caplog.at_level("WARNING"):
         out = controller.solve(torch.as_tensor(START), qd, torch.zeros(2, dtype=torch.float64))
@@ -213,19 +218,22 @@ def test_level0_failure_brakes_within_acceleration_limits(controller, monkeypatc
 
 
 def test_lower_level_failure_keeps_the_higher_levels_solution(controller, monkeypatch):
-    real_solve = controller.qp.solve
+    real_solve_batch = controller.qp.solve_batch
     q, qd = torch.as_tensor(START), torch.zeros(3, dtype=torch.float64)
-    top = real_solve(controller_levels(controller, q, qd)[:2])
+    top = controller.qp.solve(controller_levels(controller, q, qd)[:2])
 
-    def fail_from_level_2(levels):
-        r = real_solve(levels[:2])
-        return HQPResult(x=r.x, slacks=[*r.slacks, None, None], ok=False, failed_level=2,
-                         status=("solved", "solved", "PIQP_NUMERICS", "skipped"), iterations=(1, 1, 0, 0))
+    def fail_from_level_2(levels, batch_size):
+        r = real_solve_batch(levels[:2], batch_size)
+        slacks = [*r.slacks, *(np.full((1, lv.m_ineq + lv.m_eq), np.nan) for lv in levels[2:])]
+        return HQPBatchResult(x=r.x, has_x=r.has_x, slacks=slacks, failed_level=np.full(1, 2),
+                              status=np.array([["solved", "solved", "PIQP_NUMERICS", "skipped"]], dtype=object),
+                              iterations=np.array([[1, 1, 0, 0]]))
 
-    monkeypatch.setattr(controller.qp, "solve", fail_from_level_2)
+    monkeypatch.setattr(controller.qp, "solve_batch", fail_from_level_2)
     out = controller.solve(q, qd, torch.tensor([5.0, 5.0], dtype=torch.float64))
     np.testing.assert_allclose(out.qdd[0].numpy(), top.x, atol=1e-9)
     assert out.failed_level.item() == 2 and not out.braked.item() and controller.partial_failure_count == 1
+    assert all(torch.isfinite(w).all() for w in out.slacks)
 
 
 def controller_levels(controller, q, qd):

@@ -226,12 +226,12 @@ def test_update_path_matches_fresh_setup(n, make_qp):
         for a, b in zip(reused.slacks, fresh.slacks):
             np.testing.assert_allclose(a, b, atol=1e-9)
         if first_workspaces is None:
-            first_workspaces = list(qp._workspaces)
-        assert all(a is b for a, b in zip(qp._workspaces, first_workspaces))  # same solvers, updated
+            first_workspaces = list(qp._workspaces[0])
+        assert all(a is b for a, b in zip(qp._workspaces[0], first_workspaces))  # same solvers, updated
     # a change of shape sets up a new solver and is still right
     levels[1] = Level(A_eq=rng.standard_normal((1, n)), b_eq=rng.standard_normal(1))
     reused, fresh = qp.solve(levels), make_qp(n, shortcut=False).solve(levels)
-    assert qp._workspaces[1] is not first_workspaces[1]
+    assert qp._workspaces[0][1] is not first_workspaces[1]
     np.testing.assert_allclose(reused.x, fresh.x, atol=1e-9)
 
 

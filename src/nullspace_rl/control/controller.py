@@ -32,7 +32,7 @@ from typing import Sequence
 import numpy as np
 import torch
 
-from nullspace_rl.hqp import HierarchicalQP, HQPResult, Level
+from nullspace_rl.hqp import HierarchicalQP, HQPResult, LevelBatch
 from nullspace_rl.robot import KinematicState, Robot
 from nullspace_rl.tasks import AccelerationCommand, Task, TaskStack
 
@@ -276,50 +276,34 @@ class HierarchicalController:
                 state = self.state(q, qd)
                 q, qd = state.q, state.qd
                 rows = self._level_rows(state)
-        batch, n = q.shape
-        qdd = np.zeros((batch, n))
-        slacks = [np.zeros((batch, _rows_count(r))) for r in rows]
-        failed_level = np.full(batch, -1, dtype=np.int64)
-        braked = np.zeros(batch, dtype=bool)
-        qd_np = acc_limit = None  # for braking, on the first failure
+        batch = q.shape[0]
         # Rows checked once for the whole batch (finite, float64 from torch, shapes by construction):
-        # then each element's levels are views, built without copies or further checks.
-        empty = (None, None)
-        for i in range(batch):
-            levels = [
-                Level(*(empty if Ai is None else (Ai[i], bi[i])), *(empty if Ae is None else (Ae[i], be[i])),
-                      copy=False, validate=False)
-                for Ai, bi, Ae, be in rows
-            ]
-            result = self.qp.solve(levels)
-            if result.ok:
-                qdd[i] = result.x
-                for p, w in enumerate(result.slacks):
-                    slacks[p][i] = w
-                continue
-            failed_level[i] = result.failed_level
-            if result.x is None:
-                if qd_np is None:
-                    qd_np, acc_limit = _numpy(qd), _numpy(self.robot.limits.acceleration)
-                braked[i] = True
-                qdd[i] = np.clip(-qd_np[i] / self.dt, -acc_limit, acc_limit)
+        # the levels are views of them, built without copies or further checks.
+        levels = [LevelBatch(*r, copy=False, validate=False) for r in rows]
+        result = self.qp.solve_batch(levels, batch_size=batch)
+        qdd, slacks = result.x, result.slacks
+        failed = np.flatnonzero(~result.ok)
+        for i in failed:
+            one = result.element(i)
+            if one.x is None:
+                acc_limit = _numpy(self.robot.limits.acceleration)
+                qdd[i] = np.clip(-_numpy(qd[i]) / self.dt, -acc_limit, acc_limit)
                 self.brake_count += 1
                 log.warning("hierarchical QP failed at level %d (%s after %d iterations) before any level with rows "
-                            "solved; braking (%d so far)", *_failure(result), self.brake_count)
+                            "solved; braking (%d so far)", *_failure(one), self.brake_count)
             else:
-                qdd[i] = result.x
                 self.partial_failure_count += 1
                 log.warning("hierarchical QP failed at level %d (%s after %d iterations); using the solution of the "
-                            "levels above it (%d so far)", *_failure(result), self.partial_failure_count)
+                            "levels above it (%d so far)", *_failure(one), self.partial_failure_count)
             for p, level in enumerate(levels):
-                w = result.slacks[p]
-                slacks[p][i] = level.residual(qdd[i]) if w is None else w
+                if one.slacks[p] is None:
+                    slacks[p][i] = level.element(i).residual(qdd[i])
         self.solve_count += batch
         return ControlOutput(
             qdd=torch.from_numpy(qdd),
             slacks=[torch.from_numpy(w) for w in slacks],
-            failed_level=torch.from_numpy(failed_level),
-            braked=torch.from_numpy(braked),
+            failed_level=torch.from_numpy(result.failed_level),
+            braked=torch.from_numpy(~result.has_x),
         )
 
     def errors(self, q, qd) -> dict[str, torch.Tensor]:
@@ -337,6 +321,3 @@ def _failure(result: HQPResult) -> tuple[int, str, int]:
 def _numpy(t: torch.Tensor) -> np.ndarray:
     return t.numpy(force=True)
 
-
-def _rows_count(level_rows) -> int:
-    return sum(0 if a is None else a.shape[1] for a in level_rows[1::2])

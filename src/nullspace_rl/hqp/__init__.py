@@ -10,12 +10,15 @@ priority order, each in the set left optimal by the levels above::
     if res.ok:
         qdd = res.x
 
-Only numpy and PIQP are used; nothing here knows about robots.
+:meth:`HierarchicalQP.solve_batch` solves ``B`` such stacks of equal row counts at once
+(:class:`LevelBatch`: the rows with a leading batch axis), each problem as ``solve`` would.
+
+Only numpy, PIQP and DAQP are used; nothing here knows about robots.
 """
 
 from .errors import HQPConfigError
-from .level import Level
-from .result import HQPResult
+from .level import Level, LevelBatch
+from .result import HQPBatchResult, HQPResult
 from .solver import HierarchicalQP
 
-__all__ = ["HierarchicalQP", "HQPConfigError", "HQPResult", "Level"]
+__all__ = ["HierarchicalQP", "HQPBatchResult", "HQPConfigError", "HQPResult", "Level", "LevelBatch"]

@@ -4,18 +4,18 @@ from __future__ import annotations
 
 import numpy as np
 
-from .level import Level
+from .level import LevelBatch
 
-# lo <= A x <= hi; lo may be the scalar -inf.
+# lo <= A x <= hi for a batch: A (B, r, n), hi (B, r); lo (B, r) or the scalar -inf.
 FrozenBlock = tuple[np.ndarray, "np.ndarray | float", np.ndarray]
 
 
 def freeze(
-    level: Level, x: np.ndarray, inequality_band: float, equality_band: float, blocks: bool = True
+    level: LevelBatch, x: np.ndarray, inequality_band: float, equality_band: float, blocks: bool = True
 ) -> tuple[np.ndarray, list[FrozenBlock]]:
-    """The slack of ``level`` at its optimum ``x*`` and the rows that hold it there (paper eq. 7).
+    """The slack of ``level`` at its optima ``x*`` (``(B, n)``) and the rows that hold it there (eq. 7).
 
-    Returns ``w* = [max(0, A_ineq x* - b_ineq), A_eq x* - b_eq]`` and, with
+    Returns ``w* = [max(0, A_ineq x* - b_ineq), A_eq x* - b_eq]`` (``(B, m)``) and, with
     ``s = max(1, |b|, |A x*|)`` per row, the blocks::
 
         A_ineq x <= b_ineq + w*_ineq + inequality_band * s    (= max(A_ineq x*, b_ineq) + ...)
@@ -30,7 +30,7 @@ def freeze(
     slacks = []
     if level.m_ineq:
         A, b = level.A_ineq, level.b_ineq
-        Ax = A @ x
+        Ax = product(A, x)
         h = np.maximum(Ax, b)
         slacks.append(h - b)
         if blocks:
@@ -39,13 +39,21 @@ def freeze(
             out.append((A, -np.inf, hi))
     if level.m_eq:
         A, b = level.A_eq, level.b_eq
-        Ax = A @ x
+        Ax = product(A, x)
         slacks.append(Ax - b)
         if blocks:
             band = equality_band * _scale(Ax, b)
             _vacuous(A, band, 1.0)
             out.append((A, Ax - band, Ax + band))
-    return (slacks[0] if len(slacks) == 1 else np.concatenate(slacks)), out
+    return (slacks[0] if len(slacks) == 1 else np.concatenate(slacks, axis=1)), out
+
+
+def product(A: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """``A[i] @ x[i]`` for every ``i``: ``(B, m)`` from ``A`` ``(B, m, n)`` and ``x`` ``(B, n)``.
+
+    numpy's stacked ``matmul`` computes each product as the unbatched ``A[i] @ x[i]`` does, to the
+    last bit (``einsum`` does not)."""
+    return np.matmul(A, x[:, :, None])[:, :, 0]
 
 
 def _scale(Ax: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -57,6 +65,6 @@ def _scale(Ax: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 def _vacuous(A: np.ndarray, bound: np.ndarray, value: float) -> None:
     """Set ``bound`` to ``value`` on the zero rows of ``A``."""
-    nonzero = A.any(axis=1)
+    nonzero = A.any(axis=2)
     if not nonzero.all():
         bound[~nonzero] = value

@@ -12,27 +12,33 @@ _EMPTY_B = np.zeros(0)
 _EMPTY_B.flags.writeable = False
 
 
-def _as_rows(A, b, a_name: str, b_name: str, where: str, copy: bool = True) -> tuple[np.ndarray, np.ndarray]:
+def _as_rows(
+    A, b, a_name: str, b_name: str, where: str, copy: bool = True, batched: bool = False
+) -> tuple[np.ndarray, np.ndarray]:
     """Validate one (A, b) pair and return read-only float64 copies (or read-only views if
     ``copy`` is False and they already are float64 arrays).
 
     ``A`` must be 2-D real floating, ``b`` 1-D real floating with ``len(b) == A.shape[0]``,
-    both finite. ``A = b = None`` stands for zero rows.
+    both finite (``batched``: one more leading axis on both, of equal length). ``A = b = None``
+    stands for zero rows (returned as ``None, None`` when ``batched``).
     """
     if A is None and b is None:
-        return _EMPTY_A, _EMPTY_B
+        return (None, None) if batched else (_EMPTY_A, _EMPTY_B)
     if A is None or b is None:
         given, missing = (a_name, b_name) if b is None else (b_name, a_name)
         raise HQPConfigError(f"{where}: {given} given without {missing}")
     A = _as_float_array(A, a_name, where, copy)
     b = _as_float_array(b, b_name, where, copy)
-    if A.ndim != 2:
-        raise HQPConfigError(f"{where}: {a_name} must be 2-D, got shape {A.shape}")
-    if b.ndim != 1:
-        raise HQPConfigError(f"{where}: {b_name} must be 1-D, got shape {b.shape}")
-    if b.shape[0] != A.shape[0]:
+    extra = int(batched)
+    if A.ndim != 2 + extra:
+        raise HQPConfigError(f"{where}: {a_name} must be {2 + extra}-D, got shape {A.shape}")
+    if b.ndim != 1 + extra:
+        raise HQPConfigError(f"{where}: {b_name} must be {1 + extra}-D, got shape {b.shape}")
+    if batched and b.shape[0] != A.shape[0]:
+        raise HQPConfigError(f"{where}: {b_name} has {b.shape[0]} batch elements but {a_name} has {A.shape[0]}")
+    if b.shape[extra] != A.shape[extra]:
         raise HQPConfigError(
-            f"{where}: {b_name} has length {b.shape[0]} but {a_name} has {A.shape[0]} rows"
+            f"{where}: {b_name} has length {b.shape[extra]} but {a_name} has {A.shape[extra]} rows"
         )
     if not (np.isfinite(A).all() and np.isfinite(b).all()):
         bad = a_name if not np.isfinite(A).all() else b_name
@@ -102,6 +108,14 @@ class Level:
         """True when the level has no rows."""
         return self.b_ineq.shape[0] == 0 and self.b_eq.shape[0] == 0
 
+    def batch(self) -> LevelBatch:
+        """This level as a :class:`LevelBatch` of one problem (views of its read-only arrays)."""
+        return LevelBatch(
+            *((None, None) if not self.m_ineq else (self.A_ineq[None], self.b_ineq[None])),
+            *((None, None) if not self.m_eq else (self.A_eq[None], self.b_eq[None])),
+            copy=False, validate=False,
+        )
+
     def residual(self, x: np.ndarray) -> np.ndarray:
         """Slack of the rows at ``x``: ``[max(0, A_ineq x - b_ineq), A_eq x - b_eq]``."""
         w_ineq = np.maximum(self.A_ineq @ x - self.b_ineq, 0.0) if self.m_ineq else _EMPTY_B
@@ -111,3 +125,48 @@ class Level:
     def __repr__(self) -> str:
         n = next((A.shape[1] for A in (self.A_ineq, self.A_eq) if A.shape[0]), None)
         return f"Level(m_ineq={self.m_ineq}, m_eq={self.m_eq}, n={n})"
+
+
+class LevelBatch:
+    """The rows of one priority level for ``B`` problems at once: ``A_ineq[i] x_i <= b_ineq[i]`` and
+    ``A_eq[i] x_i = b_eq[i]`` for ``i < B``, every problem with the same numbers of rows.
+
+    ``A_ineq`` is ``(B, m_ineq, n)`` and ``b_ineq`` ``(B, m_ineq)``, likewise the equality rows;
+    either pair may be ``None`` (zero rows). Checked and copied as in :class:`Level` (``copy`` and
+    ``validate`` as there), the batch axes of the given pairs must have one length.
+    :meth:`Level.batch` makes a batch of one from a level without copying.
+    """
+
+    __slots__ = ("A_ineq", "b_ineq", "A_eq", "b_eq", "batch_size", "m_ineq", "m_eq")
+
+    def __init__(self, A_ineq=None, b_ineq=None, A_eq=None, b_eq=None, *, copy: bool = True, validate: bool = True):
+        if validate:
+            A_ineq, b_ineq = _as_rows(A_ineq, b_ineq, "A_ineq", "b_ineq", "LevelBatch", copy, batched=True)
+            A_eq, b_eq = _as_rows(A_eq, b_eq, "A_eq", "b_eq", "LevelBatch", copy, batched=True)
+            if A_ineq is not None and A_eq is not None and A_ineq.shape[0] != A_eq.shape[0]:
+                raise HQPConfigError(f"LevelBatch: A_ineq has {A_ineq.shape[0]} batch elements but A_eq has "
+                                     f"{A_eq.shape[0]}")
+        self.A_ineq, self.b_ineq, self.A_eq, self.b_eq = A_ineq, b_ineq, A_eq, b_eq
+        self.m_ineq = 0 if b_ineq is None else b_ineq.shape[1]
+        self.m_eq = 0 if b_eq is None else b_eq.shape[1]
+        given = b_ineq if b_ineq is not None else b_eq
+        #: ``B``, or None for a level given no rows at all.
+        self.batch_size: int | None = None if given is None else given.shape[0]
+
+    @property
+    def is_empty(self) -> bool:
+        """True when the level has no rows."""
+        return self.m_ineq == 0 and self.m_eq == 0
+
+    def element(self, i: int) -> Level:
+        """Problem ``i``'s rows as a :class:`Level` (read-only views, not checked again)."""
+        return Level(
+            *((None, None) if not self.m_ineq else (self.A_ineq[i], self.b_ineq[i])),
+            *((None, None) if not self.m_eq else (self.A_eq[i], self.b_eq[i])),
+            copy=False, validate=False,
+        )
+
+    def __repr__(self) -> str:
+        A = self.A_ineq if self.m_ineq else self.A_eq
+        n = None if A is None or not A.shape[1] else A.shape[2]
+        return f"LevelBatch(batch_size={self.batch_size}, m_ineq={self.m_ineq}, m_eq={self.m_eq}, n={n})"

@@ -43,3 +43,47 @@ class HQPResult:
     def num_solved(self) -> int:
         """Number of leading levels solved (or empty); ``x`` is the optimum of the last of them."""
         return len(self.status) if self.failed_level is None else self.failed_level
+
+
+@dataclass(frozen=True, slots=True)
+class HQPBatchResult:
+    """Outcome of :meth:`HierarchicalQP.solve_batch` on ``B`` problems of ``P`` levels.
+
+    Problem ``i`` is what :meth:`HierarchicalQP.solve` returns for it (:meth:`element` gives that
+    :class:`HQPResult`); as arrays:
+
+    Attributes:
+        x: ``(B, n)``; row ``i`` is problem ``i``'s solution after its last level that solved. NaN
+            where ``has_x`` is False (no level with rows solved: there is no solution to use).
+        has_x: ``(B,)`` bool, see ``x``.
+        slacks: One ``(B, m_p)`` array per level, as :attr:`HQPResult.slacks`; NaN in the rows of a
+            problem whose level ``p`` did not solve (the failed level and those below it).
+        failed_level: ``(B,)`` int64, the first level that failed, or ``-1``.
+        status: ``(B, P)`` object array of the status names of :attr:`HQPResult.status`.
+        iterations: ``(B, P)`` int64, the solver's iterations per level (0 when not run).
+    """
+
+    x: np.ndarray
+    has_x: np.ndarray
+    slacks: list[np.ndarray]
+    failed_level: np.ndarray
+    status: np.ndarray
+    iterations: np.ndarray
+
+    @property
+    def ok(self) -> np.ndarray:
+        """``(B,)`` bool: every level of the problem solved (empty levels count as solved)."""
+        return self.failed_level < 0
+
+    def element(self, i: int) -> HQPResult:
+        """Problem ``i``'s result as :meth:`HierarchicalQP.solve` gives it (views, not copies)."""
+        failed = int(self.failed_level[i])
+        solved = len(self.slacks) if failed < 0 else failed
+        return HQPResult(
+            x=self.x[i] if self.has_x[i] else None,
+            slacks=[w[i] if p < solved else None for p, w in enumerate(self.slacks)],
+            ok=failed < 0,
+            failed_level=None if failed < 0 else failed,
+            status=tuple(str(s) for s in self.status[i]),
+            iterations=tuple(int(k) for k in self.iterations[i]),
+        )

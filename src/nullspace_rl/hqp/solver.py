@@ -12,8 +12,8 @@ import piqp
 
 from .errors import HQPConfigError
 from .frozen import FrozenBlock, freeze
-from .level import Level
-from .result import EMPTY, NON_FINITE, SKIPPED, SOLVED, HQPResult
+from .level import Level, LevelBatch
+from .result import EMPTY, NON_FINITE, SKIPPED, SOLVED, HQPBatchResult, HQPResult
 from .unconstrained import is_feasible, normal_equations, unconstrained_optimum
 from .workspace import DaqpWorkspace, LevelWorkspace
 
@@ -65,10 +65,12 @@ class HierarchicalQP:
     solve's active set. When DAQP fails on a level (seen about once in a thousand random
     degenerate stacks, reported as infeasible), that level is solved by PIQP as above.
 
-    One solver is kept per level and only updated while that level's row counts and
-    those of the levels above are unchanged. A failed level (status not solved, or
-    non-finite x) stops the solve: ``x`` is the last solved level's optimum, or ``None``
-    if no level with rows solved before it (level 0 failed, or every level above it is empty); :attr:`failure_count` is incremented and one warning logged.
+    One solver is kept per level (per level of each problem of a batch, :meth:`solve` being
+    problem 0's) and only updated while that level's row counts and those of the levels above
+    are unchanged; DAQP's warm start is thus the same problem's previous active set. A failed
+    level (status not solved, or non-finite x) stops the solve: ``x`` is the last solved level's
+    optimum, or ``None`` if no level with rows solved before it (level 0 failed, or every level
+    above it is empty); :attr:`failure_count` is incremented and one warning logged.
 
     Args:
         n: Number of decision variables.
@@ -157,7 +159,7 @@ class HierarchicalQP:
         _check_settings("piqp", self._retry_settings, "retry_settings")
         self.failure_count = 0  # solves with a failed level
         self.retry_count = 0  # levels that needed the retry
-        self._workspaces: list[LevelWorkspace | None] = []
+        self._workspaces: list[list[LevelWorkspace | None]] = []  # per problem of a batch, per level
 
     def solve(self, levels: Sequence[Level]) -> HQPResult:
         """Solve ``levels`` (index 0 = highest priority) one after another.
@@ -169,69 +171,98 @@ class HierarchicalQP:
             HQPConfigError: an item is not a :class:`Level`, or a level's ``A`` does not
                 have ``n`` columns.
         """
-        self._check(levels)
+        for p, level in enumerate(levels):
+            if not isinstance(level, Level):
+                raise HQPConfigError(f"level {p}: expected a Level, got {type(level).__name__}")
+        return self.solve_batch([level.batch() for level in levels], batch_size=1).element(0)
+
+    def solve_batch(self, levels: Sequence[LevelBatch], batch_size: int | None = None) -> HQPBatchResult:
+        """Solve ``B`` hierarchical QPs of the same row counts, level by level for all of them.
+
+        Problem ``i`` is solved exactly as :meth:`solve` solves ``[level.element(i) for level in
+        levels]`` (the same arithmetic, bit for bit), each with solvers of its own: the batch's
+        closed-form shortcuts, slacks and frozen rows are computed for all problems at once, and only
+        the problems whose level needs a QP call the backend, one after another.
+
+        ``batch_size`` (``B``) is needed only when no level has rows; otherwise it is read from the
+        levels and, if given, checked against them.
+
+        Raises:
+            HQPConfigError: an item is not a :class:`LevelBatch`, a level's ``A`` does not have
+                ``n`` columns, or the levels' batch sizes differ (from each other or ``batch_size``).
+        """
+        B = self._check_batch(levels, batch_size)
         n, lam = self.n, self.regularization
         num = len(levels)
-        if len(self._workspaces) < num:
-            self._workspaces.extend([None] * (num - len(self._workspaces)))
-        x: np.ndarray | None = np.zeros(n)  # minimiser of λ‖x‖² when no level has rows
-        slacks: list[np.ndarray | None] = [None] * num
-        status = [SKIPPED] * num
-        iterations = [0] * num
+        while len(self._workspaces) < B:
+            self._workspaces.append([])
+        x = np.zeros((B, n))  # minimiser of λ‖x‖² when no level has rows
+        active = np.ones(B, dtype=bool)  # no level failed yet
+        failed_level = np.full(B, -1, dtype=np.int64)
+        slacks: list[np.ndarray] = []
+        status = np.full((B, num), SKIPPED, dtype=object)
+        iterations = np.zeros((B, num), dtype=np.int64)
         frozen: list[FrozenBlock] = []
         k = 0  # frozen rows so far
         key: tuple = ()  # row counts of the levels so far: a level's QP shape
-        failed = None
         band_frozen = False
         for p, level in enumerate(levels):
             m_ineq, m_eq = level.m_ineq, level.m_eq
             key += ((m_ineq, m_eq),)
             if m_ineq == 0 and m_eq == 0:
-                slacks[p], status[p] = np.zeros(0), EMPTY
+                slacks.append(np.zeros((B, 0)))
+                status[active, p] = EMPTY
                 continue
-            normal = normal_equations(level, n, lam) if m_eq else None
+            normal = normal_equations(level, n, lam)
             # Once a band is frozen, an unconstrained optimum inside it would be a coincidence.
             # With DAQP, a level with equality rows goes straight to the solver: an active-set solve
             # from the last active set costs less than the linear solve and test of the shortcut,
             # and gives the same optimum.
             try_shortcut = self.shortcut and not band_frozen and not (m_eq and self._solver == "daqp")
-            x_p = unconstrained_optimum(level, n, lam, normal) if try_shortcut else None
-            if x_p is None or not is_feasible(x_p, level, frozen):
-                ws = self._workspace(p, m_ineq, k, key)
-                ws.load(level, frozen, lam, normal)
+            if try_shortcut:
+                x_p, found = unconstrained_optimum(level, n, lam, normal)
+                needs_qp = active & ~(found & is_feasible(x_p, level, frozen))
+            else:
+                x_p, needs_qp = np.empty((B, n)), active.copy()
+            M, g = normal
+            F, lo, hi = _stack_frozen(frozen) if frozen and needs_qp.any() else (None, None, None)
+            for i in np.flatnonzero(needs_qp):
+                ws = self._workspace(i, p, m_ineq, k, key)
+                ws.load((M[i], g[i]), None if F is None else (F[i], lo[i], hi[i]),
+                        level.A_ineq[i] if m_ineq else None, level.b_ineq[i] if m_ineq else None)
                 solved, name = ws.outcome(ws.solve())
-                iterations[p] = ws.iterations
+                iterations[i, p] = ws.iterations
                 self.retry_count += ws.retried
-                x_p = ws.x
-                if not solved or not np.isfinite(x_p).all():
-                    status[p] = name if not solved else NON_FINITE
-                    failed = p
-                    break
-                x_p = x_p.copy()
-            x = x_p
-            status[p] = SOLVED
+                x_i = ws.x
+                if not solved or not np.isfinite(x_i).all():
+                    status[i, p] = name if not solved else NON_FINITE
+                    failed_level[i] = p
+                    active[i] = False
+                    continue
+                x_p[i] = x_i
+            x[active] = x_p[active]
+            status[active, p] = SOLVED
             # The last level's rows bound nothing below it: its slack only.
-            slacks[p], blocks = freeze(level, x, self.inequality_band, self.equality_band, blocks=p < num - 1)
+            slack, blocks = freeze(level, x, self.inequality_band, self.equality_band, blocks=p < num - 1)
+            slack[~active] = np.nan
+            slacks.append(slack)
             frozen += blocks
             k += m_ineq + m_eq
             band_frozen = band_frozen or m_eq > 0
-        if failed is not None:
+        has_x = np.ones(B, dtype=bool)
+        for i in np.flatnonzero(failed_level >= 0):
+            p = int(failed_level[i])
             self.failure_count += 1
-            if all(s == EMPTY for s in status[:failed]):
-                x = None  # no level with rows solved: there is no safe solution to fall back on
+            if all(s == EMPTY for s in status[i, :p]):
+                has_x[i] = False  # no level with rows solved: there is no safe solution to fall back on
+                x[i] = np.nan
             if self.log_failures:
                 logger.warning(
                     "hierarchical QP: level %d of %d failed (%s after %d iterations); failure %d",
-                    failed, num, status[failed], iterations[failed], self.failure_count,
+                    p, num, status[i, p], iterations[i, p], self.failure_count,
                 )
-        return HQPResult(
-            x=x,
-            slacks=slacks,
-            ok=failed is None,
-            failed_level=failed,
-            status=tuple(status),
-            iterations=tuple(iterations),
-        )
+        return HQPBatchResult(x=x, has_x=has_x, slacks=slacks, failed_level=failed_level, status=status,
+                              iterations=iterations)
 
     # The backend and its settings are fixed at construction, where they are checked: the levels'
     # solvers are set up with them once and then only updated. Another backend or settings need
@@ -263,24 +294,48 @@ class HierarchicalQP:
         state["_workspaces"] = []
         return state
 
-    def _check(self, levels: Sequence[Level]) -> None:
+    def _check_batch(self, levels: Sequence[LevelBatch], batch_size: int | None) -> int:
+        """The batch size ``B`` of ``levels``, checked (see :meth:`solve_batch`)."""
+        if batch_size is not None and (isinstance(batch_size, bool) or not isinstance(batch_size, (int, np.integer))
+                                       or batch_size < 1):
+            raise HQPConfigError(f"HierarchicalQP: batch_size must be a positive integer, got {batch_size!r}")
+        B = None if batch_size is None else int(batch_size)
         n = self.n
         for p, level in enumerate(levels):
-            if not isinstance(level, Level):
-                raise HQPConfigError(f"level {p}: expected a Level, got {type(level).__name__}")
+            if not isinstance(level, LevelBatch):
+                raise HQPConfigError(f"level {p}: expected a LevelBatch, got {type(level).__name__}")
             for name, A in (("A_ineq", level.A_ineq), ("A_eq", level.A_eq)):
-                if A.shape[0] and A.shape[1] != n:
-                    raise HQPConfigError(f"level {p}: {name} has {A.shape[1]} columns, expected n={n}")
+                if A is not None and A.shape[1] and A.shape[2] != n:
+                    raise HQPConfigError(f"level {p}: {name} has {A.shape[2]} columns, expected n={n}")
+            if level.batch_size is not None:
+                if B is not None and level.batch_size != B:
+                    raise HQPConfigError(f"level {p}: batch size {level.batch_size}, expected {B}")
+                B = level.batch_size
+        if B is None:
+            raise HQPConfigError("HierarchicalQP.solve_batch: no level has rows; give batch_size")
+        return B
 
-    def _workspace(self, p: int, m: int, k: int, key: tuple) -> LevelWorkspace:
-        ws = self._workspaces[p]
+    def _workspace(self, element: int, p: int, m: int, k: int, key: tuple) -> LevelWorkspace:
+        """Problem ``element``'s solver of level ``p``, set up anew when the QP's shape ``key`` changed."""
+        mine = self._workspaces[element]
+        if len(mine) <= p:
+            mine.extend([None] * (p + 1 - len(mine)))
+        ws = mine[p]
         if ws is None or ws.key != key:
             if self._solver == "daqp":
                 ws = DaqpWorkspace(self.n, m, k, key, self._settings, self._retry_settings, self._fallback_settings)
             else:
                 ws = LevelWorkspace(self.n, m, k, key, self._settings, self._retry_settings)
-            self._workspaces[p] = ws
+            mine[p] = ws
         return ws
+
+
+def _stack_frozen(frozen: Sequence[FrozenBlock]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The frozen blocks as one ``(F, lo, hi)``: ``(B, k, n)``, ``(B, k)``, ``(B, k)``."""
+    F = np.concatenate([A for A, _, _ in frozen], axis=1)
+    hi = np.concatenate([h for _, _, h in frozen], axis=1)
+    lo = np.concatenate([np.full(h.shape, lo) if isinstance(lo, float) else lo for _, lo, h in frozen], axis=1)
+    return F, lo, hi
 
 
 def _is_real(value) -> bool:

@@ -7,21 +7,23 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from .frozen import FrozenBlock
-from .level import Level
+from .frozen import FrozenBlock, product
+from .level import LevelBatch
 
 
-def normal_equations(level: Level, n: int, regularization: float) -> tuple[np.ndarray, np.ndarray]:
-    """``(A_eqᵀA_eq + λI, A_eqᵀ b_eq)`` (``(λI, 0)`` without equality rows): the level's objective
-    ``½(‖A_eq x - b_eq‖² + λ‖x‖²)`` is ``½ xᵀ M x - gᵀ x`` + const. Without equality rows the
-    arrays returned are shared and read-only."""
+def normal_equations(level: LevelBatch, n: int, regularization: float) -> tuple[np.ndarray, np.ndarray]:
+    """``(A_eqᵀA_eq + λI, A_eqᵀ b_eq)`` per problem, ``(B, n, n)`` and ``(B, n)`` (``(λI, 0)`` without
+    equality rows): the level's objective ``½(‖A_eq x - b_eq‖² + λ‖x‖²)`` is ``½ xᵀ M x - gᵀ x`` +
+    const. Without equality rows the arrays returned are read-only views of shared ones."""
     lam_eye, zeros = _constants(n, float(regularization))
     if not level.m_eq:
-        return lam_eye, zeros
+        B = level.batch_size or 1
+        return np.broadcast_to(lam_eye, (B, n, n)), np.broadcast_to(zeros, (B, n))
     A, b = level.A_eq, level.b_eq
-    M = A.T @ A
+    At = A.transpose(0, 2, 1)
+    M = np.matmul(At, A)
     np.add(M, lam_eye, out=M)
-    return M, A.T @ b
+    return M, np.matmul(At, b[:, :, None])[:, :, 0]
 
 
 @functools.lru_cache(maxsize=16)
@@ -33,36 +35,45 @@ def _constants(n: int, regularization: float) -> tuple[np.ndarray, np.ndarray]:
 
 
 def unconstrained_optimum(
-    level: Level, n: int, regularization: float, normal: tuple[np.ndarray, np.ndarray] | None = None
-) -> np.ndarray | None:
-    """Minimiser of ``½(‖A_eq x - b_eq‖² + λ‖x‖²)`` with every inequality ignored.
+    level: LevelBatch, n: int, regularization: float, normal: tuple[np.ndarray, np.ndarray] | None = None
+) -> tuple[np.ndarray, np.ndarray]:
+    """Minimisers of ``½(‖A_eq x - b_eq‖² + λ‖x‖²)`` with every inequality ignored, per problem.
 
-    Returns ``(A_eqᵀA_eq + λI)⁻¹ A_eqᵀ b_eq`` (``0`` without equality rows), or ``None``
-    when that matrix is singular (λ = 0 and rank-deficient ``A_eq``). ``normal`` may give
-    :func:`normal_equations` already computed.
+    Returns ``x`` (``(B, n)``: ``(A_eqᵀA_eq + λI)⁻¹ A_eqᵀ b_eq``, ``0`` without equality rows) and
+    ``found`` (``(B,)`` bool), False where that matrix is singular (λ = 0 and rank-deficient
+    ``A_eq``) or ``x`` is not finite. ``normal`` may give :func:`normal_equations` already computed.
     """
+    B = level.batch_size or 1
     if not level.m_eq:
-        return np.zeros(n) if regularization > 0.0 else None
+        return np.zeros((B, n)), np.full(B, regularization > 0.0)
     M, g = normal_equations(level, n, regularization) if normal is None else normal
     try:
-        x = np.linalg.solve(M, g)
-    except np.linalg.LinAlgError:
-        return None
-    return x if np.isfinite(x).all() else None
+        x = np.linalg.solve(M, g[:, :, None])[:, :, 0]
+    except np.linalg.LinAlgError:  # one singular matrix fails the whole stack: solve them one by one
+        x = np.zeros((B, n))
+        found = np.zeros(B, dtype=bool)
+        for i in range(B):
+            try:
+                x[i] = np.linalg.solve(M[i], g[i])
+                found[i] = True
+            except np.linalg.LinAlgError:
+                pass
+        return x, found & np.isfinite(x).all(axis=1)
+    return x, np.isfinite(x).all(axis=1)
 
 
-def is_feasible(x: np.ndarray, level: Level, frozen: Sequence[FrozenBlock]) -> bool:
-    """True when ``A_ineq x <= b_ineq`` and ``lo <= F x <= hi`` for every frozen block.
+def is_feasible(x: np.ndarray, level: LevelBatch, frozen: Sequence[FrozenBlock]) -> np.ndarray:
+    """Per problem (``(B,)`` bool): ``A_ineq x <= b_ineq`` and ``lo <= F x <= hi`` for every frozen block.
 
-    Then ``x`` with ``w = 0`` is the level's optimum: the level's QP is convex and its
+    Where true, ``x`` with ``w = 0`` is the level's optimum: the level's QP is convex and its
     unconstrained minimiser (see :func:`unconstrained_optimum`) is feasible.
     """
-    if level.m_ineq and not (level.A_ineq @ x <= level.b_ineq).all():
-        return False
+    feasible = np.ones(x.shape[0], dtype=bool)
+    if level.m_ineq:
+        feasible &= (product(level.A_ineq, x) <= level.b_ineq).all(axis=1)
     for F, lo, hi in frozen:
-        Fx = F @ x
-        if not (Fx <= hi).all():
-            return False
-        if not (isinstance(lo, float) and lo == -np.inf) and not (Fx >= lo).all():
-            return False
-    return True
+        Fx = product(F, x)
+        feasible &= (Fx <= hi).all(axis=1)
+        if not (isinstance(lo, float) and lo == -np.inf):
+            feasible &= (Fx >= lo).all(axis=1)
+    return feasible

@@ -6,15 +6,12 @@ default) and :class:`DaqpWorkspace` (DAQP, dual active set).
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
 import piqp
 
-from .frozen import FrozenBlock
-from .level import Level
-from .unconstrained import normal_equations
 
 
 class _Workspace:
@@ -53,29 +50,30 @@ class _Workspace:
 
     def load(
         self,
-        level: Level,
-        frozen: Sequence[FrozenBlock],
-        regularization: float,
-        normal: tuple[np.ndarray, np.ndarray] | None = None,
+        normal: tuple[np.ndarray, np.ndarray],
+        frozen: tuple[np.ndarray, np.ndarray, np.ndarray] | None,
+        A_ineq: np.ndarray | None,
+        b_ineq: np.ndarray | None,
     ) -> None:
-        """Write this call's data into the preallocated arrays (shapes must match ``key``).
+        """Write one problem's data into the preallocated arrays (shapes must match ``key``).
 
-        ``normal`` may give the level's :func:`~nullspace_rl.hqp.unconstrained.normal_equations`.
+        ``normal`` is ``(A_eqᵀA_eq + λI, A_eqᵀ b_eq)`` (see
+        :func:`~nullspace_rl.hqp.unconstrained.normal_equations`), ``frozen`` the ``k`` frozen rows
+        ``(F, lo, hi)`` (None when ``k = 0``), ``A_ineq, b_ineq`` the level's own ``m`` inequality
+        rows (None when ``m = 0``).
         """
-        n, k, c = self.n, self.k, self.c
-        Hxx, g = normal_equations(level, n, regularization) if normal is None else normal
-        np.negative(g, out=c[:n])
+        n, k = self.n, self.k
+        Hxx, g = normal
+        np.negative(g, out=self.c[:n])
         self.H[:n, :n] = Hxx
-        r = 0
-        for F, lo, hi in frozen:
-            r1 = r + F.shape[0]
-            self.G[r:r1, :n] = F
-            self.h_l[r:r1] = lo
-            self.h_u[r:r1] = hi
-            r = r1
+        if k:
+            F, lo, hi = frozen
+            self.G[:k, :n] = F
+            self.h_l[:k] = lo
+            self.h_u[:k] = hi
         if self.m:
-            self.G[k:, :n] = level.A_ineq
-            self.h_u[k:] = level.b_ineq
+            self.G[k:, :n] = A_ineq
+            self.h_u[k:] = b_ineq
 
 
 class LevelWorkspace(_Workspace):
