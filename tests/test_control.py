@@ -201,7 +201,7 @@ def test_level0_failure_brakes_within_acceleration_limits(controller, monkeypatc
     def failed(levels, batch_size):
         return HQPBatchResult(x=np.full((1, 3), np.nan), has_x=np.zeros(1, dtype=bool),
                               slacks=[np.full((1, lv.m_ineq + lv.m_eq), np.nan) for lv in levels],
-                              failed_level=np.zeros(1, dtype=np.int64), status=np.full((1, 4), "x", dtype=object),
+                              failed_level=np.zeros(1, dtype=np.int64), status=(("x",) * 4,),
                               iterations=np.zeros((1, 4), dtype=np.int64))
 
     monkeypatch.setattr(controller.qp, "solve_batch", failed)
@@ -226,7 +226,7 @@ def test_lower_level_failure_keeps_the_higher_levels_solution(controller, monkey
         r = real_solve_batch(levels[:2], batch_size)
         slacks = [*r.slacks, *(np.full((1, lv.m_ineq + lv.m_eq), np.nan) for lv in levels[2:])]
         return HQPBatchResult(x=r.x, has_x=r.has_x, slacks=slacks, failed_level=np.full(1, 2),
-                              status=np.array([["solved", "solved", "PIQP_NUMERICS", "skipped"]], dtype=object),
+                              status=(("solved", "solved", "PIQP_NUMERICS", "skipped"),),
                               iterations=np.array([[1, 1, 0, 0]]))
 
     monkeypatch.setattr(controller.qp, "solve_batch", fail_from_level_2)

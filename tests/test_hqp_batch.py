@@ -147,7 +147,7 @@ def test_levels_without_rows_need_the_batch_size():
         qp.solve_batch([LevelBatch(), LevelBatch()])
     result = qp.solve_batch([LevelBatch()], batch_size=3)
     np.testing.assert_array_equal(result.x, np.zeros((3, 2)))
-    assert result.status.tolist() == [["empty"]] * 3
+    assert result.status == (("empty",),) * 3
 
 
 @pytest.mark.parametrize(

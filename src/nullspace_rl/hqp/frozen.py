@@ -65,6 +65,6 @@ def _scale(Ax: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 def _vacuous(A: np.ndarray, bound: np.ndarray, value: float) -> None:
     """Set ``bound`` to ``value`` on the zero rows of ``A``."""
-    nonzero = A.any(axis=2)
-    if not nonzero.all():
+    nonzero = np.logical_or.reduce(A, axis=2)  # A.any(axis=2), without its Python wrapper
+    if not np.logical_and.reduce(nonzero, axis=None):
         bound[~nonzero] = value

@@ -59,7 +59,7 @@ class HQPBatchResult:
         slacks: One ``(B, m_p)`` array per level, as :attr:`HQPResult.slacks`; NaN in the rows of a
             problem whose level ``p`` did not solve (the failed level and those below it).
         failed_level: ``(B,)`` int64, the first level that failed, or ``-1``.
-        status: ``(B, P)`` object array of the status names of :attr:`HQPResult.status`.
+        status: per problem the tuple of its levels' status names, as :attr:`HQPResult.status`.
         iterations: ``(B, P)`` int64, the solver's iterations per level (0 when not run).
     """
 
@@ -67,7 +67,7 @@ class HQPBatchResult:
     has_x: np.ndarray
     slacks: list[np.ndarray]
     failed_level: np.ndarray
-    status: np.ndarray
+    status: tuple[tuple[str, ...], ...]
     iterations: np.ndarray
 
     @property
@@ -84,6 +84,6 @@ class HQPBatchResult:
             slacks=[w[i] if p < solved else None for p, w in enumerate(self.slacks)],
             ok=failed < 0,
             failed_level=None if failed < 0 else failed,
-            status=tuple(str(s) for s in self.status[i]),
+            status=self.status[i],
             iterations=tuple(int(k) for k in self.iterations[i]),
         )

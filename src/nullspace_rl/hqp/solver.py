@@ -196,11 +196,12 @@ class HierarchicalQP:
         num = len(levels)
         while len(self._workspaces) < B:
             self._workspaces.append([])
-        x = np.zeros((B, n))  # minimiser of λ‖x‖² when no level has rows
-        active = np.ones(B, dtype=bool)  # no level failed yet
-        failed_level = np.full(B, -1, dtype=np.int64)
+        x = None  # the last solved level's optima; 0 (the minimiser of λ‖x‖²) while no level has rows
+        failed_level = np.empty(B, dtype=np.int64)
+        failed_level.fill(-1)
+        failures: dict[int, str] = {}  # problem -> status of its failed level
+        active = None  # once a problem failed: the problems that have not
         slacks: list[np.ndarray] = []
-        status = np.full((B, num), SKIPPED, dtype=object)
         iterations = np.zeros((B, num), dtype=np.int64)
         frozen: list[FrozenBlock] = []
         k = 0  # frozen rows so far
@@ -211,7 +212,6 @@ class HierarchicalQP:
             key += ((m_ineq, m_eq),)
             if m_ineq == 0 and m_eq == 0:
                 slacks.append(np.zeros((B, 0)))
-                status[active, p] = EMPTY
                 continue
             normal = normal_equations(level, n, lam)
             # Once a band is frozen, an unconstrained optimum inside it would be a coincidence.
@@ -221,47 +221,61 @@ class HierarchicalQP:
             try_shortcut = self.shortcut and not band_frozen and not (m_eq and self._solver == "daqp")
             if try_shortcut:
                 x_p, found = unconstrained_optimum(level, n, lam, normal)
-                needs_qp = active & ~(found & is_feasible(x_p, level, frozen))
+                needs_qp = ~is_feasible(x_p, level, frozen) if found is None else ~(found & is_feasible(x_p, level, frozen))
+                todo = (needs_qp if active is None else needs_qp & active).nonzero()[0].tolist()
             else:
-                x_p, needs_qp = np.empty((B, n)), active.copy()
-            M, g = normal
-            F, lo, hi = _stack_frozen(frozen) if frozen and needs_qp.any() else (None, None, None)
-            for i in np.flatnonzero(needs_qp):
-                ws = self._workspace(i, p, m_ineq, k, key)
-                ws.load((M[i], g[i]), None if F is None else (F[i], lo[i], hi[i]),
-                        level.A_ineq[i] if m_ineq else None, level.b_ineq[i] if m_ineq else None)
-                solved, name = ws.outcome(ws.solve())
-                iterations[i, p] = ws.iterations
-                self.retry_count += ws.retried
-                x_i = ws.x
-                if not solved or not np.isfinite(x_i).all():
-                    status[i, p] = name if not solved else NON_FINITE
-                    failed_level[i] = p
-                    active[i] = False
-                    continue
-                x_p[i] = x_i
-            x[active] = x_p[active]
-            status[active, p] = SOLVED
+                x_p = np.empty((B, n))
+                todo = list(range(B)) if active is None else active.nonzero()[0].tolist()
+            if todo:
+                M, g = normal
+                for i in todo:
+                    ws = self._workspace(i, p, m_ineq, k, key)
+                    ws.load(i, (M, g), frozen, level)
+                    solved, name = ws.outcome(ws.solve())
+                    iterations[i, p] = ws.iterations
+                    self.retry_count += ws.retried
+                    x_i = ws.x
+                    if not solved or not np.isfinite(x_i).all():
+                        failures[i] = name if not solved else NON_FINITE
+                        failed_level[i] = p
+                        if active is None:
+                            active = np.ones(B, dtype=bool)
+                        active[i] = False
+                    else:
+                        x_p[i] = x_i
+            if active is None:
+                x = x_p
+            else:
+                if x is None:
+                    x = np.zeros((B, n))
+                x[active] = x_p[active]
             # The last level's rows bound nothing below it: its slack only.
             slack, blocks = freeze(level, x, self.inequality_band, self.equality_band, blocks=p < num - 1)
-            slack[~active] = np.nan
+            if active is not None:
+                slack[~active] = np.nan
             slacks.append(slack)
             frozen += blocks
             k += m_ineq + m_eq
             band_frozen = band_frozen or m_eq > 0
-        has_x = np.ones(B, dtype=bool)
-        for i in np.flatnonzero(failed_level >= 0):
+        if x is None:
+            x = np.zeros((B, n))
+        solved_row = tuple(EMPTY if level.is_empty else SOLVED for level in levels)
+        status = [solved_row] * B
+        has_x = np.empty(B, dtype=bool)
+        has_x.fill(True)
+        for i, name in failures.items():
             p = int(failed_level[i])
+            status[i] = (*solved_row[:p], name, *(SKIPPED,) * (num - p - 1))
             self.failure_count += 1
-            if all(s == EMPTY for s in status[i, :p]):
+            if all(level.is_empty for level in levels[:p]):
                 has_x[i] = False  # no level with rows solved: there is no safe solution to fall back on
                 x[i] = np.nan
             if self.log_failures:
                 logger.warning(
                     "hierarchical QP: level %d of %d failed (%s after %d iterations); failure %d",
-                    p, num, status[i, p], iterations[i, p], self.failure_count,
+                    p, num, name, iterations[i, p], self.failure_count,
                 )
-        return HQPBatchResult(x=x, has_x=has_x, slacks=slacks, failed_level=failed_level, status=status,
+        return HQPBatchResult(x=x, has_x=has_x, slacks=slacks, failed_level=failed_level, status=tuple(status),
                               iterations=iterations)
 
     # The backend and its settings are fixed at construction, where they are checked: the levels'
@@ -304,9 +318,10 @@ class HierarchicalQP:
         for p, level in enumerate(levels):
             if not isinstance(level, LevelBatch):
                 raise HQPConfigError(f"level {p}: expected a LevelBatch, got {type(level).__name__}")
-            for name, A in (("A_ineq", level.A_ineq), ("A_eq", level.A_eq)):
-                if A is not None and A.shape[1] and A.shape[2] != n:
-                    raise HQPConfigError(f"level {p}: {name} has {A.shape[2]} columns, expected n={n}")
+            if level.m_ineq and level.A_ineq.shape[2] != n:
+                raise HQPConfigError(f"level {p}: A_ineq has {level.A_ineq.shape[2]} columns, expected n={n}")
+            if level.m_eq and level.A_eq.shape[2] != n:
+                raise HQPConfigError(f"level {p}: A_eq has {level.A_eq.shape[2]} columns, expected n={n}")
             if level.batch_size is not None:
                 if B is not None and level.batch_size != B:
                     raise HQPConfigError(f"level {p}: batch size {level.batch_size}, expected {B}")
@@ -328,14 +343,6 @@ class HierarchicalQP:
                 ws = LevelWorkspace(self.n, m, k, key, self._settings, self._retry_settings)
             mine[p] = ws
         return ws
-
-
-def _stack_frozen(frozen: Sequence[FrozenBlock]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The frozen blocks as one ``(F, lo, hi)``: ``(B, k, n)``, ``(B, k)``, ``(B, k)``."""
-    F = np.concatenate([A for A, _, _ in frozen], axis=1)
-    hi = np.concatenate([h for _, _, h in frozen], axis=1)
-    lo = np.concatenate([np.full(h.shape, lo) if isinstance(lo, float) else lo for _, lo, h in frozen], axis=1)
-    return F, lo, hi
 
 
 def _is_real(value) -> bool:

@@ -15,10 +15,10 @@ def normal_equations(level: LevelBatch, n: int, regularization: float) -> tuple[
     """``(A_eqᵀA_eq + λI, A_eqᵀ b_eq)`` per problem, ``(B, n, n)`` and ``(B, n)`` (``(λI, 0)`` without
     equality rows): the level's objective ``½(‖A_eq x - b_eq‖² + λ‖x‖²)`` is ``½ xᵀ M x - gᵀ x`` +
     const. Without equality rows the arrays returned are read-only views of shared ones."""
-    lam_eye, zeros = _constants(n, float(regularization))
     if not level.m_eq:
-        B = level.batch_size or 1
-        return np.broadcast_to(lam_eye, (B, n, n)), np.broadcast_to(zeros, (B, n))
+        return _constants(n, float(regularization), level.batch_size or 1)
+    lam_eye, _ = _constants(n, float(regularization), 1)
+    lam_eye = lam_eye[0]
     A, b = level.A_eq, level.b_eq
     At = A.transpose(0, 2, 1)
     M = np.matmul(At, A)
@@ -26,12 +26,13 @@ def normal_equations(level: LevelBatch, n: int, regularization: float) -> tuple[
     return M, np.matmul(At, b[:, :, None])[:, :, 0]
 
 
-@functools.lru_cache(maxsize=16)
-def _constants(n: int, regularization: float) -> tuple[np.ndarray, np.ndarray]:
+@functools.lru_cache(maxsize=64)
+def _constants(n: int, regularization: float, batch: int) -> tuple[np.ndarray, np.ndarray]:
+    """``λI`` and ``0`` for ``batch`` problems, ``(batch, n, n)`` and ``(batch, n)`` read-only views."""
     lam_eye = regularization * np.eye(n)
     zeros = np.zeros(n)
     lam_eye.flags.writeable = zeros.flags.writeable = False
-    return lam_eye, zeros
+    return np.broadcast_to(lam_eye, (batch, n, n)), np.broadcast_to(zeros, (batch, n))
 
 
 def unconstrained_optimum(
@@ -41,11 +42,11 @@ def unconstrained_optimum(
 
     Returns ``x`` (``(B, n)``: ``(A_eqᵀA_eq + λI)⁻¹ A_eqᵀ b_eq``, ``0`` without equality rows) and
     ``found`` (``(B,)`` bool), False where that matrix is singular (λ = 0 and rank-deficient
-    ``A_eq``) or ``x`` is not finite. ``normal`` may give :func:`normal_equations` already computed.
+    ``A_eq``) or ``x`` is not finite; ``found`` is None when it is True for every problem. ``normal`` may give :func:`normal_equations` already computed.
     """
     B = level.batch_size or 1
     if not level.m_eq:
-        return np.zeros((B, n)), np.full(B, regularization > 0.0)
+        return np.zeros((B, n)), (None if regularization > 0.0 else np.zeros(B, dtype=bool))
     M, g = normal_equations(level, n, regularization) if normal is None else normal
     try:
         x = np.linalg.solve(M, g[:, :, None])[:, :, 0]
@@ -68,12 +69,14 @@ def is_feasible(x: np.ndarray, level: LevelBatch, frozen: Sequence[FrozenBlock])
     Where true, ``x`` with ``w = 0`` is the level's optimum: the level's QP is convex and its
     unconstrained minimiser (see :func:`unconstrained_optimum`) is feasible.
     """
-    feasible = np.ones(x.shape[0], dtype=bool)
+    tests = []
     if level.m_ineq:
-        feasible &= (product(level.A_ineq, x) <= level.b_ineq).all(axis=1)
+        tests.append(product(level.A_ineq, x) <= level.b_ineq)
     for F, lo, hi in frozen:
         Fx = product(F, x)
-        feasible &= (Fx <= hi).all(axis=1)
+        tests.append(Fx <= hi)
         if not (isinstance(lo, float) and lo == -np.inf):
-            feasible &= (Fx >= lo).all(axis=1)
-    return feasible
+            tests.append(Fx >= lo)
+    if not tests:
+        return np.ones(x.shape[0], dtype=bool)
+    return (tests[0] if len(tests) == 1 else np.concatenate(tests, axis=1)).all(axis=1)

@@ -6,11 +6,14 @@ default) and :class:`DaqpWorkspace` (DAQP, dual active set).
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
 import piqp
+
+from .frozen import FrozenBlock
+from .level import LevelBatch
 
 
 
@@ -50,30 +53,32 @@ class _Workspace:
 
     def load(
         self,
+        i: int,
         normal: tuple[np.ndarray, np.ndarray],
-        frozen: tuple[np.ndarray, np.ndarray, np.ndarray] | None,
-        A_ineq: np.ndarray | None,
-        b_ineq: np.ndarray | None,
+        frozen: Sequence[FrozenBlock],
+        level: LevelBatch,
     ) -> None:
-        """Write one problem's data into the preallocated arrays (shapes must match ``key``).
+        """Write problem ``i``'s data of a batch into the preallocated arrays (shapes must match ``key``).
 
         ``normal`` is ``(A_eqᵀA_eq + λI, A_eqᵀ b_eq)`` (see
-        :func:`~nullspace_rl.hqp.unconstrained.normal_equations`), ``frozen`` the ``k`` frozen rows
-        ``(F, lo, hi)`` (None when ``k = 0``), ``A_ineq, b_ineq`` the level's own ``m`` inequality
-        rows (None when ``m = 0``).
+        :func:`~nullspace_rl.hqp.unconstrained.normal_equations`), ``frozen`` the blocks of the
+        ``k`` frozen rows ``lo <= F x <= hi``, ``level`` the level whose own ``m`` inequality rows
+        this QP holds.
         """
         n, k = self.n, self.k
         Hxx, g = normal
-        np.negative(g, out=self.c[:n])
-        self.H[:n, :n] = Hxx
-        if k:
-            F, lo, hi = frozen
-            self.G[:k, :n] = F
-            self.h_l[:k] = lo
-            self.h_u[:k] = hi
+        np.negative(g[i], out=self.c[:n])
+        self.H[:n, :n] = Hxx[i]
+        r = 0
+        for F, lo, hi in frozen:
+            r1 = r + F.shape[1]
+            self.G[r:r1, :n] = F[i]
+            self.h_l[r:r1] = lo if isinstance(lo, float) else lo[i]
+            self.h_u[r:r1] = hi[i]
+            r = r1
         if self.m:
-            self.G[k:, :n] = A_ineq
-            self.h_u[k:] = b_ineq
+            self.G[k:, :n] = level.A_ineq[i]
+            self.h_u[k:] = level.b_ineq[i]
 
 
 class LevelWorkspace(_Workspace):
