@@ -236,6 +236,44 @@ def test_lower_level_failure_keeps_the_higher_levels_solution(controller, monkey
     assert all(torch.isfinite(w).all() for w in out.slacks)
 
 
+def test_one_failed_element_of_a_batch_brakes_alone(controller, monkeypatch, caplog):
+    """Element 1's top level fails: it brakes, the other elements get what they get without the failure."""
+    import piqp
+
+    class Failing:
+        """A level's solver that solves, then reports a failure."""
+
+        def __init__(self, ws):
+            self.ws = ws
+
+        def __getattr__(self, name):
+            return getattr(self.ws, name)
+
+        def solve(self):
+            self.ws.solve()
+            return piqp.PIQP_NUMERICS
+
+    rng = np.random.default_rng(3)
+    q = torch.as_tensor(START + rng.uniform(-0.2, 0.2, (3, 3)))
+    qd = torch.as_tensor(rng.uniform(-0.5, 0.5, (3, 3)))
+    a = torch.as_tensor(rng.uniform(-1, 1, (3, 2)))
+    controller.qp.shortcut = False  # level 0 goes to the backend, which can then fail
+    reference = copy.deepcopy(controller)
+    original = controller.qp._workspace
+    monkeypatch.setattr(controller.qp, "_workspace",
+                        lambda i, p, *args: Failing(original(i, p, *args)) if (i, p) == (1, 0) else original(i, p, *args))
+    with caplog.at_level("WARNING"):
+        out = controller.solve(q, qd, a)
+    expected = reference.solve(q, qd, a)
+    assert out.braked.tolist() == [False, True, False] and out.failed_level.tolist() == [-1, 0, -1]
+    acc = controller.robot.limits.acceleration
+    torch.testing.assert_close(out.qdd[1], torch.clamp(-qd[1] / DT, -acc, acc))
+    for i in (0, 2):
+        torch.testing.assert_close(out.qdd[i], expected.qdd[i], atol=0, rtol=0)
+    assert controller.brake_count == 1 and controller.solve_count == 3 and len(caplog.records) == 1
+    assert all(torch.isfinite(w).all() for w in out.slacks)
+
+
 def controller_levels(controller, q, qd):
     from nullspace_rl.hqp import Level
 

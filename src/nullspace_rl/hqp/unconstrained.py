@@ -37,7 +37,7 @@ def _constants(n: int, regularization: float, batch: int) -> tuple[np.ndarray, n
 
 def unconstrained_optimum(
     level: LevelBatch, n: int, regularization: float, normal: tuple[np.ndarray, np.ndarray] | None = None
-) -> tuple[np.ndarray, np.ndarray]:
+) -> tuple[np.ndarray, np.ndarray | None]:
     """Minimisers of ``½(‖A_eq x - b_eq‖² + λ‖x‖²)`` with every inequality ignored, per problem.
 
     Returns ``x`` (``(B, n)``: ``(A_eqᵀA_eq + λI)⁻¹ A_eqᵀ b_eq``, ``0`` without equality rows) and

@@ -16,7 +16,6 @@ from .frozen import FrozenBlock
 from .level import LevelBatch
 
 
-
 class _Workspace:
     """The QP of one level on decision variables ``z = [x, w]``.
 
