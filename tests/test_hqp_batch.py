@@ -126,7 +126,7 @@ def test_a_failed_problem_keeps_its_higher_levels_and_leaves_the_others_alone(mo
     assert np.isnan(result.slacks[2][2]).all() and np.isnan(result.slacks[3][2]).all()
     assert result.has_x.all() and qp.failure_count == 1
     assert [r.getMessage() for r in caplog.records] == [
-        "hierarchical QP: level 2 of 4 failed (PIQP_NUMERICS after %d iterations); failure 1"
+        "hierarchical QP: level 2 of 4 failed (PIQP_NUMERICS after %d iterations) in problem 2 of 4; failure 1"
         % result.iterations[2, 2]]
 
 
@@ -139,6 +139,11 @@ def test_a_problem_failing_at_level_zero_has_no_solution(monkeypatch):
     assert result.has_x.tolist() == [False, True, True] and result.failed_level.tolist() == [0, -1, -1]
     assert np.isnan(result.x[0]).all() and np.isfinite(result.x[1:]).all()
     assert result.element(0).x is None and result.element(0).slacks == [None, None, None]
+
+
+def test_a_batch_of_no_problems_is_refused():
+    with pytest.raises(HQPConfigError, match="the levels hold 0 problems"):
+        HierarchicalQP(3).solve_batch([LevelBatch(A_eq=np.ones((0, 1, 3)), b_eq=np.ones((0, 1)))])
 
 
 def test_levels_without_rows_need_the_batch_size():

@@ -65,9 +65,10 @@ class HierarchicalQP:
     solve's active set. When DAQP fails on a level (seen about once in a thousand random
     degenerate stacks, reported as infeasible), that level is solved by PIQP as above.
 
-    One solver is kept per level (per level of each problem of a batch, :meth:`solve` being
-    problem 0's) and only updated while that level's row counts and those of the levels above
-    are unchanged; DAQP's warm start is thus the same problem's previous active set. A failed
+    One solver is kept per level (per level of each position in a batch, :meth:`solve` being
+    position 0's) and only updated while that level's row counts and those of the levels above
+    are unchanged; DAQP's warm start is thus the active set of the problem solved at the same
+    position before. A failed
     level (status not solved, or non-finite x) stops the solve: ``x`` is the last solved level's
     optimum, or ``None`` if no level with rows solved before it (level 0 failed, or every level
     above it is empty); :attr:`failure_count` is incremented and one warning logged.
@@ -189,7 +190,9 @@ class HierarchicalQP:
 
         Raises:
             HQPConfigError: an item is not a :class:`LevelBatch`, a level's ``A`` does not have
-                ``n`` columns, or the levels' batch sizes differ (from each other or ``batch_size``).
+                ``n`` columns, the levels' batch sizes differ (from each other or ``batch_size``),
+                ``batch_size`` or the levels' batch size is not a positive integer, or no level has
+                rows and ``batch_size`` is not given.
         """
         B = self._check_batch(levels, batch_size)
         n, lam = self.n, self.regularization
@@ -263,7 +266,7 @@ class HierarchicalQP:
         status = [solved_row] * B
         has_x = np.empty(B, dtype=bool)
         has_x.fill(True)
-        for i, name in failures.items():
+        for i, name in sorted(failures.items()):
             p = int(failed_level[i])
             status[i] = (*solved_row[:p], name, *(SKIPPED,) * (num - p - 1))
             self.failure_count += 1
@@ -272,8 +275,8 @@ class HierarchicalQP:
                 x[i] = np.nan
             if self.log_failures:
                 logger.warning(
-                    "hierarchical QP: level %d of %d failed (%s after %d iterations); failure %d",
-                    p, num, name, iterations[i, p], self.failure_count,
+                    "hierarchical QP: level %d of %d failed (%s after %d iterations)%s; failure %d",
+                    p, num, name, iterations[i, p], f" in problem {i} of {B}" if B > 1 else "", self.failure_count,
                 )
         return HQPBatchResult(x=x, has_x=has_x, slacks=slacks, failed_level=failed_level, status=tuple(status),
                               iterations=iterations)
@@ -328,6 +331,8 @@ class HierarchicalQP:
                 B = level.batch_size
         if B is None:
             raise HQPConfigError("HierarchicalQP.solve_batch: no level has rows; give batch_size")
+        if B < 1:
+            raise HQPConfigError(f"HierarchicalQP.solve_batch: the levels hold {B} problems; a batch needs at least one")
         return B
 
     def _workspace(self, element: int, p: int, m: int, k: int, key: tuple) -> LevelWorkspace:

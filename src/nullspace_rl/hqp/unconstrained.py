@@ -42,7 +42,8 @@ def unconstrained_optimum(
 
     Returns ``x`` (``(B, n)``: ``(A_eqᵀA_eq + λI)⁻¹ A_eqᵀ b_eq``, ``0`` without equality rows) and
     ``found`` (``(B,)`` bool), False where that matrix is singular (λ = 0 and rank-deficient
-    ``A_eq``) or ``x`` is not finite; ``found`` is None when it is True for every problem. ``normal`` may give :func:`normal_equations` already computed.
+    ``A_eq``) or ``x`` is not finite; None instead of the array when the level has no equality rows and
+    λ > 0 (every problem's ``x = 0``). ``normal`` may give :func:`normal_equations` already computed.
     """
     B = level.batch_size or 1
     if not level.m_eq:
