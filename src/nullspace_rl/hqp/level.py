@@ -14,7 +14,7 @@ _EMPTY_B.flags.writeable = False
 
 def _as_rows(
     A, b, a_name: str, b_name: str, where: str, copy: bool = True, batched: bool = False
-) -> tuple[np.ndarray, np.ndarray]:
+) -> tuple[np.ndarray | None, np.ndarray | None]:
     """Validate one (A, b) pair and return read-only float64 copies (or read-only views if
     ``copy`` is False and they already are float64 arrays).
 
