@@ -67,14 +67,21 @@ def test_command_reaches_the_end_effector_in_free_space(controller):
     assert [w.shape[1] for w in out.slacks] == [sum(t.dim for t in level) for level in controller.levels]
 
 
-def test_batch_equals_single_solves(controller):
+@pytest.mark.parametrize("solver", ["piqp", "daqp"])
+def test_batch_equals_single_solves(model, solver):
+    robot = Robot.from_model(model)
+    controller = HierarchicalController(robot, build_levels(robot, STACK, DT), DT, solver=solver)
     rng = np.random.default_rng(0)
-    q = torch.as_tensor(START + rng.uniform(-0.2, 0.2, (4, 3)))
-    qd = torch.as_tensor(rng.uniform(-0.5, 0.5, (4, 3)))
-    a = torch.as_tensor(rng.uniform(-1, 1, (4, 2)))
-    batch = controller.solve(q, qd, a).qdd
-    single = torch.cat([controller.solve(q[i], qd[i], a[i]).qdd for i in range(4)])
-    torch.testing.assert_close(batch, single, atol=1e-9, rtol=0)
+    for _ in range(3):  # the batch's solvers set up, then updated (DAQP: warm-started per batch position)
+        q = torch.as_tensor(START + rng.uniform(-0.2, 0.2, (4, 3)))
+        qd = torch.as_tensor(rng.uniform(-0.5, 0.5, (4, 3)))
+        a = torch.as_tensor(rng.uniform(-1, 1, (4, 2)))
+        batch = controller.solve(q, qd, a)
+        singles = [controller.solve(q[i], qd[i], a[i]) for i in range(4)]
+        torch.testing.assert_close(batch.qdd, torch.cat([s.qdd for s in singles]), atol=1e-9, rtol=0)
+        for p, w in enumerate(batch.slacks):
+            torch.testing.assert_close(w, torch.cat([s.slacks[p] for s in singles]), atol=1e-9, rtol=0)
+        assert (batch.failed_level == -1).all()
 
 
 def test_compiled_rows_give_the_eager_solution_and_follow_changed_parameters(model):
