@@ -60,8 +60,8 @@ def unconstrained_optimum(
                 found[i] = True
             except np.linalg.LinAlgError:
                 pass
-        return x, found & np.isfinite(x).all(axis=1)
-    return x, np.isfinite(x).all(axis=1)
+        return x, found & _all_rows(np.isfinite(x))
+    return x, _all_rows(np.isfinite(x))
 
 
 def is_feasible(x: np.ndarray, level: LevelBatch, frozen: Sequence[FrozenBlock]) -> np.ndarray:
@@ -70,14 +70,18 @@ def is_feasible(x: np.ndarray, level: LevelBatch, frozen: Sequence[FrozenBlock])
     Where true, ``x`` with ``w = 0`` is the level's optimum: the level's QP is convex and its
     unconstrained minimiser (see :func:`unconstrained_optimum`) is feasible.
     """
-    tests = []
-    if level.m_ineq:
-        tests.append(product(level.A_ineq, x) <= level.b_ineq)
+    feasible = _all_rows(product(level.A_ineq, x) <= level.b_ineq) if level.m_ineq else None
     for F, lo, hi in frozen:
+        if feasible is not None and not feasible.any():
+            break  # no problem left to test
         Fx = product(F, x)
-        tests.append(Fx <= hi)
+        inside = _all_rows(Fx <= hi)
         if not (isinstance(lo, float) and lo == -np.inf):
-            tests.append(Fx >= lo)
-    if not tests:
-        return np.ones(x.shape[0], dtype=bool)
-    return (tests[0] if len(tests) == 1 else np.concatenate(tests, axis=1)).all(axis=1)
+            inside &= _all_rows(Fx >= lo)
+        feasible = inside if feasible is None else feasible & inside
+    return np.ones(x.shape[0], dtype=bool) if feasible is None else feasible
+
+
+def _all_rows(test: np.ndarray) -> np.ndarray:
+    """``test.all(axis=1)`` without numpy's Python wrapper around the reduction."""
+    return np.logical_and.reduce(test, axis=1)
