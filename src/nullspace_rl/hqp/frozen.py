@@ -52,7 +52,7 @@ def product(A: np.ndarray, x: np.ndarray) -> np.ndarray:
     """``A[i] @ x[i]`` for every ``i``: ``(B, m)`` from ``A`` ``(B, m, n)`` and ``x`` ``(B, n)``.
 
     numpy's stacked ``matmul`` computes each product as the unbatched ``A[i] @ x[i]`` does, to the
-    last bit (``einsum`` does not)."""
+    last bit (``einsum`` does not); numpy does not promise it, ``tests/test_hqp_batch.py`` checks it."""
     return np.matmul(A, x[:, :, None])[:, :, 0]
 
 
