@@ -1,9 +1,11 @@
-"""The ``make_qp`` fixture of the hqp tests: HierarchicalQP with each backend in turn (no tests here)."""
+"""Shared by the hqp and controller tests (no tests here): the ``make_qp`` fixture, HierarchicalQP with
+each backend in turn, and :func:`fail_problem`, which makes one problem's level of a batch fail."""
 
 from __future__ import annotations
 
 import functools
 
+import piqp
 import pytest
 
 from nullspace_rl.hqp import HierarchicalQP
@@ -15,3 +17,28 @@ BACKENDS = ("piqp", "daqp")
 def make_qp(request):
     """``HierarchicalQP`` with ``solver=`` each backend (the test runs once per backend)."""
     return functools.partial(HierarchicalQP, solver=request.param)
+
+
+class FailingWorkspace:
+    """A level's workspace that solves, then reports PIQP_NUMERICS."""
+
+    def __init__(self, ws):
+        self.ws = ws
+
+    def __getattr__(self, name):
+        return getattr(self.ws, name)
+
+    def solve(self):
+        self.ws.solve()
+        return piqp.PIQP_NUMERICS
+
+
+def fail_problem(monkeypatch, qp, element, level):
+    """Make level ``level`` of problem ``element`` fail in ``qp``'s batched solves."""
+    original = qp._workspace
+
+    def workspace(i, p, *args):
+        ws = original(i, p, *args)
+        return FailingWorkspace(ws) if (i, p) == (element, level) else ws
+
+    monkeypatch.setattr(qp, "_workspace", workspace)

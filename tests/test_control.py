@@ -10,6 +10,8 @@ import pytest
 import torch
 from omegaconf import OmegaConf
 
+from hqp_backends import fail_problem
+
 from nullspace_rl.control import (
     ControllerConfigError,
     HierarchicalController,
@@ -245,30 +247,13 @@ def test_lower_level_failure_keeps_the_higher_levels_solution(controller, monkey
 
 def test_one_failed_element_of_a_batch_brakes_alone(controller, monkeypatch, caplog):
     """Element 1's top level fails: it brakes, the other elements get what they get without the failure."""
-    import piqp
-
-    class Failing:
-        """A level's solver that solves, then reports a failure."""
-
-        def __init__(self, ws):
-            self.ws = ws
-
-        def __getattr__(self, name):
-            return getattr(self.ws, name)
-
-        def solve(self):
-            self.ws.solve()
-            return piqp.PIQP_NUMERICS
-
     rng = np.random.default_rng(3)
     q = torch.as_tensor(START + rng.uniform(-0.2, 0.2, (3, 3)))
     qd = torch.as_tensor(rng.uniform(-0.5, 0.5, (3, 3)))
     a = torch.as_tensor(rng.uniform(-1, 1, (3, 2)))
     controller.qp.shortcut = False  # level 0 goes to the backend, which can then fail
     reference = copy.deepcopy(controller)
-    original = controller.qp._workspace
-    monkeypatch.setattr(controller.qp, "_workspace",
-                        lambda i, p, *args: Failing(original(i, p, *args)) if (i, p) == (1, 0) else original(i, p, *args))
+    fail_problem(monkeypatch, controller.qp, element=1, level=0)
     with caplog.at_level("WARNING"):
         out = controller.solve(q, qd, a)
     expected = reference.solve(q, qd, a)

@@ -3,10 +3,9 @@
 import logging
 
 import numpy as np
-import piqp
 import pytest
 
-from hqp_backends import make_qp  # noqa: F401  (fixture)
+from hqp_backends import fail_problem, make_qp  # noqa: F401  (make_qp: fixture)
 
 from nullspace_rl.hqp import HierarchicalQP, HQPConfigError, Level, LevelBatch
 
@@ -80,30 +79,6 @@ def test_batch_of_one_is_solve():
     rng = np.random.default_rng(3)
     batch, problems = random_batch(rng, SHAPES[0], 1)
     assert_same(HierarchicalQP(3).solve_batch(batch), 0, HierarchicalQP(3).solve(problems[0]))
-
-
-class FailingWorkspace:
-    """A level's workspace that solves, then reports PIQP_NUMERICS."""
-
-    def __init__(self, ws):
-        self.ws = ws
-
-    def __getattr__(self, name):
-        return getattr(self.ws, name)
-
-    def solve(self):
-        self.ws.solve()
-        return piqp.PIQP_NUMERICS
-
-
-def fail_problem(monkeypatch, qp, element, level):
-    original = qp._workspace
-
-    def workspace(i, p, *args):
-        ws = original(i, p, *args)
-        return FailingWorkspace(ws) if (i, p) == (element, level) else ws
-
-    monkeypatch.setattr(qp, "_workspace", workspace)
 
 
 def test_a_failed_problem_keeps_its_higher_levels_and_leaves_the_others_alone(monkeypatch, caplog):

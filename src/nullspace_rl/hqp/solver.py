@@ -199,7 +199,7 @@ class HierarchicalQP:
         num = len(levels)
         while len(self._workspaces) < B:
             self._workspaces.append([])
-        x = None  # the last solved level's optima; 0 (the minimiser of λ‖x‖²) while no level has rows
+        x = np.zeros((B, n))  # the last solved level's optima; 0 (the minimiser of λ‖x‖²) while no level has rows
         failed_level = np.empty(B, dtype=np.int64)
         failed_level.fill(-1)
         failures: dict[int, str] = {}  # problem -> status of its failed level
@@ -224,7 +224,8 @@ class HierarchicalQP:
             try_shortcut = self.shortcut and not band_frozen and not (m_eq and self._solver == "daqp")
             if try_shortcut:
                 x_p, found = unconstrained_optimum(level, n, lam, normal)
-                needs_qp = ~is_feasible(x_p, level, frozen) if found is None else ~(found & is_feasible(x_p, level, frozen))
+                feasible = is_feasible(x_p, level, frozen)
+                needs_qp = ~feasible if found is None else ~(found & feasible)
                 todo = (needs_qp if active is None else needs_qp & active).nonzero()[0].tolist()
             else:
                 x_p = np.empty((B, n))
@@ -249,8 +250,6 @@ class HierarchicalQP:
             if active is None:
                 x = x_p
             else:
-                if x is None:
-                    x = np.zeros((B, n))
                 x[active] = x_p[active]
             # The last level's rows bound nothing below it: its slack only.
             slack, blocks = freeze(level, x, self.inequality_band, self.equality_band, blocks=p < num - 1)
@@ -260,8 +259,6 @@ class HierarchicalQP:
             frozen += blocks
             k += m_ineq + m_eq
             band_frozen = band_frozen or m_eq > 0
-        if x is None:
-            x = np.zeros((B, n))
         solved_row = tuple(EMPTY if level.is_empty else SOLVED for level in levels)
         status = [solved_row] * B
         has_x = np.empty(B, dtype=bool)
