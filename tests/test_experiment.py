@@ -13,7 +13,7 @@ import torch
 from hydra import compose, initialize_config_dir
 from torchrl.envs.utils import RandomPolicy, check_env_specs
 
-from nullspace_rl.evaluation import constraint_names, run_episode, summarize
+from nullspace_rl.evaluation import constraint_names, run_episode, split_episodes, summarize
 from nullspace_rl.experiment import ExperimentConfigError, make_experiment_env, policy_steps_per_decision
 from nullspace_rl.policies import load_policy
 from nullspace_rl.transforms import TransformConfigError
@@ -95,6 +95,35 @@ def test_a_batch_of_envs_steps_each_like_a_single_env():
     assert not td["violation"].any()
     with pytest.raises(ExperimentConfigError, match="num_envs"):
         make_experiment_env(c.env, c.safety, num_envs=0, **kwargs)
+
+
+def test_the_episodes_of_a_batch_rollout_end_each_at_its_own_end_as_a_single_env_plays_them():
+    """``break_when_all_done``: the envs of a batch that are done stop (partial steps) while the others
+    go on; ``split_episodes`` gives each element's episode up to its end, and a single env fed that
+    episode's commands plays the same episode."""
+    c = cfg("planar_reach", "baseline")
+    kwargs = dict(policy_rate_hz=c.episode.policy_rate_hz, max_policy_steps=25)
+    batched = make_experiment_env(c.env, c.safety, num_envs=3, **kwargs)
+    single = make_experiment_env(c.env, c.safety, **kwargs)
+    gen = torch.Generator().manual_seed(4)
+    policy = lambda td: td.set("action", torch.rand(td.batch_size + single.action_spec.shape, generator=gen) * 2 - 1)  # noqa: E731
+    rollout = batched.rollout(25, policy=policy, break_when_all_done=True)
+    episodes = split_episodes(rollout)
+    lengths = [e.shape[0] for e in episodes]
+    assert len(set(lengths)) > 1, lengths  # the violations end them at different steps
+    for episode in episodes:
+        ended = episode["next", "done"][-1].item()
+        assert ended or episode.shape[0] == 25
+        assert not episode["next", "done"][:-1].any()
+        td = single.reset()
+        for t in range(episode.shape[0]):
+            td = single.step(td.set("action", episode["action"][t]))
+            for key in ("observation", "reward", "done", "violation", "constraint_errors"):
+                torch.testing.assert_close(td["next", key], episode["next", key][t], atol=1e-7, rtol=0)
+            td = single.step_mdp(td)
+    assert split_episodes(episodes[0]) == [episodes[0]]
+    with pytest.raises(ValueError, match=r"\[T\] or \[B, T\], got \[1, 3, 3\]"):
+        split_episodes(rollout[:, :3].unsqueeze(0))
 
 
 def test_policy_rate_must_divide_into_controller_steps():

@@ -166,7 +166,8 @@ def test_a_step_that_leaves_parameters_non_finite_stops_the_run_before_its_check
     assert [r["episode"] for r in read_episodes(tmp_path / "episodes.jsonl")] == [0, 1]
 
 
-def test_non_finite_action_stops_the_run_naming_episode_and_step(tmp_path, monkeypatch):
+@pytest.mark.parametrize("parallel, named", [(1, "episode 0, step 0"), (2, "episodes 0-1, step 0")])
+def test_non_finite_action_stops_the_run_naming_episode_and_step(tmp_path, monkeypatch, parallel, named):
     from nullspace_rl.training import loop
 
     class NaNPolicy(torch.nn.Module):
@@ -182,8 +183,8 @@ def test_non_finite_action_stops_the_run_naming_episode_and_step(tmp_path, monke
         return agent
 
     monkeypatch.setattr(loop, "make_agent", agent_with_nan_policy)
-    with pytest.raises(TrainingError, match=r"episode 0, step 0"):
-        train(config(), tmp_path)
+    with pytest.raises(TrainingError, match=named):
+        train(config("train.episodes=2", f"train.parallel_episodes={parallel}"), tmp_path)
 
 
 def test_unknown_algorithm_is_refused(tmp_path):
@@ -736,3 +737,59 @@ def test_the_command_of_a_run_is_that_of_its_latest_start_from_the_first_episode
                {"start_episode": 2, "command": {"task": ["resume=true"]}}]
     (tmp_path / "run_info.json").write_text(json.dumps(records))
     assert run_command(tmp_path) == {"task": []}
+
+
+def test_episodes_played_together_are_each_logged_stored_and_updated_on(tmp_path, monkeypatch):
+    """``train.parallel_episodes=2``: two envs play two episodes at once, each until its own end (the
+    baseline's violations end them at different steps); each is logged, stored and updated on alone,
+    in order, and the run resumes after the last pair like a run that never stopped."""
+    from nullspace_rl.training import agents
+
+    updated = []
+    real = agents.NAFAgent.update
+
+    def update(self, episode_data):
+        updated.append((episode_data.shape[0], bool(episode_data["next", "done"][-1]), len(self.replay)))
+        return real(self, episode_data)
+
+    monkeypatch.setattr(agents.NAFAgent, "update", update)
+    pair = ["safety=baseline", "train.parallel_episodes=2", "episode.max_policy_steps=30", "seed=1"]
+    full, part = tmp_path / "full", tmp_path / "part"
+    full.mkdir()
+    part.mkdir()
+    train(config(*pair, "train.episodes=4"), full)
+    records = read_episodes(full / "episodes.jsonl")
+    assert [r["episode"] for r in records] == [0, 1, 2, 3]
+    assert [(r["steps"], r["violated"] or r["success"]) for r in records] == [(n, done) for n, done, _ in updated]
+    assert all(done or n == 30 for n, done, _ in updated)
+    assert len({r["steps"] for r in records}) > 1  # each episode is cut at its own end
+    # Each update stored the episode before it (violating transitions are not stored).
+    stored = [n - done for n, done, _ in updated]
+    assert [filled for _, _, filled in updated] == [sum(stored[:i]) for i in range(4)]
+    updated.clear()
+    train(config(*pair, "train.episodes=2"), part)
+    train(config(*pair, "train.episodes=4", "resume=true"), part)
+    resumed = read_episodes(part / "episodes.jsonl")
+    assert [(r["episode_return"], r["losses"]) for r in resumed] == [(r["episode_return"], r["losses"]) for r in records]
+    with pytest.raises(TrainingError, match=r"train.parallel_episodes \(2 vs 1\)"):
+        train(config(*[o for o in pair if "parallel" not in o], "train.episodes=6", "resume=true"), part)
+
+
+@pytest.mark.parametrize("override, match", [
+    ("train.parallel_episodes=0", "train.parallel_episodes must be an integer >= 1, got 0"),
+    ("train.parallel_episodes=2", r"train.episodes \(3\) must be a multiple of train.parallel_episodes \(2\)"),
+])
+def test_parallel_episodes_that_cannot_play_the_run_are_refused(tmp_path, override, match):
+    with pytest.raises(TrainingError, match=match):
+        train(config(override), tmp_path)
+    assert not any(tmp_path.iterdir())
+
+
+def test_a_run_recorded_before_parallel_episodes_existed_resumes_with_one_at_a_time():
+    from nullspace_rl.training.loop import _resumable
+
+    old = {"seed": 0, "train": {"episodes": 10, "noise_scale": 1.2}}
+    assert _resumable(old) == _resumable({"seed": 0, "train": {"episodes": 20, "noise_scale": 1.2,
+                                                                "parallel_episodes": 1}})
+    assert _resumable(old) != _resumable({"seed": 0, "train": {"episodes": 10, "noise_scale": 1.2,
+                                                                "parallel_episodes": 2}})

@@ -8,3 +8,4 @@ noise_scale: 2.0
 noise_scale_end: 0.2
 exploration_end: 50
 updates_per_episode: 300
+parallel_episodes: 1       # episodes played at once by a batch of envs (training loop docstring); 1: one after another

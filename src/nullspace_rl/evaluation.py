@@ -78,6 +78,26 @@ def episode_stats(rollout: TensorDictBase, constraint_names, wall_s: float) -> E
     )
 
 
+def split_episodes(rollout: TensorDictBase) -> list[TensorDictBase]:
+    """The episodes of a rollout: ``[rollout]`` for a ``[T]`` rollout; for a ``[B, T]`` one (a batch of
+    envs, ``env.rollout(..., break_when_all_done=True)``), element ``b``'s steps up to and including its
+    first done step (all ``T`` if it has none), in batch order. Every done entry of the env counts
+    (``done``, nested ones included); the steps after an element's end, which TorchRL fills with
+    copies of its last step, are left out."""
+    if rollout.ndim == 1:
+        return [rollout]
+    if rollout.ndim != 2:
+        raise ValueError(f"a rollout of episodes has the shape [T] or [B, T], got {list(rollout.shape)}")
+    batch, steps = rollout.shape
+    nxt = rollout.get("next")
+    done = torch.zeros(batch, steps, dtype=torch.bool)
+    for key in nxt.keys(True, True):
+        if (key[-1] if isinstance(key, tuple) else key) == "done":
+            done |= nxt.get(key).reshape(batch, steps, -1).any(-1)
+    ends = torch.where(done.any(1), done.to(torch.int8).argmax(1) + 1, torch.full((batch,), steps)).tolist()
+    return [rollout[b, :end] for b, end in enumerate(ends)]
+
+
 def run_episode(env, policy, max_steps: int) -> tuple[TensorDictBase, EpisodeStats]:
     """One episode of ``policy`` (a TensorDict module, or None for uniformly random commands)."""
     start = time.perf_counter()

@@ -6,6 +6,15 @@ store the transitions (DDPG and NAF: all but a violating one); update the policy
 is over. Null space and baseline run through this same loop and differ only in ``cfg.safety``.
 
 Every episode ends with a checkpoint, so ``resume=true`` continues after the last finished episode.
+
+**Episodes played together** (``train.parallel_episodes = P > 1``): ``P`` envs stepped as one batch
+(``make_experiment_env(num_envs=P)``: one safety layer solves their QPs together) play ``P``
+episodes at once with the same policy, each until its own end; then each episode, in order, is
+stored and updated on as if it had been played alone (the same gradient steps per episode), and the
+checkpoint follows the last of them. What differs from ``P = 1``: the exploration scale of all ``P``
+episodes is that of the first of them, and episodes 2..P were played before the updates of the
+episodes before them. Each episode's ``wall_s`` is its share (1/P) of the batch's play plus its own
+update.
 """
 
 from __future__ import annotations
@@ -20,7 +29,7 @@ from omegaconf import DictConfig
 from torchrl.envs import InitTracker
 from tqdm import tqdm
 
-from nullspace_rl.evaluation import constraint_names, episode_stats
+from nullspace_rl.evaluation import constraint_names, episode_stats, split_episodes
 from nullspace_rl.experiment import OBSERVATION_KEY, make_experiment_env
 from nullspace_rl.objectives import NonFiniteLossError
 from nullspace_rl.training.agents import make_agent
@@ -38,38 +47,46 @@ class TrainingError(RuntimeError):
 
 
 class _CheckedPolicy(torch.nn.Module):
-    """Calls ``policy`` and refuses a non-finite action, naming the episode and step."""
+    """Calls ``policy`` and refuses a non-finite action, naming the episode(s) and step."""
 
     def __init__(self, policy):
         super().__init__()
-        self.policy, self.episode, self.step = policy, 0, 0
+        self.policy, self.episode, self.count, self.step = policy, 0, 1, 0
 
     def forward(self, tensordict):
         out = self.policy(tensordict)
         if not torch.isfinite(out["action"]).all():
-            raise TrainingError(f"episode {self.episode}, step {self.step}: the policy's action is not finite")
+            played = (f"episode {self.episode}" if self.count == 1
+                      else f"episodes {self.episode}-{self.episode + self.count - 1}")
+            raise TrainingError(f"{played}, step {self.step}: the policy's action is not finite")
         self.step += 1
         return out
 
 
 def _resumable(settings: dict) -> dict:
     """The settings a resumed run must share with its first start: all but ``train.episodes``
-    (a run may be resumed to train for longer)."""
-    return {**settings, "train": {k: v for k, v in settings["train"].items() if k != "episodes"}}
+    (a run may be resumed to train for longer); ``train.parallel_episodes`` is 1 in runs recorded
+    before it existed."""
+    train = {"parallel_episodes": 1, **settings["train"]}
+    return {**settings, "train": {k: v for k, v in train.items() if k != "episodes"}}
 
 
 def check_run_settings(cfg: DictConfig) -> None:
     """``TrainingError`` naming the first top-level setting of the wrong kind (``train.episodes`` and
-    ``torch_threads`` integers >= 1, ``seed`` an integer in [0, 2**32), ``resume`` and ``progress_bar`` True or
-    False, and not ``algo.store_violating=false`` with ``safety.terminate=false``), or ``ValueError`` for
+    ``torch_threads`` integers >= 1, ``seed`` an integer in [0, 2**32), ``train.parallel_episodes`` an
+    integer >= 1 that divides ``train.episodes``, ``resume`` and ``progress_bar`` True or False, and not ``algo.store_violating=false`` with ``safety.terminate=false``), or ``ValueError`` for
     a ``logger`` that is not one of ``LOGGERS`` or cannot be imported; checked before the run directory
     is touched."""
     for name, value, minimum in (("train.episodes", cfg.train.episodes, 1), ("torch_threads", cfg.torch_threads, 1),
-                                 ("seed", cfg.seed, None)):
+                                 ("seed", cfg.seed, None), ("train.parallel_episodes", cfg.train.parallel_episodes, 1)):
         if isinstance(value, bool) or not isinstance(value, int) or (minimum is not None and value < minimum):
             raise TrainingError(f"{name} must be an integer{f' >= {minimum}' if minimum is not None else ''}, got {value!r}")
     if not 0 <= cfg.seed < 2**32:  # numpy's seeds, which the env's is
         raise TrainingError(f"seed must lie in [0, 2**32), got {cfg.seed}")
+    if cfg.train.episodes % cfg.train.parallel_episodes:
+        raise TrainingError(f"train.episodes ({cfg.train.episodes}) must be a multiple of train.parallel_episodes "
+                            f"({cfg.train.parallel_episodes}): the episodes are played {cfg.train.parallel_episodes} "
+                            "at a time")
     for name in ("resume", "progress_bar"):
         if not isinstance(cfg[name], bool):
             raise TrainingError(f"{name} must be true or false, got {cfg[name]!r}")
@@ -95,12 +112,14 @@ def train(cfg: DictConfig, run_dir: Path) -> dict:
 def _train(cfg: DictConfig, run_dir: Path) -> dict:
     torch.set_num_threads(int(cfg.torch_threads))
     torch.manual_seed(int(cfg.seed))
+    parallel = int(cfg.train.parallel_episodes)
     env = make_experiment_env(cfg.env, cfg.safety, policy_rate_hz=cfg.episode.policy_rate_hz,
-                              max_policy_steps=cfg.episode.max_policy_steps)
+                              max_policy_steps=cfg.episode.max_policy_steps, num_envs=parallel)
     env.append_transform(InitTracker())
     env.set_seed(int(cfg.seed))
     obs_dim = env.observation_spec[OBSERVATION_KEY].shape[-1]
-    agent = make_agent(cfg.algo, obs_dim, env.action_spec, cfg.train)
+    action_spec = env.action_spec_unbatched
+    agent = make_agent(cfg.algo, obs_dim, action_spec, cfg.train)
 
     settings = run_settings(cfg)
     start_episode = 0
@@ -128,25 +147,32 @@ def _train(cfg: DictConfig, run_dir: Path) -> dict:
     record_start(run_dir, start_episode, settings)
     names = constraint_names(env)
     explore = _CheckedPolicy(agent.explore)
-    bar = tqdm(range(start_episode, episodes), initial=start_episode, total=episodes, desc="episodes",
-               disable=not cfg.progress_bar)
-    for episode in bar:
-        agent.begin_episode(episode)
-        explore.episode, explore.step = episode, 0
+    if start_episode % parallel:
+        raise TrainingError(f"{run_dir} has trained {start_episode} episodes, not a multiple of "
+                            f"train.parallel_episodes ({parallel})")
+    bar = tqdm(initial=start_episode, total=episodes, desc="episodes", disable=not cfg.progress_bar)
+    for first in range(start_episode, episodes, parallel):
+        agent.begin_episode(first)
+        explore.episode, explore.count, explore.step = first, parallel, 0
         started = time.perf_counter()
-        rollout = env.rollout(int(cfg.episode.max_policy_steps), policy=explore, break_when_any_done=True)
-        try:
-            losses, failure = agent.update(rollout), None
-        except NonFiniteLossError as exc:
-            losses, failure = {}, exc
-        stats = episode_stats(rollout, names, time.perf_counter() - started)
-        records.write(episode, stats.as_dict(), losses)
-        if failure is not None:  # logged for the diagnosis; no checkpoint covers it, a resume plays it again
-            raise TrainingError(f"episode {episode}, update after step {rollout.shape[0]}: {failure}") from failure
-        save_checkpoint(run_dir, agent, episode + 1)
-        bar.set_postfix(ret=f"{stats.episode_return:.0f}", success=stats.success, violated=stats.violated)
+        rollout = env.rollout(int(cfg.episode.max_policy_steps), policy=explore,
+                              break_when_any_done=parallel == 1, break_when_all_done=parallel > 1)
+        play_share = (time.perf_counter() - started) / parallel
+        for episode, played in enumerate(split_episodes(rollout), start=first):
+            started = time.perf_counter()
+            try:
+                losses, failure = agent.update(played), None
+            except NonFiniteLossError as exc:
+                losses, failure = {}, exc
+            stats = episode_stats(played, names, play_share + time.perf_counter() - started)
+            records.write(episode, stats.as_dict(), losses)
+            if failure is not None:  # logged for the diagnosis; no checkpoint covers it, a resume plays it again
+                raise TrainingError(f"episode {episode}, update after step {played.shape[0]}: {failure}") from failure
+            bar.update(1)
+            bar.set_postfix(ret=f"{stats.episode_return:.0f}", success=stats.success, violated=stats.violated)
+        save_checkpoint(run_dir, agent, first + parallel)
 
-    save_policy(run_dir / "policy.pt", cfg.algo.name, agent, obs_dim, env.action_spec, cfg.algo.hidden,
+    save_policy(run_dir / "policy.pt", cfg.algo.name, agent, obs_dim, action_spec, cfg.algo.hidden,
                 input_norm=cfg.algo.get("input_norm", "none"))
     history = read_episodes(records.path)
     last = history[-20:]
