@@ -13,20 +13,20 @@
    ``joint_position`` and ``joint_velocity``; float32) and
    ``DoubleToFloat`` for the action.
 
-With ``num_envs > 1`` the task envs are a TorchRL ``SerialEnv`` of that many copies under one
-safety layer: every controller step solves the QPs of the whole batch in one call.
+With ``num_envs > 1`` the task envs are an :class:`~nullspace_rl.envs.ArmEnvBatch` of that many
+copies (stepped one after another, one tensordict per batch step) under one safety layer: every
+controller step solves the QPs of the whole batch in one call.
 """
 
 from __future__ import annotations
 
-import functools
 import math
 from collections.abc import Mapping
 
 import numpy as np
-from torchrl.envs import CatTensors, DoubleToFloat, SerialEnv, StepCounter, TransformedEnv
+from torchrl.envs import CatTensors, DoubleToFloat, StepCounter, TransformedEnv
 
-from nullspace_rl.envs import make_env
+from nullspace_rl.envs import ArmEnvBatch, make_env
 from nullspace_rl.transforms import make_safe_env
 
 #: The observation the policies read.
@@ -90,7 +90,7 @@ def make_experiment_env(env_cfg: Mapping, safety_cfg: Mapping, *, policy_rate_hz
     num_envs = _positive_int("num_envs", num_envs)
     check_safety_keys(safety_cfg)
     task = make_env(cfg=env_cfg)
-    base = task if num_envs == 1 else SerialEnv(num_envs, functools.partial(make_env, cfg=env_cfg))
+    base = task if num_envs == 1 else ArmEnvBatch([task, *(make_env(cfg=env_cfg) for _ in range(num_envs - 1))])
     dt = float(task.config["control_timestep"])
     safety = task.safety_config
     env = make_safe_env(

@@ -15,10 +15,12 @@
   velocity command) is a transform on top (:mod:`nullspace_rl.transforms`), as are the constraint
   monitor (penalty, violation termination) and the episode length.
 - Scene elements are visual only (no contacts): :mod:`nullspace_rl.envs.scene`.
+- :class:`ArmEnvBatch`: several such envs stepped as one TorchRL env of batch ``[B]``.
 - Tasks, observations and rewards: :mod:`nullspace_rl.envs.tasks`; physics errors and done
   signalling: :mod:`nullspace_rl.envs.wrapper`.
 """
 
+from nullspace_rl.envs.batch import ArmEnvBatch
 from nullspace_rl.envs.config import CONF_DIR_ENV, default_conf_dir, env_config_path, load_env_config
 from nullspace_rl.envs.errors import EnvConfigError
 from nullspace_rl.envs.factory import ENV_NAMES, ENVS, ArmEnvironment, arm_reach, available_envs, make_dm_env, make_env
@@ -28,6 +30,7 @@ from nullspace_rl.envs.tasks import BookTask, ReachTask, VelocityArmTask
 from nullspace_rl.envs.wrapper import PHYSICS_ERROR_KEY, NullspaceDMControlEnv
 
 __all__ = [
+    "ArmEnvBatch",
     "ArmEnvironment",
     "CONF_DIR_ENV",
     "ENVS",

@@ -104,6 +104,27 @@ class NullspaceDMControlEnv(DMControlWrapper):
         self._remember_valid_state()
         return out
 
+    def step_arrays(self, action: np.ndarray) -> tuple[dict, float, bool, bool, bool]:
+        """One step of the dm_control env on a numpy action, outside TorchRL: its observation
+        (dm_control's dict of arrays), reward, ``terminated``, ``truncated`` and ``physics_error``,
+        physics errors handled as in :meth:`step` (:class:`~nullspace_rl.envs.ArmEnvBatch` steps its
+        envs so)."""
+        try:
+            timestep = self._env.step(action)
+        except PhysicsError as exc:
+            observation, reward = self.recover_from_physics_error(exc)
+            return observation, reward, True, False, True
+        self._remember_valid_state()
+        last = timestep.step_type == dm_env.StepType.LAST
+        truncated = last and bool(np.isclose(timestep.discount, 1))  # as TorchRL's DMControlWrapper reads it
+        return timestep.observation, timestep.reward, last and not truncated, truncated, False
+
+    def reset_arrays(self) -> dict:
+        """Reset the dm_control env outside TorchRL; its first observation (dm_control's dict)."""
+        observation = self._env.reset().observation
+        self._remember_valid_state()
+        return observation
+
     def _remember_valid_state(self) -> None:
         physics = self._env.physics
         self._last_valid = (
@@ -112,7 +133,10 @@ class NullspaceDMControlEnv(DMControlWrapper):
             physics.data.ctrl.copy(),
         )
 
-    def _physics_error_step(self, exc: Exception) -> TensorDictBase:
+    def recover_from_physics_error(self, exc: Exception) -> tuple[dict, float]:
+        """Count and log ``exc``, restore the state after the last successful step or reset and make
+        dm_control's next step a reset; returns the task's observation (dm_control's dict) and its
+        reward (0 if not finite) in that state."""
         self.physics_error_count += 1
         log.warning(
             "%s: physics error (%s); the episode ends (terminated, physics_error=True), the last valid state is "
@@ -135,8 +159,10 @@ class NullspaceDMControlEnv(DMControlWrapper):
             step = dm_env.TimeStep(dm_env.StepType.LAST, 0.0, 0.0, observation)
             observation = self._env._add_pixel_observation(step).observation
         reward = task.get_reward(physics)
-        if not np.isfinite(reward):
-            reward = 0.0
+        return observation, reward if np.isfinite(reward) else 0.0
+
+    def _physics_error_step(self, exc: Exception) -> TensorDictBase:
+        observation, reward = self.recover_from_physics_error(exc)
         source = self.read_obs(observation)
         source[self.reward_key] = self.read_reward(reward)
         source["done"] = self._flag(True)

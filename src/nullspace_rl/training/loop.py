@@ -5,7 +5,8 @@ reached, a constraint is violated or ``max_policy_steps`` pass (phases switch in
 store the transitions (DDPG and NAF: all but a violating one); update the policy once the episode
 is over. Null space and baseline run through this same loop and differ only in ``cfg.safety``.
 
-Every episode ends with a checkpoint, so ``resume=true`` continues after the last finished episode.
+Every episode ends with a checkpoint (every ``P``-th, below), so ``resume=true`` continues after the
+last finished episode.
 
 **Episodes played together** (``train.parallel_episodes = P > 1``): ``P`` envs stepped as one batch
 (``make_experiment_env(num_envs=P)``: one safety layer solves their QPs together) play ``P``

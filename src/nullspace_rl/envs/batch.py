@@ -1,0 +1,118 @@
+"""Several arm environments stepped as one TorchRL env of batch ``[B]``: :class:`ArmEnvBatch`.
+
+TorchRL's ``SerialEnv`` steps each of its envs through that env's own TorchRL step (a tensordict in
+and one out per env, each copied into a shared buffer). Here the ``B`` dm_control environments of
+:class:`~nullspace_rl.envs.NullspaceDMControlEnv` s are stepped one after another on the rows of the
+numpy action, and their observations are written into ``(B, ...)`` arrays that make one tensordict
+per step. Each element is its env as it steps alone: the same observations, reward, done flags
+and physics-error handling (:meth:`NullspaceDMControlEnv.step_arrays`).
+
+A partial step (TorchRL's ``"_step"`` mask, as ``rollout(break_when_all_done=True)`` writes it) and
+a partial reset (``"_reset"``) advance or reset the masked elements only; the others keep the
+entries of their last step or reset. The robot, configuration and safety stacks are those of the
+first env (all ``B`` must have the same specs).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+import torch
+from tensordict import TensorDict, TensorDictBase
+from torchrl.envs import EnvBase
+
+from nullspace_rl.envs.errors import EnvConfigError
+from nullspace_rl.envs.wrapper import PHYSICS_ERROR_KEY, NullspaceDMControlEnv
+
+_DONE_KEYS = ("done", "terminated", "truncated")
+
+
+class ArmEnvBatch(EnvBase):
+    """``envs`` (``NullspaceDMControlEnv`` s with equal specs, e.g. ``make_env`` called ``B`` times)
+    as one env of batch size ``[len(envs)]``."""
+
+    def __init__(self, envs: Sequence[NullspaceDMControlEnv]):
+        envs = list(envs)
+        if not envs:
+            raise EnvConfigError("ArmEnvBatch needs at least one env")
+        first = envs[0]
+        for i, env in enumerate(envs):
+            if not isinstance(env, NullspaceDMControlEnv) or env.batch_size != torch.Size([]):
+                raise EnvConfigError(f"ArmEnvBatch: env {i} is {env!r}, not an unbatched NullspaceDMControlEnv")
+            if env.full_observation_spec != first.full_observation_spec or env.full_action_spec != first.full_action_spec:
+                raise EnvConfigError(f"ArmEnvBatch: env {i} has other observation or action specs than env 0")
+        super().__init__(batch_size=torch.Size([len(envs)]), device=first.device)
+        self.envs = envs
+        self.name, self.config, self.safety_config = first.name, first.config, first.safety_config
+        self.robot, self.scene_info = first.robot, first.scene_info
+        batch = self.batch_size
+        self.full_observation_spec = first.full_observation_spec.expand(batch)
+        self.full_action_spec = first.full_action_spec.expand(batch)
+        self.full_reward_spec = first.full_reward_spec.expand(batch)
+        self.full_done_spec = first.full_done_spec.expand(batch)
+        (self._action_key,) = first.action_keys
+        (self._reward_key,) = first.reward_keys
+        self._observation_keys = [k for k in first.observation_spec.keys() if k != PHYSICS_ERROR_KEY]
+        # The latest entries of every element (after its last step or reset), one array per key.
+        spec = self.full_observation_spec
+        self._latest = {k: np.zeros(spec[k].shape, dtype=_numpy_dtype(spec[k].dtype)) for k in spec.keys()}
+        self._latest[self._reward_key] = np.zeros(self.full_reward_spec[self._reward_key].shape,
+                                                  dtype=_numpy_dtype(self.full_reward_spec[self._reward_key].dtype))
+        for k in _DONE_KEYS:
+            self._latest[k] = np.zeros((*batch, 1), dtype=bool)
+
+    @property
+    def physics_error_count(self) -> int:
+        """Steps of all elements that ended in a physics error so far."""
+        return sum(env.physics_error_count for env in self.envs)
+
+    def _set_seed(self, seed: int | None) -> None:
+        for env in self.envs:  # as SerialEnv: each env seeded with the seed the previous one returns
+            seed = env.set_seed(seed)
+
+    def _elements(self, mask: torch.Tensor | None) -> list[int]:
+        if mask is None:
+            return list(range(len(self.envs)))
+        return mask.reshape(len(self.envs), -1).any(-1).nonzero().flatten().tolist()
+
+    def _write_observation(self, i: int, observation) -> None:
+        for key in self._observation_keys:
+            self._latest[key][i] = observation[key]
+
+    def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
+        mask = None if tensordict is None else tensordict.get("_reset", None)
+        for i in self._elements(mask):
+            self._write_observation(i, self.envs[i].reset_arrays())
+            self._latest[PHYSICS_ERROR_KEY][i] = False
+            for k in _DONE_KEYS:
+                self._latest[k][i] = False
+        keys = [*self.full_observation_spec.keys(), *_DONE_KEYS]
+        return TensorDict({k: torch.from_numpy(self._latest[k].copy()) for k in keys}, batch_size=self.batch_size,
+                          device=self.device)
+
+    def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
+        action = tensordict.get(self._action_key).detach().cpu().numpy()
+        for i in self._elements(tensordict.get("_step", None)):
+            observation, reward, terminated, truncated, physics_error = self.envs[i].step_arrays(action[i])
+            self._write_observation(i, observation)
+            self._latest[self._reward_key][i] = reward
+            self._latest["terminated"][i] = terminated
+            self._latest["truncated"][i] = truncated
+            self._latest["done"][i] = terminated or truncated
+            self._latest[PHYSICS_ERROR_KEY][i] = physics_error
+        return TensorDict({k: torch.from_numpy(v.copy()) for k, v in self._latest.items()}, batch_size=self.batch_size,
+                          device=self.device)
+
+    def close(self, *, raise_if_closed: bool = True) -> None:
+        """Close every env of the batch."""
+        for env in self.envs:
+            env.close(raise_if_closed=raise_if_closed)
+        super().close(raise_if_closed=raise_if_closed)
+
+    def __repr__(self) -> str:
+        return f"{type(self).__name__}(name={self.name!r}, batch_size={self.batch_size})"
+
+
+def _numpy_dtype(dtype: torch.dtype) -> np.dtype:
+    return torch.empty((), dtype=dtype).numpy().dtype
