@@ -21,6 +21,7 @@ parallel_workers: [1, 2]   # TorchRL ParallelEnv of this many worker processes, 
 train_env: planar_reach    # training throughput: scripts/train.py for each of train_algos ...
 train_algos: [ddpg, naf]
 train_episodes: 3          # ... this many full episodes (300 policy steps unless the goal is reached)
+train_parallel_episodes: [8]   # ... and P episodes played together, once for each P (train.parallel_episodes)
 train_overrides: []        # further overrides for scripts/train.py, e.g. "['episode.max_policy_steps=50']"
 gradient_steps: 300        # timed gradient steps of each of train_algos alone (one episode's worth) ...
 gradient_replay: 20000     # ... on a replay of this many random transitions

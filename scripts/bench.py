@@ -11,7 +11,8 @@ In one run on the same machine (configuration ``conf/bench.yaml``):
    monitor, phases, command hold, dm_control underneath) under random commands, null space (with
    each QP backend) and baseline; also given per controller step;
 4. **training**: ``scripts/train.py`` for ``train_episodes`` episodes of each of ``train_algos``:
-   policy steps per second including the updates after each episode; and one gradient step of each
+   policy steps per second including the updates after each episode (and for each ``P`` of
+   ``train_parallel_episodes``, ``P`` episodes played together, ``train.parallel_episodes=P``); and one gradient step of each
    of ``train_algos`` alone (replay sample, loss, backward, optimizer and target update, with the
    ``train_env`` schedule's batch size) on a replay of ``gradient_replay`` random transitions, and
    the part of it spent in the networks' matrix products, activations and normalizations
@@ -120,13 +121,16 @@ def _experiment_env(env_cfg, safety_cfg, episode, num_envs: int = 1, threads: in
                                max_policy_steps=episode.max_policy_steps, **batch)
 
 
-def training_throughput(cfg: DictConfig, algo: str, workdir: Path) -> dict:
+def training_throughput(cfg: DictConfig, algo: str, workdir: Path, parallel: int = 1) -> dict:
     """Run ``scripts/train.py`` and read back its episodes: policy steps per second (rollouts and
-    updates, from the episodes' own wall times) and the process's whole wall time."""
-    run_dir = workdir / algo
+    updates, from the episodes' own wall times) and the process's whole wall time. ``parallel > 1``:
+    ``parallel`` episodes played together (``train.parallel_episodes``), once."""
+    run_dir = workdir / f"{algo}_parallel{parallel}"
+    episodes = cfg.train_episodes if parallel == 1 else parallel
     command = [sys.executable, str(TRAIN_SCRIPT), f"env={cfg.train_env}", f"algo={algo}", "safety=nullspace",
-               f"seed={cfg.seed}", f"train.episodes={cfg.train_episodes}", "progress_bar=false",
-               f"torch_threads={cfg.torch_threads}", f"hydra.run.dir={run_dir}", *cfg.train_overrides]
+               f"seed={cfg.seed}", f"train.episodes={episodes}", f"train.parallel_episodes={parallel}",
+               "progress_bar=false", f"torch_threads={cfg.torch_threads}", f"hydra.run.dir={run_dir}",
+               *cfg.train_overrides]
     start = time.perf_counter()
     done = subprocess.run(command, capture_output=True, text=True)
     if done.returncode != 0:
@@ -291,6 +295,12 @@ def main(cfg: DictConfig) -> None:
             rows.append(("training", f"{cfg.train_env} {algo}: policy steps/s incl. updates", r["policy_steps_per_s"]))
             rows.append(("training", f"{cfg.train_env} {algo}: {r['policy_steps']} policy steps, process wall (s)",
                          r["process_wall_s"]))
+        for parallel in cfg.train_parallel_episodes:
+            for algo in cfg.train_algos:
+                r = training_throughput(cfg, algo, Path(tmp), parallel)
+                out[f"train_policy_steps_per_s_{algo}_parallel{parallel}"] = round(r["policy_steps_per_s"], 2)
+                rows.append(("training", f"{cfg.train_env} {algo}, {parallel} episodes at once: policy steps/s incl. "
+                             "updates", r["policy_steps_per_s"]))
 
     name = cfg.batch_env
     n = sub_steps[name]

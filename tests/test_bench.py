@@ -15,7 +15,7 @@ def test_bench_reports_every_figure(tmp_path):
     overrides = [
         "envs=[planar_reach,panda_book]", "physics_steps=50", "controller_states=12", "env_policy_steps=1",
         "batch_policy_steps=1", "batch_env=planar_reach", "batch_sizes=[2,64]", "parallel_workers=[1]",
-        "train_algos=[naf]", "train_episodes=1", "episode.max_policy_steps=2", "gradient_steps=3",
+        "train_algos=[naf]", "train_episodes=1", "train_parallel_episodes=[2]", "episode.max_policy_steps=2", "gradient_steps=3",
         "gradient_replay=600",
         "train_overrides=['episode.max_policy_steps=3','algo.batch_size=4','algo.updates_per_episode=1']",
         f"hydra.run.dir={tmp_path}",
@@ -28,7 +28,7 @@ def test_bench_reports_every_figure(tmp_path):
     expected = {"physics_us_planar_reach", "physics_us_per_control_step_panda_book",
                 "controller_us_planar_reach_C0_piqp", "controller_us_panda_book_C1_daqp",
                 "controller_us_per_env_planar_reach_batch64_piqp", "env_ms_per_control_step_panda_book_baseline",
-                "train_policy_steps_per_s_naf", "gradient_step_ms_naf", "gradient_step_network_kernel_ms_naf",
+                "train_policy_steps_per_s_naf", "train_policy_steps_per_s_naf_parallel2", "gradient_step_ms_naf", "gradient_step_network_kernel_ms_naf",
                 "parallel1_ms_per_env_control_step",
                 "batch64_ms_per_env_control_step", "batch64_ms_per_env_control_step_daqp",
                 "env_ms_per_control_step_planar_reach_nullspace_daqp", "controller_over_physics",
