@@ -12,8 +12,8 @@ In one run on the same machine (configuration ``conf/bench.yaml``):
    each QP backend) and baseline; also given per controller step;
 4. **training**: ``scripts/train.py`` for ``train_episodes`` episodes of each of ``train_algos``:
    policy steps per second including the updates after each episode (and for each ``P`` of
-   ``train_parallel_episodes``, ``P`` episodes played together, ``train.parallel_episodes=P``); and one gradient step of each
-   of ``train_algos`` alone (replay sample, loss, backward, optimizer and target update, with the
+   ``train_parallel_episodes``, ``P`` episodes played together, ``train.parallel_episodes=P``);
+   and one gradient step of each of ``train_algos`` alone (replay sample, loss, backward, optimizer and target update, with the
    ``train_env`` schedule's batch size) on a replay of ``gradient_replay`` random transitions, and
    the part of it spent in the networks' matrix products, activations and normalizations
    (``torch.profiler``);

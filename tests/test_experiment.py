@@ -106,7 +106,10 @@ def test_the_episodes_of_a_batch_rollout_end_each_at_its_own_end_as_a_single_env
     batched = make_experiment_env(c.env, c.safety, num_envs=3, **kwargs)
     single = make_experiment_env(c.env, c.safety, **kwargs)
     gen = torch.Generator().manual_seed(4)
-    policy = lambda td: td.set("action", torch.rand(td.batch_size + single.action_spec.shape, generator=gen) * 2 - 1)  # noqa: E731
+
+    def policy(td):
+        return td.set("action", torch.rand(td.batch_size + single.action_spec.shape, generator=gen) * 2 - 1)
+
     rollout = batched.rollout(25, policy=policy, break_when_all_done=True)
     episodes = split_episodes(rollout)
     lengths = [e.shape[0] for e in episodes]

@@ -770,7 +770,8 @@ def test_episodes_played_together_are_each_logged_stored_and_updated_on(tmp_path
     train(config(*pair, "train.episodes=2"), part)
     train(config(*pair, "train.episodes=4", "resume=true"), part)
     resumed = read_episodes(part / "episodes.jsonl")
-    assert [(r["episode_return"], r["losses"]) for r in resumed] == [(r["episode_return"], r["losses"]) for r in records]
+    assert [(r["episode_return"], r["losses"]) for r in resumed] == [(r["episode_return"], r["losses"])
+                                                                       for r in records]
     with pytest.raises(TrainingError, match=r"train.parallel_episodes \(2 vs 1\)"):
         train(config(*[o for o in pair if "parallel" not in o], "train.episodes=6", "resume=true"), part)
 

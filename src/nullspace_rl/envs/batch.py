@@ -40,7 +40,8 @@ class ArmEnvBatch(EnvBase):
         for i, env in enumerate(envs):
             if not isinstance(env, NullspaceDMControlEnv) or env.batch_size != torch.Size([]):
                 raise EnvConfigError(f"ArmEnvBatch: env {i} is {env!r}, not an unbatched NullspaceDMControlEnv")
-            if env.full_observation_spec != first.full_observation_spec or env.full_action_spec != first.full_action_spec:
+            same = env.full_observation_spec == first.full_observation_spec and env.full_action_spec == first.full_action_spec
+            if not same:
                 raise EnvConfigError(f"ArmEnvBatch: env {i} has other observation or action specs than env 0")
         super().__init__(batch_size=torch.Size([len(envs)]), device=first.device)
         self.envs = envs

@@ -75,9 +75,9 @@ def _resumable(settings: dict) -> dict:
 def check_run_settings(cfg: DictConfig) -> None:
     """``TrainingError`` naming the first top-level setting of the wrong kind (``train.episodes`` and
     ``torch_threads`` integers >= 1, ``seed`` an integer in [0, 2**32), ``train.parallel_episodes`` an
-    integer >= 1 that divides ``train.episodes``, ``resume`` and ``progress_bar`` True or False, and not ``algo.store_violating=false`` with ``safety.terminate=false``), or ``ValueError`` for
-    a ``logger`` that is not one of ``LOGGERS`` or cannot be imported; checked before the run directory
-    is touched."""
+    integer >= 1 that divides ``train.episodes``, ``resume`` and ``progress_bar`` True or False, and not
+    ``algo.store_violating=false`` with ``safety.terminate=false``), or ``ValueError`` for a ``logger``
+    that is not one of ``LOGGERS`` or cannot be imported; checked before the run directory is touched."""
     for name, value, minimum in (("train.episodes", cfg.train.episodes, 1), ("torch_threads", cfg.torch_threads, 1),
                                  ("seed", cfg.seed, None), ("train.parallel_episodes", cfg.train.parallel_episodes, 1)):
         if isinstance(value, bool) or not isinstance(value, int) or (minimum is not None and value < minimum):
@@ -148,9 +148,6 @@ def _train(cfg: DictConfig, run_dir: Path) -> dict:
     record_start(run_dir, start_episode, settings)
     names = constraint_names(env)
     explore = _CheckedPolicy(agent.explore)
-    if start_episode % parallel:
-        raise TrainingError(f"{run_dir} has trained {start_episode} episodes, not a multiple of "
-                            f"train.parallel_episodes ({parallel})")
     bar = tqdm(initial=start_episode, total=episodes, desc="episodes", disable=not cfg.progress_bar)
     for first in range(start_episode, episodes, parallel):
         agent.begin_episode(first)
