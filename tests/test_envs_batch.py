@@ -72,6 +72,15 @@ def test_a_physics_error_ends_its_own_element_only():
     assert torch.isfinite(out["joint_velocity"]).all()
     torch.testing.assert_close(out["joint_position"][1], last_q)  # the last valid state
     assert batch.physics_error_count == 1 and envs[0].physics_error_count == 0
+    # Stepped on without a reset, the element starts anew as its env alone does: reward 0, not done.
+    single = make_env("planar_reach")
+    one = single.step(single.reset().set("action", torch.zeros(3, dtype=F64)))["next"]
+    single.physics.data.qvel[0] = np.nan
+    one = single.step(one.set("action", torch.zeros(3, dtype=F64)))["next"]
+    one = single.step(one.set("action", torch.zeros(3, dtype=F64)))["next"]
+    again = batch.step(out.set("action", torch.zeros(2, 3, dtype=F64)))["next"]
+    for key in KEYS:
+        assert torch.equal(again[key][1], one[key]), key
 
 
 def test_envs_that_cannot_be_batched_are_refused_by_index():
@@ -81,3 +90,16 @@ def test_envs_that_cannot_be_batched_are_refused_by_index():
         ArmEnvBatch([make_env("planar_reach"), make_env("panda_reach")])
     with pytest.raises(EnvConfigError, match="env 0 is .*not an unbatched NullspaceDMControlEnv"):
         ArmEnvBatch([object()])
+    with pytest.raises(EnvConfigError, match="env 1 has frame_skip=3"):
+        ArmEnvBatch([make_env("planar_reach"), make_env("planar_reach", env_kwargs={"frame_skip": 3})])
+
+
+def test_seeding_chains_through_the_envs_as_a_serial_env_does():
+    import functools
+
+    from torchrl.envs import SerialEnv
+
+    batch = ArmEnvBatch([make_env("planar_reach") for _ in range(3)])
+    serial = SerialEnv(3, functools.partial(make_env, "planar_reach"))
+    assert batch.set_seed(7) == serial.set_seed(7)
+    serial.close()

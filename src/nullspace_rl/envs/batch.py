@@ -40,6 +40,9 @@ class ArmEnvBatch(EnvBase):
         for i, env in enumerate(envs):
             if not isinstance(env, NullspaceDMControlEnv) or env.batch_size != torch.Size([]):
                 raise EnvConfigError(f"ArmEnvBatch: env {i} is {env!r}, not an unbatched NullspaceDMControlEnv")
+            if env.wrapper_frame_skip != 1:
+                raise EnvConfigError(f"ArmEnvBatch: env {i} has frame_skip={env.wrapper_frame_skip}; the batch steps "
+                                     "each env once per step (frame_skip 1)")
             same = env.full_observation_spec == first.full_observation_spec and env.full_action_spec == first.full_action_spec
             if not same:
                 raise EnvConfigError(f"ArmEnvBatch: env {i} has other observation or action specs than env 0")
@@ -68,9 +71,15 @@ class ArmEnvBatch(EnvBase):
         """Steps of all elements that ended in a physics error so far."""
         return sum(env.physics_error_count for env in self.envs)
 
+    def set_seed(self, seed: int | None = None, static_seed: bool = False) -> int | None:
+        """Seed the envs in order, each with the seed the previous one returns (as ``SerialEnv``);
+        returns the seed that follows the last env's."""
+        for env in self.envs:
+            seed = env.set_seed(seed, static_seed=static_seed)
+        return seed
+
     def _set_seed(self, seed: int | None) -> None:
-        for env in self.envs:  # as SerialEnv: each env seeded with the seed the previous one returns
-            seed = env.set_seed(seed)
+        self.set_seed(seed)
 
     def _elements(self, mask: torch.Tensor | None) -> list[int]:
         if mask is None:

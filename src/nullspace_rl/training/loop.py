@@ -64,6 +64,11 @@ class _CheckedPolicy(torch.nn.Module):
         return out
 
 
+def parallel_episodes(cfg: DictConfig):
+    """``train.parallel_episodes``, 1 for a schedule without it (checked by :func:`check_run_settings`)."""
+    return cfg.train.get("parallel_episodes", 1)
+
+
 def _resumable(settings: dict) -> dict:
     """The settings a resumed run must share with its first start: all but ``train.episodes``
     (a run may be resumed to train for longer); ``train.parallel_episodes`` is 1 in runs recorded
@@ -79,15 +84,15 @@ def check_run_settings(cfg: DictConfig) -> None:
     ``algo.store_violating=false`` with ``safety.terminate=false``), or ``ValueError`` for a ``logger``
     that is not one of ``LOGGERS`` or cannot be imported; checked before the run directory is touched."""
     for name, value, minimum in (("train.episodes", cfg.train.episodes, 1), ("torch_threads", cfg.torch_threads, 1),
-                                 ("seed", cfg.seed, None), ("train.parallel_episodes", cfg.train.parallel_episodes, 1)):
+                                 ("seed", cfg.seed, None), ("train.parallel_episodes", parallel_episodes(cfg), 1)):
         if isinstance(value, bool) or not isinstance(value, int) or (minimum is not None and value < minimum):
             raise TrainingError(f"{name} must be an integer{f' >= {minimum}' if minimum is not None else ''}, got {value!r}")
     if not 0 <= cfg.seed < 2**32:  # numpy's seeds, which the env's is
         raise TrainingError(f"seed must lie in [0, 2**32), got {cfg.seed}")
-    if cfg.train.episodes % cfg.train.parallel_episodes:
+    parallel = parallel_episodes(cfg)
+    if cfg.train.episodes % parallel:
         raise TrainingError(f"train.episodes ({cfg.train.episodes}) must be a multiple of train.parallel_episodes "
-                            f"({cfg.train.parallel_episodes}): the episodes are played {cfg.train.parallel_episodes} "
-                            "at a time")
+                            f"({parallel}): the episodes are played {parallel} at a time")
     for name in ("resume", "progress_bar"):
         if not isinstance(cfg[name], bool):
             raise TrainingError(f"{name} must be true or false, got {cfg[name]!r}")
@@ -113,7 +118,7 @@ def train(cfg: DictConfig, run_dir: Path) -> dict:
 def _train(cfg: DictConfig, run_dir: Path) -> dict:
     torch.set_num_threads(int(cfg.torch_threads))
     torch.manual_seed(int(cfg.seed))
-    parallel = int(cfg.train.parallel_episodes)
+    parallel = parallel_episodes(cfg)
     env = make_experiment_env(cfg.env, cfg.safety, policy_rate_hz=cfg.episode.policy_rate_hz,
                               max_policy_steps=cfg.episode.max_policy_steps, num_envs=parallel)
     env.append_transform(InitTracker())
