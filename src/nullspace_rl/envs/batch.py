@@ -59,12 +59,9 @@ class ArmEnvBatch(EnvBase):
         (self._reward_key,) = first.reward_keys
         self._observation_keys = [k for k in first.observation_spec.keys() if k != PHYSICS_ERROR_KEY]
         # The latest entries of every element (after its last step or reset), one array per key.
-        spec = self.full_observation_spec
-        self._latest = {k: np.zeros(spec[k].shape, dtype=_numpy_dtype(spec[k].dtype)) for k in spec.keys()}
-        self._latest[self._reward_key] = np.zeros(self.full_reward_spec[self._reward_key].shape,
-                                                  dtype=_numpy_dtype(self.full_reward_spec[self._reward_key].dtype))
-        for k in _DONE_KEYS:
-            self._latest[k] = np.zeros((*batch, 1), dtype=bool)
+        self._latest = {k: np.zeros(s.shape, dtype=_numpy_dtype(s.dtype))
+                        for spec in (self.full_observation_spec, self.full_reward_spec, self.full_done_spec)
+                        for k, s in spec.items()}
 
     @property
     def physics_error_count(self) -> int:

@@ -115,11 +115,9 @@ class NullspaceDMControlEnv(DMControlWrapper):
             observation, reward = self.recover_from_physics_error(exc)
             return observation, reward, True, False, True
         self._remember_valid_state()
-        last = timestep.step_type == dm_env.StepType.LAST
-        truncated = last and bool(np.isclose(timestep.discount, 1))  # as TorchRL's DMControlWrapper reads it
+        observation, reward, terminated, truncated, _, _ = self._output_transform(timestep)  # TorchRL's reading
         # A step after the episode's end is dm_control's reset, without a reward: 0, as TorchRL reads it.
-        reward = 0.0 if timestep.reward is None else timestep.reward
-        return timestep.observation, reward, last and not truncated, truncated, False
+        return observation, 0.0 if reward is None else reward, terminated, truncated, False
 
     def reset_arrays(self) -> dict:
         """Reset the dm_control env outside TorchRL; its first observation (dm_control's dict)."""
