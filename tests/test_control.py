@@ -335,6 +335,8 @@ def test_controller_config_errors(model):
         ({"type": "plane", "points": {"link": "link3", "offset": None}, "normal": [0, 1, 0], "offset": 0.0},
          r"levels\[0\]\[0\]\.points\.offset: expected 3 finite numbers"),
         ({"type": "posture", "nominal_q": [0.0, 0.0]}, r"levels\[0\]\[0\]\.nominal_q: expected 3 joint positions"),
+        ({"type": "posture", "nominal_q": np.zeros(5)}, r"levels\[0\]\[0\]\.nominal_q: expected 3 joint positions .*, got 5"),
+        ({"type": "posture", "nominal_q": torch.zeros(2)}, r"levels\[0\]\[0\]\.nominal_q: expected 3 joint positions .*, got 2"),
         ({"type": "axis_alignment", "link": "nolink", "local_axis": [1, 0, 0], "target_axis": [1, 0, 0]},
          r"levels\[0\]\[0\]\.link: no link 'nolink'"),
     ],

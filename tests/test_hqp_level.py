@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from nullspace_rl.hqp import HierarchicalQP, HQPConfigError, Level
+from nullspace_rl.hqp import HierarchicalQP, HQPConfigError, Level, LevelBatch
 
 
 def test_error_is_value_error():
@@ -43,6 +43,7 @@ def test_float32_is_accepted_as_float64():
         (dict(A_ineq=np.eye(2), b_ineq=np.array([True, False])), ["b_ineq", "dtype"]),
         (dict(A_ineq=np.array([[1.0, np.nan]]), b_ineq=np.ones(1)), ["A_ineq", "NaN"]),
         (dict(A_eq=np.eye(2), b_eq=np.array([1.0, np.inf])), ["b_eq", "inf"]),
+        (dict(A_eq=[[1.0, 2.0], [1.0]], b_eq=np.ones(2)), ["A_eq", "not an array of numbers"]),
     ],
 )
 def test_bad_level_raises(kwargs, words):
@@ -58,8 +59,40 @@ def test_column_mismatch_names_level_and_argument():
     bad = Level(A_eq=np.ones((2, 4)), b_eq=np.ones(2))
     with pytest.raises(HQPConfigError, match=r"level 1: A_eq has 4 columns, expected n=3"):
         qp.solve([good, bad])
+    # rows of another width are refused even when there are none
+    with pytest.raises(HQPConfigError, match=r"level 0: A_eq has 5 columns, expected n=3"):
+        qp.solve([Level(A_eq=np.zeros((0, 5)), b_eq=np.zeros(0)), good])
+    with pytest.raises(HQPConfigError, match=r"level 0: A_ineq has 5 columns, expected n=3"):
+        qp.solve_batch([LevelBatch(A_ineq=np.zeros((2, 0, 5)), b_ineq=np.zeros((2, 0)),
+                                   A_eq=np.ones((2, 1, 3)), b_eq=np.ones((2, 1)))])
+    assert qp.solve([Level(A_eq=np.zeros((0, 3)), b_eq=np.zeros(0)), good]).ok
     with pytest.raises(HQPConfigError, match=r"level 0: expected a Level"):
         qp.solve([(np.ones((1, 3)), np.ones(1))])
+
+
+def test_given_daqp_settings_are_kept():
+    qp = HierarchicalQP(3, solver="daqp", solver_settings={"iter_limit": 500, "eps_prox": 0.0, "primal_tol": 1e-9})
+    assert qp.settings["iter_limit"] == 500 and qp.settings["primal_tol"] == 1e-9
+    assert qp.solve([Level(A_eq=np.eye(3), b_eq=np.ones(3))]).ok
+
+
+def test_levels_may_come_from_a_generator():
+    levels = [Level(A_ineq=np.array([[1.0, 0.0]]), b_ineq=np.array([0.5])), Level(A_eq=np.eye(2), b_eq=np.ones(2))]
+    qp = HierarchicalQP(2)
+    listed = qp.solve(levels)
+    generated = HierarchicalQP(2).solve(level for level in levels)
+    assert generated.status == listed.status == ("solved", "solved")
+    np.testing.assert_array_equal(generated.x, listed.x)
+    batched = HierarchicalQP(2).solve_batch(level.batch() for level in levels)
+    np.testing.assert_array_equal(batched.x[0], listed.x)
+
+
+def test_rows_whose_squares_overflow_are_refused():
+    """A_eqᵀA_eq of finite rows can overflow; solving on it reported a violated level as solved."""
+    level = Level(A_eq=np.diag([1e160, 1.0]), b_eq=np.ones(2))
+    for solver in ("piqp", "daqp"):
+        with pytest.raises(HQPConfigError, match=r"level 0: A_eqᵀA_eq or A_eqᵀb_eq overflows float64"):
+            HierarchicalQP(2, solver=solver).solve([level])
 
 
 @pytest.mark.parametrize(
@@ -79,6 +112,11 @@ def test_column_mismatch_names_level_and_argument():
         (dict(n=3, solver="daqp", solver_settings={"tau": 0.9}), "tau"),
         (dict(n=3, solver="daqp", solver_settings={"primal_tol": "tight"}), "primal_tol"),
         (dict(n=3, solver="daqp", solver_settings={"primal_tol": np.nan}), "primal_tol"),
+        # DAQP takes these without complaint: an infinite primal_tol reports violated rows as solved
+        (dict(n=3, solver="daqp", solver_settings={"primal_tol": np.inf}), "primal_tol=inf.*not a finite number"),
+        (dict(n=3, solver="daqp", solver_settings={"dual_tol": -1.0}), "dual_tol=-1.0.*tolerance"),
+        (dict(n=3, solver="daqp", solver_settings={"iter_limit": 2.5}), "iter_limit=2.5.*whole numbers"),
+        (dict(n=3, solver="daqp", solver_settings={"iter_limit": np.inf}), "iter_limit=inf"),
         (dict(n=3, eps_abs=np.inf), "eps_abs"),
         (dict(n=3, eps_rel="1e-9"), "eps_rel"),
         (dict(n=3, regularization=True), "regularization"),

@@ -5,7 +5,7 @@ import pytest
 
 from hqp_backends import make_qp  # noqa: F401  (fixture)
 
-from nullspace_rl.hqp import HQPResult, Level
+from nullspace_rl.hqp import HierarchicalQP, HQPResult, Level
 
 LAM = 5e-5
 
@@ -263,3 +263,23 @@ def test_a_level_without_constraint_rows_solves_again_and_again(make_qp):
         assert res.ok
         expected = np.linalg.solve(A.T @ A + LAM * np.eye(3), A.T @ b)
         np.testing.assert_allclose(res.x, expected, atol=1e-6)
+
+
+def test_without_regularization_a_rank_deficient_level_is_not_taken_in_closed_form():
+    """With λ = 0 a rank-deficient A_eq makes A_eqᵀA_eq singular; in floating point its solve
+    mostly succeeds anyway, with a huge arbitrary x: the shortcut must leave such levels to the QP."""
+    from nullspace_rl.hqp.unconstrained import unconstrained_optimum
+
+    rng = np.random.default_rng(2)
+    for _ in range(200):
+        A = rng.standard_normal((2, 1)) @ rng.standard_normal((1, 3))  # rank 1
+        level = Level(A_eq=A, b_eq=rng.standard_normal(2))
+        _, found = unconstrained_optimum(level.batch(), 3, 0.0)
+        assert not found.any()
+    x, found = unconstrained_optimum(Level(A_eq=np.eye(3), b_eq=np.ones(3)).batch(), 3, 0.0)
+    assert found.all() and np.allclose(x, 1.0)
+    shortcut = HierarchicalQP(3, regularization=0.0).solve([level])
+    direct = HierarchicalQP(3, regularization=0.0, shortcut=False).solve([level])
+    assert shortcut.ok and direct.ok
+    np.testing.assert_allclose(shortcut.x, direct.x, atol=1e-6)
+    assert np.linalg.norm(shortcut.x) < 10 * np.linalg.norm(np.linalg.pinv(A) @ level.b_eq)

@@ -16,6 +16,7 @@ import inspect
 from collections.abc import Mapping, Sequence
 from typing import Any, Callable
 
+import numpy as np
 import torch
 from omegaconf import DictConfig, ListConfig, OmegaConf
 
@@ -107,7 +108,7 @@ def _joint_limits(robot: Robot, args: dict, path: str, dt: float) -> Task:
 
 def _posture(robot: Robot, args: dict, path: str, dt: float) -> Task:
     nominal = args.get("nominal_q")
-    if isinstance(nominal, Sequence) and not isinstance(nominal, str) and len(nominal) != robot.dof:
+    if nominal is not None and not isinstance(nominal, str) and np.ndim(nominal) == 1 and len(nominal) != robot.dof:
         raise StackSpecError(f"{path}.nominal_q: expected {robot.dof} joint positions (the robot's joints), "
                              f"got {len(nominal)}")
     return Posture(**args)

@@ -51,7 +51,10 @@ def _as_rows(
 def _as_float_array(value, name: str, where: str, copy: bool = True) -> np.ndarray:
     """Copy ``value`` to float64 (a view when ``copy`` is False and it is float64 already),
     refusing integer, bool, complex and object dtypes."""
-    arr = np.asarray(value)
+    try:
+        arr = np.asarray(value)
+    except ValueError as exc:  # e.g. rows of different lengths
+        raise HQPConfigError(f"{where}: {name} is not an array of numbers ({exc})") from None
     if arr.dtype.kind != "f":
         raise HQPConfigError(f"{where}: {name} must have a real floating dtype, got {arr.dtype}")
     if not copy and arr.dtype == np.float64:

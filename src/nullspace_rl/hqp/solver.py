@@ -49,7 +49,9 @@ class HierarchicalQP:
 
     Tolerances: the component of ``x`` fixed only by ``λ‖x‖²`` is accurate to about
     (solver tolerance) / λ, so PIQP runs with ``eps_abs = eps_rel = 1e-11`` and equal
-    duality-gap tolerances (≈ 2e-7 on that component for λ = 5e-5). Every level's
+    duality-gap tolerances (≈ 2e-7 on that component for λ = 5e-5 by that estimate; measured
+    against DAQP's exact solutions, PIQP's ``x`` is off by up to 1.8e-6 on the Panda stacks and
+    4.8e-6 on the planar3 ones, ``scripts/bench_qp_solvers.py``, single states more). Every level's
     objective is a sum of squares, so the QP is never unbounded, and the frozen rows
     always contain the previous optimum, so it is never infeasible: PIQP's infeasibility
     tests are switched off in effect (``eps_*_inf = 1e-14``); with λ = 5e-5 the default
@@ -172,9 +174,11 @@ class HierarchicalQP:
             HQPConfigError: an item is not a :class:`Level`, or a level's ``A`` does not
                 have ``n`` columns.
         """
+        levels = list(levels)  # a generator would be used up by the check
         for p, level in enumerate(levels):
             if not isinstance(level, Level):
                 raise HQPConfigError(f"level {p}: expected a Level, got {type(level).__name__}")
+            _check_columns(p, level.A_ineq, level.A_eq, self.n)  # here: a level's batch of one drops a pair without rows
         return self.solve_batch([level.batch() for level in levels], batch_size=1).element(0)
 
     def solve_batch(self, levels: Sequence[LevelBatch], batch_size: int | None = None) -> HQPBatchResult:
@@ -194,6 +198,7 @@ class HierarchicalQP:
                 ``batch_size`` or the levels' batch size is not a positive integer, or no level has
                 rows and ``batch_size`` is not given.
         """
+        levels = list(levels)
         B = self._check_batch(levels, batch_size)
         n, lam = self.n, self.regularization
         num = len(levels)
@@ -217,6 +222,10 @@ class HierarchicalQP:
                 slacks.append(np.zeros((B, 0)))
                 continue
             normal = normal_equations(level, n, lam)
+            if m_eq and not (np.isfinite(normal[0]).all() and np.isfinite(normal[1]).all()):
+                raise HQPConfigError(f"level {p}: A_eqᵀA_eq or A_eqᵀb_eq overflows float64 (A_eq entries up to "
+                                     f"{np.abs(level.A_eq).max():.3g}, b_eq up to {np.abs(level.b_eq).max():.3g}): "
+                                     "scale the level's rows")
             # Once a band is frozen, an unconstrained optimum inside it would be a coincidence.
             # With DAQP, a level with equality rows goes straight to the solver: an active-set solve
             # from the last active set costs less than the linear solve and test of the shortcut,
@@ -318,10 +327,7 @@ class HierarchicalQP:
         for p, level in enumerate(levels):
             if not isinstance(level, LevelBatch):
                 raise HQPConfigError(f"level {p}: expected a LevelBatch, got {type(level).__name__}")
-            if level.m_ineq and level.A_ineq.shape[2] != n:
-                raise HQPConfigError(f"level {p}: A_ineq has {level.A_ineq.shape[2]} columns, expected n={n}")
-            if level.m_eq and level.A_eq.shape[2] != n:
-                raise HQPConfigError(f"level {p}: A_eq has {level.A_eq.shape[2]} columns, expected n={n}")
+            _check_columns(p, level.A_ineq, level.A_eq, n)
             if level.batch_size is not None:
                 if B is not None and level.batch_size != B:
                     raise HQPConfigError(f"level {p}: batch size {level.batch_size}, expected {B}")
@@ -347,6 +353,15 @@ class HierarchicalQP:
         return ws
 
 
+def _check_columns(p: int, A_ineq: np.ndarray | None, A_eq: np.ndarray | None, n: int) -> None:
+    """HQPConfigError unless level ``p``'s ``A`` arrays (``(m, cols)`` or ``(B, m, cols)``) have ``n``
+    columns; a pair given as None (None, or stored as ``(0, 0)``) has none to check, but an ``A`` of
+    no rows and other columns is refused."""
+    for name, A in (("A_ineq", A_ineq), ("A_eq", A_eq)):
+        if A is not None and A.shape[-1] != n and A.shape[-2:] != (0, 0):
+            raise HQPConfigError(f"level {p}: {name} has {A.shape[-1]} columns, expected n={n}")
+
+
 def _is_real(value) -> bool:
     """A finite real number (``bool`` is not one)."""
     return (not isinstance(value, bool) and isinstance(value, (int, float, np.integer, np.floating))
@@ -357,8 +372,11 @@ def _check_settings(solver: str, settings: Mapping[str, Any], what: str) -> None
     """Raise HQPConfigError unless every name is a setting of the backend accepting its value.
 
     PIQP checks its settings only when it solves: each setting (then all of them together) is tried
-    on a one-variable QP, and one PIQP reports invalid is refused by name. Non-finite numbers are
-    refused for either backend."""
+    on a one-variable QP, and one PIQP reports invalid is refused by name. DAQP takes any number
+    without complaint (an infinite ``primal_tol`` makes it report violated rows as solved), so its
+    settings are checked here: a finite number, an integer where DAQP's default is one (counts and
+    switches), a tolerance (``*_tol``) not below 0; then they are set on a DAQP model. Non-finite
+    numbers are refused for either backend."""
     if solver == "daqp":
         import daqp
 
@@ -366,8 +384,17 @@ def _check_settings(solver: str, settings: Mapping[str, Any], what: str) -> None
         for name, value in settings.items():
             if name not in known:
                 raise HQPConfigError(f"HierarchicalQP: bad DAQP setting in {what}: {name}={value!r} (no such setting)")
-            if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)) or np.isnan(value):
-                raise HQPConfigError(f"HierarchicalQP: bad DAQP setting in {what}: {name}={value!r} (not a number)")
+            if not _is_real(value):
+                raise HQPConfigError(f"HierarchicalQP: bad DAQP setting in {what}: {name}={value!r} (not a finite number)")
+            if isinstance(known[name], int) and not isinstance(value, (int, np.integer)):
+                raise HQPConfigError(f"HierarchicalQP: bad DAQP setting in {what}: {name}={value!r} (DAQP counts it "
+                                     f"in whole numbers, default {known[name]})")
+            if name.endswith("_tol") and value < 0:
+                raise HQPConfigError(f"HierarchicalQP: bad DAQP setting in {what}: {name}={value!r} (a tolerance, >= 0)")
+        try:
+            daqp.Model().settings = dict(settings)
+        except (TypeError, ValueError, OverflowError) as exc:
+            raise HQPConfigError(f"HierarchicalQP: DAQP refuses the settings of {what}: {dict(settings)} ({exc})") from exc
         return
     for name, value in settings.items():
         if isinstance(value, (float, np.floating)) and not np.isfinite(value):

@@ -21,9 +21,10 @@ def normal_equations(level: LevelBatch, n: int, regularization: float) -> tuple[
     lam_eye = lam_eye[0]
     A, b = level.A_eq, level.b_eq
     At = A.transpose(0, 2, 1)
-    M = np.matmul(At, A)
-    np.add(M, lam_eye, out=M)
-    return M, np.matmul(At, b[:, :, None])[:, :, 0]
+    with np.errstate(over="ignore"):  # rows too large to square: the solver refuses them by name
+        M = np.matmul(At, A)
+        np.add(M, lam_eye, out=M)
+        return M, np.matmul(At, b[:, :, None])[:, :, 0]
 
 
 @functools.lru_cache(maxsize=64)
@@ -41,9 +42,11 @@ def unconstrained_optimum(
     """Minimisers of ``½(‖A_eq x - b_eq‖² + λ‖x‖²)`` with every inequality ignored, per problem.
 
     Returns ``x`` (``(B, n)``: ``(A_eqᵀA_eq + λI)⁻¹ A_eqᵀ b_eq``, ``0`` without equality rows) and
-    ``found`` (``(B,)`` bool), False where that matrix is singular (λ = 0 and rank-deficient
-    ``A_eq``) or ``x`` is not finite; None instead of the array when the level has no equality rows and
-    λ > 0 (every problem's ``x = 0``). ``normal`` may give :func:`normal_equations` already computed.
+    ``found`` (``(B,)`` bool), False where that matrix is singular or nearly so (λ = 0 and a
+    rank-deficient ``A_eq``: in floating point a condition number above :data:`SINGULAR_CONDITION`,
+    where the solve returns an arbitrary, huge ``x`` instead of failing) or ``x`` is not finite; None
+    instead of the array when the level has no equality rows and λ > 0 (every problem's ``x = 0``).
+    ``normal`` may give :func:`normal_equations` already computed.
     """
     B = level.batch_size or 1
     if not level.m_eq:
@@ -60,8 +63,21 @@ def unconstrained_optimum(
                 found[i] = True
             except np.linalg.LinAlgError:
                 pass
-        return x, found & _all_rows(np.isfinite(x))
-    return x, _all_rows(np.isfinite(x))
+        return x, found & _all_rows(np.isfinite(x)) & _well_conditioned(M, regularization)
+    return x, _all_rows(np.isfinite(x)) & _well_conditioned(M, regularization)
+
+
+#: With λ = 0, ``A_eqᵀA_eq`` of a condition number above this counts as singular: its solve would
+#: keep fewer than 4 of float64's 16 digits (the rows' own condition number is the square root).
+SINGULAR_CONDITION = 1e12
+
+
+def _well_conditioned(M: np.ndarray, regularization: float) -> np.ndarray | bool:
+    """``(B,)``: whether each ``M`` is far from singular; always with λ > 0 (``M ⪰ λI``)."""
+    if regularization > 0.0:
+        return True
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.linalg.cond(M) < SINGULAR_CONDITION
 
 
 def is_feasible(x: np.ndarray, level: LevelBatch, frozen: Sequence[FrozenBlock]) -> np.ndarray:
