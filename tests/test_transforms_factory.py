@@ -125,6 +125,10 @@ def test_settings_of_the_transforms_are_checked_by_name():
     monitor, hold = ConstraintMonitor.from_controllers(ctrl), HoldCommand(3)
     for obj, name, bad, match in ((monitor, "penalty_weight", -5.0, "penalty_weight"), (monitor, "terminate", "false", "terminate"),
                                   (monitor, "thresholds", [0.1, 0.2], "thresholds must be a number or 9 numbers"),
+                                  (monitor, "thresholds", {"nope": 0.1}, "thresholds: no constraint named \\['nope'\\]"),
+                                  (monitor, "thresholds", {"right_plane": -1.0}, "thresholds\\['right_plane'\\] must be"),
+                                  (monitor, "thresholds", "tight", "thresholds must be a number"),
+                                  (monitor, "threshold", [0.1, 0.2], "thresholds must be a number or 9 numbers"),
                                   (hold, "num_steps", 0, "num_steps must be an integer")):
         old = getattr(obj, name)
         with pytest.raises(TransformConfigError, match=match):

@@ -340,10 +340,10 @@ def test_configured_entries_must_be_the_envs(robot):
 def test_must_come_after_the_transforms_it_repeats(robot):
     ctrl = table1(robot)
     env = TransformedEnv(KinematicEnv(), Compose(HoldCommand(3), NullSpaceProjection(ctrl)))
-    with pytest.raises(TransformConfigError, match="HoldCommand must come after NullSpaceProjection"):
+    with pytest.raises(TransformConfigError, match="HoldCommand must come after NullSpaceProjection.*its joint command would be reused"):
         env.reset()
     env = TransformedEnv(KinematicEnv(), Compose(NullSpaceProjection(ctrl), HoldCommand(3), ConstraintMonitor.from_controllers(ctrl)))
-    with pytest.raises(TransformConfigError, match="HoldCommand must come after ConstraintMonitor"):
+    with pytest.raises(TransformConfigError, match="HoldCommand must come after ConstraintMonitor.*it would see only the last of the"):
         env.observation_spec
     nested = Compose(NullSpaceProjection(ctrl), Compose(HoldCommand(3), ConstraintMonitor.from_controllers(ctrl)))
     with pytest.raises(TransformConfigError, match="HoldCommand must come after ConstraintMonitor"):

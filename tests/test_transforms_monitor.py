@@ -122,6 +122,12 @@ def test_thresholds_per_constraint_and_config_errors(robot):
         ConstraintMonitor.from_controllers(full, penalty_weight=-1.0)
     from_conf = ConstraintMonitor.from_stacks(robot, {"levels": STACK}, DT)
     assert from_conf.constraint_names == NAMES
+    # assigned between steps as the constructor takes them: a mapping sets the named ones only
+    m.thresholds = {"right_plane": 0.5}
+    assert m.thresholds[RIGHT].item() == 0.5 and m.thresholds[0].item() == 0.02
+    m.threshold = 0.03  # the constructor's name
+    assert torch.equal(m.thresholds, torch.full((len(m.constraint_names),), 0.03, dtype=torch.float64))
+    assert m.threshold is m.thresholds
 
 
 def test_joint_limit_acceleration_rows_are_not_monitored(robot):

@@ -282,6 +282,10 @@ def test_configuration_errors(robot):
         NullSpaceProjection(table1(robot), joint_command="torque")
     with pytest.raises(TransformConfigError, match="command_bound"):
         NullSpaceProjection(table1(robot), command_bound=-1.0)
+    projection = NullSpaceProjection(table1(robot), command_bound=0.5)
+    with pytest.raises(TransformConfigError, match="command_bound is fixed at construction"):
+        projection.command_bound = 2.0  # the action spec was built from it
+    assert torch.equal(projection.command_bound, torch.full((2,), 0.5, dtype=torch.float64))
     # A velocity command needs one action entry per joint.
     env = TransformedEnv(Planar3Env(), NullSpaceProjection(table1(robot), joint_indices=[0, 1, 2]))
     assert env.full_action_spec["action"].shape == (2,)

@@ -211,10 +211,12 @@ class HoldCommand(EnvStepTransform):
         later = next((transforms[i + 1:] for i, t in enumerate(transforms) if t is self), [])
         for t in later:
             if isinstance(t, EnvStepTransform):
+                consequence = (f"its joint command would be reused for all {self.num_steps} control steps"
+                               if isinstance(t, NullSpaceProjection) else
+                               f"it would see only the last of the {self.num_steps} control steps")
                 raise TransformConfigError(
                     f"HoldCommand must come after {type(t).__name__} in the Compose: the transforms placed "
-                    f"after HoldCommand run once per policy step, not at every repeat (a projection's joint "
-                    f"command would be reused for all {self.num_steps} control steps)"
+                    f"after HoldCommand run once per policy step, not at every repeat ({consequence})"
                 )
 
     def _env_inv_call(self, tensordict: TensorDictBase) -> TensorDictBase:

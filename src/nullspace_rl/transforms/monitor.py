@@ -102,8 +102,11 @@ class ConstraintMonitor(EnvStepTransform):
     penalty_weight = Setting(lambda _m, name, v: real(f"{name} (α1)", v, low=0.0))
     #: whether a violation terminates the episode (a bool).
     terminate = Setting(flag)
-    #: ``(C,)`` float64 thresholds, one per constraint, each ≥ 0 (a number for all of them may be assigned).
-    thresholds = Setting(lambda m, name, v: _thresholds(name, v, len(m.constraint_names)))
+    #: ``(C,)`` float64 thresholds, one per constraint, each ≥ 0; a number for all of them, or a mapping
+    #: of constraint names to numbers (the others keep theirs), may be assigned.
+    thresholds = Setting(lambda m, name, v: _thresholds(name, v, m.constraint_names, m))
+    #: The constructor's name for :attr:`thresholds`: reads and assigns them.
+    threshold = property(lambda self: self.thresholds, lambda self, value: setattr(self, "thresholds", value))
 
     def __init__(
         self,
@@ -373,9 +376,23 @@ class ConstraintMonitor(EnvStepTransform):
         )
 
 
-def _thresholds(name: str, value, count: int) -> torch.Tensor:
-    """``value`` (a number, or one number per constraint) as a ``(count,)`` float64 tensor ≥ 0."""
-    t = torch.as_tensor(value, dtype=torch.float64).detach().clone() if not isinstance(value, bool) else None
+def _thresholds(name: str, value, constraint_names: Sequence[str], monitor) -> torch.Tensor:
+    """``value`` (a number, one number per constraint, or a mapping of some constraints' names to
+    numbers, the others keeping ``monitor``'s thresholds) as a ``(count,)`` float64 tensor ≥ 0."""
+    count = len(constraint_names)
+    if isinstance(value, Mapping):
+        unknown = sorted(set(value) - set(constraint_names), key=str)
+        if unknown:
+            raise TransformConfigError(f"{name}: no constraint named {unknown}; constraints: {list(constraint_names)}")
+        t = monitor.thresholds.clone()
+        for i, n in enumerate(constraint_names):
+            if n in value:
+                t[i] = real(f"{name}[{n!r}]", value[n], low=0.0)
+        return t
+    try:
+        t = torch.as_tensor(value, dtype=torch.float64).detach().clone() if not isinstance(value, bool) else None
+    except (TypeError, ValueError, RuntimeError):
+        t = None
     if t is not None and t.ndim == 0:
         t = t.expand(count).clone()
     if t is None or t.shape != (count,) or not bool(torch.isfinite(t).all()) or bool((t < 0).any()):

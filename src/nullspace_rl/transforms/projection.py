@@ -177,7 +177,7 @@ class NullSpaceProjection(EnvStepTransform):
         self.robot = first.robot
         self.dof = first.robot.dof
         self.command_dim = d
-        self.command_bound = bound.clone()
+        self._command_bound = bound.clone()
         self.clip_command = flag(self, "clip_command", clip_command)
         self.dt = dt
         self.joint_command = joint_command
@@ -204,6 +204,16 @@ class NullSpaceProjection(EnvStepTransform):
             in_keys_inv=[base_action_key],
             out_keys_inv=[action_key],
         )
+
+    @property
+    def command_bound(self) -> torch.Tensor:
+        """``(d,)`` float64: the bound of the outward action spec (and of the clip)."""
+        return self._command_bound
+
+    @command_bound.setter
+    def command_bound(self, value) -> None:
+        raise TransformConfigError(f"command_bound is fixed at construction (the outward action spec is built from "
+                                   f"it), got an assignment of {value!r}; make a new NullSpaceProjection for another bound")
 
     # ------------------------------------------------------------------------------------- specs
     def _outputs(self) -> dict[str, NestedKey]:
