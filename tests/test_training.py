@@ -109,6 +109,34 @@ def test_resume_without_a_checkpoint_says_the_run_starts_afresh(tmp_path, caplog
     assert [r["start_episode"] for r in read_run_info(tmp_path)] == [0]
 
 
+def test_a_finished_run_without_its_checkpoint_is_not_started_afresh(tmp_path):
+    """Its checkpoint deleted (e.g. for the space its replay takes), a finished run's directory is
+    refused, with resume=true or not, and its results are left as they were."""
+    train(config("train.episodes=2"), tmp_path)
+    (tmp_path / "checkpoint.pt").unlink()
+    files = {name: (tmp_path / name).read_bytes() for name in ("episodes.jsonl", "summary.json", "run_info.json")}
+    for resume in ("false", "true"):
+        with pytest.raises(TrainingError, match=r"holds a finished run \(summary.json, policy.pt\) but no checkpoint.pt"):
+            train(config("train.episodes=1", f"resume={resume}"), tmp_path)
+    assert {name: (tmp_path / name).read_bytes() for name in files} == files
+
+
+def test_a_write_that_fails_names_the_file_and_leaves_the_old_one(tmp_path):
+    from nullspace_rl.training.files import replace_text
+
+    path = tmp_path / "summary.json"
+    replace_text(path, "old\n")
+
+    def full_disk(tmp):
+        tmp.write_text("part")
+        raise RuntimeError("[enforce fail at inline_container.cc:672] . unexpected pos 16128 vs 16016")
+
+    from nullspace_rl.training.files import replace_with
+    with pytest.raises(OSError, match=r"could not write .*summary.json \(RuntimeError: .*MiB free on its file system"):
+        replace_with(path, full_disk)
+    assert path.read_text() == "old\n" and sorted(p.name for p in tmp_path.iterdir()) == ["summary.json"]
+
+
 def test_same_seed_same_metrics(tmp_path):
     runs = []
     for name in ("a", "b"):
@@ -408,6 +436,8 @@ def test_resume_with_other_settings_is_refused_by_name(tmp_path):
         train(config("seed=3", "train.episodes=2", "resume=true", "algo.input_norm=none"), tmp_path)
     with pytest.raises(TrainingError, match=r"seed \(3 vs 4\)"):
         train(config("seed=4", "train.episodes=2", "resume=true"), tmp_path)
+    with pytest.raises(TrainingError, match=r"algo.name \('naf' vs 'ddpg'\)"):  # not a setting one of them lacks
+        train(config("seed=3", "train.episodes=2", "resume=true", "algo=ddpg"), tmp_path)
     assert [r["start_episode"] for r in read_run_info(tmp_path)] == [0]  # refused starts leave no record
     assert read_run_info(tmp_path)[0]["settings"]["algo"]["input_norm"] == "batch"
 
@@ -466,6 +496,12 @@ def test_a_damaged_replay_or_checkpoint_is_refused_naming_the_file(tmp_path):
     with pytest.raises(CheckpointError, match=r"checkpoint.pt: unreadable"):
         train(config("algo=naf", "train.episodes=3", "resume=true"), tmp_path)
     ckpt.write_bytes(whole)
+    from nullspace_rl.training.checkpoint import load_actor
+
+    policy = tmp_path / "policy.pt"
+    policy.write_bytes(policy.read_bytes()[:5000])
+    with pytest.raises(CheckpointError, match=r"policy.pt: unreadable"):
+        load_actor(policy, None)
     train(config("algo=naf", "train.episodes=3", "resume=true"), tmp_path)
     assert json.loads((tmp_path / "summary.json").read_text())["episodes"] == 3
 

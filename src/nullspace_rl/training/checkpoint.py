@@ -157,7 +157,10 @@ def load_actor(path: Path, env):
     """The greedy policy saved in ``path``, checked against ``env``'s observation and action sizes."""
     from nullspace_rl.experiment import OBSERVATION_KEY
 
-    state = torch.load(path, weights_only=True)
+    try:
+        state = torch.load(path, weights_only=True)
+    except Exception as exc:  # noqa: BLE001  (as in load_checkpoint: torch's own error names no path)
+        raise CheckpointError(f"{path}: unreadable ({type(exc).__name__}: {str(exc)[:200]})") from exc
     if not isinstance(state, dict) or state.get("format") != POLICY_FORMAT:
         raise CheckpointError(f"{path}: not a {POLICY_FORMAT} policy file")
     obs_dim = env.observation_spec[OBSERVATION_KEY].shape[-1]

@@ -20,10 +20,22 @@ def replace_with(path: Path, write: Callable[[Path], object]) -> None:
     """Write ``path`` anew with ``write(tmp)``: into a temporary file beside it, flushed to disk,
     then renamed over it, the directory entry flushed too; meanwhile ``path`` stays the old file."""
     tmp = path.with_name(path.name + ".tmp")
-    write(tmp)
-    fsync(tmp)
+    try:
+        write(tmp)
+        fsync(tmp)
+    except Exception as exc:  # e.g. a full disk: torch.save's own error names neither the file nor the cause
+        tmp.unlink(missing_ok=True)
+        free = _free_bytes(path.parent)
+        raise OSError(f"could not write {path} ({type(exc).__name__}: {str(exc)[:200]}); "
+                      f"{free / 2**20:.1f} MiB free on its file system; the previous {path.name} is unchanged") from exc
     os.replace(tmp, path)
     fsync(path.parent)
+
+
+def _free_bytes(directory: Path) -> int:
+    """Bytes free to this user on the file system of ``directory``."""
+    stat = os.statvfs(directory)
+    return stat.f_bavail * stat.f_frsize
 
 
 def replace_text(path: Path, text: str) -> None:

@@ -43,6 +43,10 @@ from nullspace_rl.training.provenance import (first_difference, read_run_info, r
 log = logging.getLogger(__name__)
 
 
+#: A finished run's files (written at its end): a directory holding one of them is not started afresh.
+FINISHED_RUN_FILES = ("summary.json", "policy.pt")
+
+
 class TrainingError(RuntimeError):
     """Training cannot go on (non-finite action or loss, or a run directory in the way)."""
 
@@ -109,7 +113,9 @@ def train(cfg: DictConfig, run_dir: Path) -> dict:
 
     The run holds ``run_dir`` exclusively while it trains (``run_dir/.lock``): a second process
     starting in the same directory, e.g. two jobs of a sweep whose directory names omit the swept
-    setting, is refused instead of writing into the same files."""
+    setting, is refused instead of writing into the same files. A directory holding a finished run
+    (:data:`FINISHED_RUN_FILES`) is continued only from its checkpoint (``resume=true``), never
+    started afresh."""
     check_run_settings(cfg)
     with run_lock(run_dir):
         return _train(cfg, run_dir)
@@ -129,6 +135,10 @@ def _train(cfg: DictConfig, run_dir: Path) -> dict:
 
     settings = run_settings(cfg)
     start_episode = 0
+    finished = [name for name in FINISHED_RUN_FILES if (run_dir / name).exists()]
+    if finished and not (run_dir / "checkpoint.pt").exists():
+        raise TrainingError(f"{run_dir} holds a finished run ({', '.join(finished)}) but no checkpoint.pt to continue "
+                            "it from; a new run there would replace its results: choose another hydra.run.dir")
     if (run_dir / "checkpoint.pt").exists():
         if not cfg.resume:
             raise TrainingError(f"{run_dir} already holds a run; pass resume=true to continue it, "

@@ -198,9 +198,10 @@ def run_settings(cfg, keys=RUN_SETTINGS) -> dict:
 
 def first_difference(a, b, path: str = "") -> str | None:
     """The dotted key of the first value that differs between two nested dicts, with both values
-    (``a``'s first), else ``None``."""
+    (``a``'s first), else ``None``; a ``name`` entry is compared first (another algorithm or env
+    is the difference to report, not the settings only one of them has)."""
     if isinstance(a, dict) and isinstance(b, dict):
-        for key in sorted(set(a) | set(b), key=str):
+        for key in sorted(set(a) | set(b), key=lambda k: (k != "name", str(k))):
             sub = f"{path}.{key}" if path else str(key)
             if key not in a or key not in b:
                 return f"{sub} (set in one run only)"
