@@ -224,6 +224,27 @@ def test_unknown_algorithm_is_refused(tmp_path):
         train(cfg, tmp_path)
 
 
+@pytest.mark.parametrize("override, error, match", [
+    ("+train.parallel_episode=2", TrainingError, r"train: unknown settings \['parallel_episode'\]"),
+    ("+episode.max_steps=5", TrainingError, r"episode: unknown settings \['max_steps'\]"),
+    ("+algo.learning_rate=0.1", "AgentConfigError", r"algo: naf has no setting \['learning_rate'\]"),
+    ("+algo.actor_lr=0.1", "AgentConfigError", r"algo: naf has no setting \['actor_lr'\]"),  # DDPG's
+])
+def test_a_setting_no_part_of_the_run_reads_is_refused_by_name(tmp_path, override, error, match):
+    """A mistyped setting would leave the default in force, silently; nothing is written."""
+    from nullspace_rl.training import AgentConfigError
+
+    error = AgentConfigError if error == "AgentConfigError" else error
+    with pytest.raises(error, match=match):
+        train(config("algo=naf", override), tmp_path)
+    assert not (tmp_path / "episodes.jsonl").exists() and not (tmp_path / "run_info.json").exists()
+
+
+def test_reinforce_takes_and_ignores_the_replay_settings_of_a_sweep(tmp_path):
+    train(config("algo=reinforce", "train.episodes=1", "++algo.store_violating=true"), tmp_path)  # SMALL sets the others
+    assert json.loads((tmp_path / "summary.json").read_text())["episodes"] == 1
+
+
 def test_multirun_with_submitit_local_keeps_each_run_in_its_own_directory(tmp_path):
     run_script("-m", "algo=naf,reinforce", "hydra/launcher=submitit_local", "hydra.launcher.timeout_min=10",
                "train.episodes=1", "episode.max_policy_steps=4", "progress_bar=false", f"hydra.sweep.dir={tmp_path}",

@@ -344,6 +344,19 @@ class ReinforceAgent:
 
 _AGENTS = {"ddpg": DDPGAgent, "naf": NAFAgent, "reinforce": ReinforceAgent}
 
+#: The ``algo`` settings each algorithm reads (``conf/algo/<name>.yaml``). REINFORCE also takes the
+#: replay learners' ``batch_size``, ``buffer_size``, ``updates_per_episode`` and ``store_violating``
+#: and ignores them (it keeps no replay), so that one override (``++algo.<name>=...``) can serve a
+#: sweep over the three algorithms.
+ALGO_SETTINGS = {
+    "ddpg": ("name", "gamma", "tau", "actor_lr", "critic_lr", "hidden", "batch_size", "buffer_size", "store_violating",
+             "updates_per_episode", "grad_clip", "noise"),
+    "naf": ("name", "gamma", "tau", "lr", "hidden", "batch_size", "buffer_size", "store_violating",
+            "updates_per_episode", "grad_clip", "input_norm", "noise"),
+    "reinforce": ("name", "gamma", "lr", "hidden", "entropy_coeff", "grad_clip",
+                  "batch_size", "buffer_size", "updates_per_episode", "store_violating"),
+}
+
 
 def make_agent(algo: Mapping, obs_dim: int, action_spec, schedule: Mapping):
     """The agent named ``algo["name"]`` with its hyper-parameters; ``schedule`` holds the env's
@@ -351,4 +364,7 @@ def make_agent(algo: Mapping, obs_dim: int, action_spec, schedule: Mapping):
     name = algo.get("name")
     if name not in _AGENTS:
         raise AgentConfigError(f"algo.name: unknown algorithm {name!r}; known: {list(ALGOS)}")
+    unknown = sorted(set(algo) - set(ALGO_SETTINGS[name]), key=str)
+    if unknown:  # a mistyped setting would otherwise leave the default in force, silently
+        raise AgentConfigError(f"algo: {name} has no setting {unknown}; its settings: {list(ALGO_SETTINGS[name])}")
     return _AGENTS[name](obs_dim, action_spec, algo, schedule)

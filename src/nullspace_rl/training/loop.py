@@ -33,7 +33,7 @@ from tqdm import tqdm
 from nullspace_rl.evaluation import constraint_names, episode_stats, split_episodes
 from nullspace_rl.experiment import OBSERVATION_KEY, make_experiment_env
 from nullspace_rl.objectives import NonFiniteLossError
-from nullspace_rl.training.agents import make_agent
+from nullspace_rl.training.agents import SCHEDULED_SETTINGS, make_agent
 from nullspace_rl.training.checkpoint import load_checkpoint, save_checkpoint, save_policy
 from nullspace_rl.training.episode_log import EpisodeLog, check_logger, read_episodes
 from nullspace_rl.training.files import replace_text
@@ -81,12 +81,24 @@ def _resumable(settings: dict) -> dict:
     return {**settings, "train": {k: v for k, v in train.items() if k != "episodes"}}
 
 
+#: The settings of a task's training schedule (``conf/train/<env>.yaml``) and of an episode
+#: (``conf/episode/``): a mistyped one would leave the default in force, silently.
+TRAIN_SETTINGS = ("episodes", "noise_scale", "noise_scale_end", "exploration_end", "parallel_episodes",
+                  *SCHEDULED_SETTINGS)
+EPISODE_SETTINGS = ("policy_rate_hz", "max_policy_steps")
+
+
 def check_run_settings(cfg: DictConfig) -> None:
-    """``TrainingError`` naming the first top-level setting of the wrong kind (``train.episodes`` and
+    """``TrainingError`` naming settings of ``train`` or ``episode`` that are not theirs
+    (:data:`TRAIN_SETTINGS`, :data:`EPISODE_SETTINGS`), or the first top-level setting of the wrong kind (``train.episodes`` and
     ``torch_threads`` integers >= 1, ``seed`` an integer in [0, 2**32), ``train.parallel_episodes`` an
     integer >= 1 that divides ``train.episodes``, ``resume`` and ``progress_bar`` True or False, and not
     ``algo.store_violating=false`` with ``safety.terminate=false``), or ``ValueError`` for a ``logger``
     that is not one of ``LOGGERS`` or cannot be imported; checked before the run directory is touched."""
+    for group, known in (("train", TRAIN_SETTINGS), ("episode", EPISODE_SETTINGS)):
+        unknown = sorted(set(cfg[group]) - set(known), key=str)
+        if unknown:
+            raise TrainingError(f"{group}: unknown settings {unknown}; known: {list(known)}")
     for name, value, minimum in (("train.episodes", cfg.train.episodes, 1), ("torch_threads", cfg.torch_threads, 1),
                                  ("seed", cfg.seed, None), ("train.parallel_episodes", parallel_episodes(cfg), 1)):
         if isinstance(value, bool) or not isinstance(value, int) or (minimum is not None and value < minimum):
