@@ -64,6 +64,37 @@ def in_table3(run: dict, thresholds) -> bool:
     return run["env"] == "panda_book" and run["algo"] == "naf" and any(math.isclose(run["threshold"], t) for t in thresholds)
 
 
+def read_json(path: Path):
+    """The JSON value in ``path``; a file cut short or overwritten is refused naming it."""
+    try:
+        return json.loads(path.read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise SystemExit(f"report: {path}: unreadable ({type(exc).__name__}: {exc}); rerun its run or leave it out") from None
+
+
+def read_records(path: Path) -> list[dict]:
+    """The records of a run's ``episodes.jsonl``; a damaged line is refused naming the file and line."""
+    if not path.is_file():
+        raise SystemExit(f"report: {path}: missing (its run's summary.json is there); rerun the run or leave it out")
+    records = []
+    for number, line in enumerate(path.read_text(errors="replace").splitlines(), start=1):
+        if line.strip():
+            try:
+                records.append(json.loads(line))
+            except json.JSONDecodeError as exc:
+                raise SystemExit(f"report: {path}, line {number}: not a JSON record ({exc}); rerun its run or "
+                                 "leave it out") from None
+    return records
+
+
+def unfinished_runs(dirs: list[Path]) -> list[Path]:
+    """The training runs under ``dirs`` that started (``run_info.json`` or ``episodes.jsonl``) and have
+    no ``summary.json``: running, stopped or failed; the report leaves them out and says so."""
+    started = {p.parent.resolve() for d in dirs for name in ("run_info.json", "episodes.jsonl")
+               for p in Path(d).glob(f"**/{name}")}
+    return sorted(r for r in started if not (r / "summary.json").is_file())
+
+
 def load_runs(dirs: list[Path]) -> list[dict]:
     """Every finished run under ``dirs`` (a directory with ``summary.json``), each once however
     many of ``dirs`` hold it; a summary that does not count the run's logged episodes is refused."""
@@ -78,8 +109,8 @@ def load_runs(dirs: list[Path]) -> list[dict]:
                 continue
             seen.add(run_dir.resolve())
             cfg = run_config(run_dir)
-            episodes = [json.loads(ln) for ln in (run_dir / "episodes.jsonl").read_text().splitlines() if ln.strip()]
-            finished = json.loads(summary.read_text())
+            episodes = read_records(run_dir / "episodes.jsonl")
+            finished = read_json(summary)
             numbers, planned = [e.get("episode") for e in episodes], int(cfg.train.episodes)
             if finished.get("episodes") != len(episodes) or numbers != list(range(planned)):
                 raise SystemExit(f"report: {run_dir}: summary.json counts {finished.get('episodes')} episodes, "
@@ -337,8 +368,16 @@ def main(argv=None) -> None:
     if notes is not None and not notes.is_file():
         raise SystemExit(f"report: --notes {notes}: no such file")
     figures = (args.figures or args.out.parent / "figures").resolve()
-    figures.mkdir(parents=True, exist_ok=True)
     runs = load_runs(args.dirs)
+    figures.mkdir(parents=True, exist_ok=True)  # once the runs are read: a refused report writes nothing
+    left_out = unfinished_runs(args.dirs)
+    if left_out:
+        print(f"report: {len(left_out)} runs have no summary.json (running, stopped or failed) and are left out: "
+              f"{[str(r) for r in left_out]}", file=sys.stderr)
+    troubled = [r for r in runs if r["summary"].get("physics_errors") or r["summary"].get("qp_failed_steps")]
+    if troubled:
+        print(f"report: {len(troubled)} runs had physics errors or failed QP levels: "
+              f"{[str(r['dir']) for r in troubled]}", file=sys.stderr)
     th = cfg["table2_threshold"]
     groups = group(runs, th)  # Table II, Fig. 2
     untabled = [r for r in runs if not in_table2(r, th) and not in_table3(r, cfg["thresholds"])]
@@ -432,8 +471,17 @@ def main(argv=None) -> None:
     if notes is not None:
         lines += ["", notes.read_text().strip(), ""]
 
-    lines += ["", "## Provenance", "", f"Generated at commit `{code['commit'] or 'unknown'}`{' (with uncommitted changes)' if code['dirty'] else ''}.", "",
-              "Commands:", "", "```bash"]
+    if troubled:
+        lines += ["", "## Physics errors and failed QP levels", "",
+                  "Counted by each run (`summary.json`); such a step is handled (the physics restored, the QP's "
+                  "safe fallback), not a result of the method.", "",
+                  "| run | episodes with a physics error | policy steps with a failed QP level |", "|---|---|---|"]
+        lines += [f"| `{r['dir']}` | {r['summary'].get('physics_errors', 0)} | {r['summary'].get('qp_failed_steps', 0)} |"
+                  for r in troubled]
+    lines += ["", "## Provenance", "", f"Generated at commit `{code['commit'] or 'unknown'}`{' (with uncommitted changes)' if code['dirty'] else ''}.", ""]
+    if left_out:
+        lines += [f"Left out, with no `summary.json` (running, stopped or failed): {', '.join(f'`{r}`' for r in left_out)}.", ""]
+    lines += ["Commands:", "", "```bash"]
     commands = []
     for d in args.dirs:
         mr = Path(d) / "multirun.yaml"

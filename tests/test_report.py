@@ -220,3 +220,42 @@ def test_a_multirun_names_the_jobs_it_made_and_its_saved_interpolations_are_kept
     saved.write_text(OmegaConf.to_yaml({"hydra": {"mode": "MULTIRUN", "overrides": {
         "task": ["seed=0,1"], "hydra": ["hydra.mode=MULTIRUN", subdir]}}}))
     assert report.hydra_file_command(saved) == f"python scripts/train.py -m seed=0,1 '{subdir}'"
+
+
+def test_damaged_unfinished_and_troubled_runs_are_named(tmp_path):
+    """A damaged summary.json or episodes.jsonl is refused naming the file (and line), before the
+    report writes anything; a run without summary.json is left out and listed; runs with physics
+    errors or failed QP levels are listed with their counts."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("report_script", ROOT / "scripts" / "report.py")
+    report = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(report)
+    runs = tmp_path / "runs"
+    for seed in (0, 1):
+        _finished_run(runs / f"seed{seed}", f"seed={seed}")
+    log = runs / "seed1" / "episodes.jsonl"
+    whole = log.read_text()
+    log.write_text(whole + '{"episode": 2, "episo\n')
+    with pytest.raises(SystemExit, match=r"seed1/episodes.jsonl, line 3: not a JSON record"):
+        report.read_records(log)
+    log.write_text(whole)
+    summary = runs / "seed0" / "summary.json"
+    finished = json.loads(summary.read_text())
+    summary.write_text('{"env": "planar_reach", "episo')
+    proc, _ = _report(tmp_path, runs)
+    assert proc.returncode != 0 and "seed0/summary.json: unreadable (JSONDecodeError" in proc.stderr
+    assert not (tmp_path / "docs").exists()  # refused before writing anything
+
+    summary.write_text(json.dumps({**finished, "physics_errors": 1, "qp_failed_steps": 3}))
+    stopped = runs / "seed2"
+    stopped.mkdir()
+    (stopped / "episodes.jsonl").write_text(json.dumps({"episode": 0}) + "\n")
+    proc, numbers = _report(tmp_path, runs)
+    assert proc.returncode == 0, proc.stderr
+    assert len(numbers["runs"]) == 2
+    assert "1 runs have no summary.json" in proc.stderr and str(stopped) in proc.stderr
+    assert "1 runs had physics errors or failed QP levels" in proc.stderr
+    page = (tmp_path / "docs" / "results.md").read_text()
+    assert f"Left out, with no `summary.json` (running, stopped or failed): `{stopped}`." in page
+    assert f"| `{runs / 'seed0'}` | 1 | 3 |" in page
