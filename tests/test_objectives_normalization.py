@@ -80,3 +80,21 @@ def test_naf_soft_update_moves_the_target_statistics_too():
     updater.step()
     assert (loss.value_network_params[target_key] > 0.9).all()
     assert (loss.target_value_network_params[target_key] > before + 0.4).all()
+
+
+def test_a_non_finite_training_batch_leaves_the_running_statistics_alone():
+    """In training mode batch norm updates its running statistics in the forward pass: one NaN
+    observation would make them NaN for good, and the acting network with them."""
+    from nullspace_rl.objectives import NonFiniteLossError
+
+    norm = ObservationBatchNorm(3)
+    norm.train()
+    norm(torch.randn(8, 3))
+    mean, var = norm.running_mean.clone(), norm.running_var.clone()
+    batch = torch.randn(8, 3)
+    batch[2, 0] = float("nan")
+    with pytest.raises(NonFiniteLossError, match="non-finite observations in the training batch"):
+        norm(batch)
+    assert torch.equal(norm.running_mean, mean) and torch.equal(norm.running_var, var)
+    norm.eval()
+    assert torch.isfinite(norm(torch.zeros(1, 3))).all()

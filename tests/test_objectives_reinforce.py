@@ -229,3 +229,14 @@ def test_bad_arguments(policy):
     td = episode_data(policy, [2, 2])
     with pytest.raises(ObjectiveConfigError, match=r"\[T\] or \[B, T\]"):
         EpisodicReinforceLoss(policy)(td.reshape(2, 1, 2))
+
+
+def test_empty_episodes_and_integer_rewards_are_refused_by_name(policy):
+    loss = EpisodicReinforceLoss(policy, gamma=0.9)
+    td = episode_data(policy, [3])
+    for empty in (td[:0], td[:0].unsqueeze(0)):
+        with pytest.raises(ObjectiveConfigError, match=r"empty tensordict, batch size \((1, )?0,?\)"):
+            loss(empty)
+    assert discounted_returns(torch.zeros(0, 1), torch.zeros(0, 1, dtype=torch.bool), 0.9).shape == (0, 1)
+    with pytest.raises(ObjectiveConfigError, match="reward must have a floating dtype, got torch.int64"):
+        discounted_returns(torch.ones(3, 1, dtype=torch.int64), torch.tensor([[False], [False], [True]]), 0.5)

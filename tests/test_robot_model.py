@@ -408,3 +408,13 @@ def test_chain_inconsistencies_raise_robot_model_error(monkeypatch):
     monkeypatch.setattr(model_module, "serial_chain_from_model", lambda m, body, joints: full_chain(m, body))
     with pytest.raises(RobotModelError, match=r"chain joints \['joint1', 'joint2', 'joint3'\] differ"):
         Robot.from_mjcf(asset_path("planar3"), joint_names=["joint1", "joint3"])
+
+
+def test_a_link_is_a_name_or_an_integer_index():
+    from nullspace_rl.robot import RobotModelError
+
+    robot = load_robot("planar3")
+    assert torch.equal(robot.state(_f64(3)).points([3]).position, robot.state(_f64(3)).points(["link3"]).position)
+    for bad in (2.7, True, "link9"):
+        with pytest.raises(RobotModelError, match=r"a link is a name or an integer index|unknown link"):
+            robot.state(_f64(3)).points([bad])

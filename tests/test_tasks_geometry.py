@@ -532,3 +532,46 @@ def test_empty_task_stack(robot_name):
     assert A.dtype == b.dtype == F64
     errors, error_counts = stack.state_errors(robot.state(q, qd))
     assert errors.shape == (3, 0) and error_counts == []
+
+
+def test_a_point_at_a_sphere_centre_gets_the_same_row_moving_or_not():
+    """No direction at the centre: A = 0 and the curvature term 0, so the row stays ``0 ≤ −Kp·e``
+    (met only by a slack) however fast the point moves, instead of switching off with ‖ṗ‖²/eps."""
+    robot, q, qd, p = _setup("planar3", batch=2)
+    qd[0] = 0.0
+    sphere = SphereConstraint(robot.site("ee"), p[0].tolist(), 0.1)
+    rows = sphere.rows(robot.state(q[:1].expand(2, -1).clone(), torch.stack([qd[0], qd[1]])))
+    assert torch.equal(rows.A, torch.zeros_like(rows.A))
+    torch.testing.assert_close(rows.b, torch.full_like(rows.b, -sphere.kp * 0.1))
+
+
+def test_settings_assigned_after_construction_are_checked_as_at_construction():
+    robot = get_robot("planar3")
+    ee = robot.site("ee")
+    box = BoxConstraint(ee, [-1.0, -1.0, -1.0], [1.0, 1.0, 1.0])
+    with pytest.raises(TaskConfigError, match=r"lower must be < upper on every axis; not on x, y, z"):
+        box.lower = [2.0, 2.0, 2.0]
+    with pytest.raises(TaskConfigError, match=r"lower must be < upper on every axis; not on z"):
+        box.upper = [1.0, 1.0, -1.0]
+    assert box.lower.tolist() == [-1.0, -1.0, -1.0] and box.upper.tolist() == [1.0, 1.0, 1.0]
+    box.upper = [3.0, 3.0, 3.0]
+    assert box.linear_map()[1].tolist()[-3:] == [-3.0, -3.0, -3.0]
+
+    command = AccelerationCommand(ee, [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
+    a = torch.tensor([0.5, 0.0], dtype=F64)
+    command.set_command(a)
+    a[0] = float("nan")  # the caller's tensor, written after: not the command
+    state = robot.state(*random_state(robot, 1, 0))
+    assert torch.isfinite(command.rows(state).b).all()
+    command.axes = [[1.0, 0.0, 0.0]]
+    with pytest.raises(Exception, match=r"the command has 2 components, the axes 1"):
+        command.rows(state)
+
+    stack = TaskStack([Posture([0.0, 0.0, 0.0])])
+    with pytest.raises(TypeError):
+        stack.tasks[0] = Posture([1.0, 1.0, 1.0])  # its plan holds the tasks: fixed at construction
+    collision = SelfCollisionConstraint(ee, [LinkSphere("link1", [0.0, 0.0, 0.0], 0.05)])
+    with pytest.raises(AttributeError):
+        collision.spheres.append(LinkSphere("link1", [0.1, 0.0, 0.0], 0.05))
+    with pytest.raises(TaskConfigError, match=r"normal: its length overflows float64"):
+        PlaneConstraint(ee, [1e308, 1e308, 0.0], 0.0)

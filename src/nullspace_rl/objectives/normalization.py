@@ -26,7 +26,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from ._common import check_positive_int, check_real
-from .errors import ObjectiveConfigError
+from .errors import NonFiniteLossError, ObjectiveConfigError
 
 __all__ = ["ObservationBatchNorm", "INPUT_NORMS", "make_input_norm"]
 
@@ -64,6 +64,9 @@ class ObservationBatchNorm(nn.Module):
         if self.training and flat.shape[0] < 2:
             raise ValueError("ObservationBatchNorm: training mode needs a batch of at least 2 samples "
                              f"to estimate the statistics, got shape {tuple(x.shape)}; act in eval() mode")
+        if self.training and not torch.isfinite(flat).all():  # the update below would make them NaN for good
+            raise NonFiniteLossError("ObservationBatchNorm: non-finite observations in the training batch; "
+                                     "the running statistics are left as they were")
         y = F.batch_norm(flat, self.running_mean, self.running_var, self.weight, self.bias,
                          training=self.training, momentum=self.momentum, eps=self.eps)
         return y.reshape(x.shape)

@@ -93,9 +93,13 @@ def discounted_returns(
         )
     if reward.ndim == 0:
         raise ObjectiveConfigError("reward must have a time dimension")
+    if not reward.is_floating_point():  # the returns would be truncated to integers
+        raise ObjectiveConfigError(f"reward must have a floating dtype, got {reward.dtype}")
     r = reward.movedim(time_dim, 0)
     keep = (~done.to(torch.bool)).movedim(time_dim, 0).to(reward.dtype)
     out = torch.empty_like(r)
+    if r.shape[0] == 0:  # no step: no return
+        return out.movedim(0, time_dim)
     running = torch.zeros_like(r[0])
     for t in range(r.shape[0] - 1, -1, -1):
         running = r[t] + gamma * keep[t] * running
@@ -293,8 +297,9 @@ class EpisodicReinforceLoss(LazyInKeys, LossModule):
                 "EpisodicReinforceLoss expects a tensordict of shape [T] or [B, T], "
                 f"got {tuple(tensordict.batch_size)}"
             )
-        if tensordict.numel() == 0:
-            raise ObjectiveConfigError("EpisodicReinforceLoss got an empty tensordict")
+        if tensordict.batch_size.numel() == 0:  # (TensorDict.numel() is at least 1)
+            raise ObjectiveConfigError(f"EpisodicReinforceLoss got an empty tensordict, "
+                                       f"batch size {tuple(tensordict.batch_size)}")
         keys = self.tensor_keys
         reward = tensordict.get(("next", keys.reward))
         done = tensordict.get(("next", keys.done))

@@ -334,6 +334,9 @@ class Robot:
                 return self._link_to_index[link]
             except KeyError:
                 raise RobotModelError(f"unknown link {link!r}; links: {list(self.link_names)}") from None
+        if isinstance(link, bool) or not isinstance(link, (int, np.integer, torch.Tensor)) or (
+                isinstance(link, torch.Tensor) and (link.numel() != 1 or link.is_floating_point())):
+            raise RobotModelError(f"a link is a name or an integer index, got {link!r}")
         i = int(link)
         if not 0 <= i < len(self.link_names):
             raise RobotModelError(f"link index {i} out of range; links: {list(self.link_names)}")

@@ -57,7 +57,7 @@ class AccelerationCommand(OnPoints, Task):
         # finite, the entries decide (a sum of large finite entries may overflow).
         if not math.isfinite(float(a.sum())) and not torch.isfinite(a).all():
             raise CommandError("command must be finite, got NaN or inf entries")
-        self.command = a
+        self.command = a.clone()  # a later write into the caller's tensor must not reach the rows
 
     def clear_command(self) -> None:
         """Forget the command; :meth:`rows` raises until a new one is set."""
@@ -70,6 +70,9 @@ class AccelerationCommand(OnPoints, Task):
     def rows(self, state) -> Rows:
         if self.command is None:
             raise CommandError(f"{self.name}: no command set; call set_command(a) before rows(state)")
+        if self.command.shape[-1] != self.dim:  # the axes were assigned anew since
+            raise CommandError(f"{self.name}: the command has {self.command.shape[-1]} components, the axes "
+                               f"{self.dim}; set a command for the new axes")
         data = self.points.quantity(state).linear(self.axes).data  # (B, 1, d, n + 3): [S J | S p | S ṗ | S J̇q̇]
         bsz = data.shape[0]
         a = self.command.to(data.device)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import torch
 
-from .base import Checked, TaskConfigError
+from .base import TaskConfigError
 from .geometry import LinearPointTask, PointSet, as_vector
 
 _AXES = "xyz"
@@ -29,21 +29,40 @@ class BoxConstraint(LinearPointTask):
 
     equality = False
 
-    lower = Checked(as_vector, 3)
-    upper = Checked(as_vector, 3)
-
     def __init__(self, points, lower, upper, *, kp: float = 1.0, kd: float = 2.0, name: str = "box"):
         super().__init__(name, kp, kd)
         self.points = PointSet(points)
-        self.lower = lower
+        self._lower = None
         self.upper = upper
-        bad = [_AXES[i] for i in range(3) if not self.lower[i] < self.upper[i]]
-        if bad:
-            raise TaskConfigError(
-                f"lower must be < upper on every axis; not on {', '.join(bad)} "
-                f"(lower={self.lower.tolist()}, upper={self.upper.tolist()})"
-            )
+        self.lower = lower
         self._map = None  # (lower, upper, M, c), see linear_map
+
+    @property
+    def lower(self) -> torch.Tensor:
+        """``(3,)``: the lower corner (assigned: checked below :attr:`upper` on every axis)."""
+        return self._lower
+
+    @lower.setter
+    def lower(self, value) -> None:
+        self._lower = self._corners(as_vector("lower", value, 3), self.upper)[0]
+
+    @property
+    def upper(self) -> torch.Tensor:
+        """``(3,)``: the upper corner (assigned: checked above :attr:`lower` on every axis)."""
+        return self._upper
+
+    @upper.setter
+    def upper(self, value) -> None:
+        self._upper = self._corners(self._lower, as_vector("upper", value, 3))[1]
+
+    @staticmethod
+    def _corners(lower, upper) -> tuple:
+        """``(lower, upper)`` if ``lower < upper`` on every axis (or one is not set yet), else TaskConfigError."""
+        bad = [] if lower is None else [_AXES[i] for i in range(3) if not lower[i] < upper[i]]
+        if bad:
+            raise TaskConfigError(f"lower must be < upper on every axis; not on {', '.join(bad)} "
+                                  f"(lower={lower.tolist()}, upper={upper.tolist()})")
+        return lower, upper
 
     @property
     def dim(self) -> int:

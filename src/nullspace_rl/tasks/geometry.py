@@ -19,6 +19,7 @@ exact, including the second-order terms, so a task built from them has rows cons
 
 from __future__ import annotations
 
+import math
 from abc import abstractmethod
 from typing import Sequence
 
@@ -107,6 +108,11 @@ class Quantity:
         """``ρ = ‖x‖`` over ``d`` (result ``d = 1``), with ``u = x/ρ``:
 
         ``ρ̇ = u·ẋ``, ``J_ρ = uᵀ J``, ``J̇_ρ q̇ = u·(J̇ q̇) + (‖ẋ‖² − (u·ẋ)²)/ρ``.
+
+        Where ``ρ < eps`` (``x`` vanishes: a point at a sphere's centre, on a cylinder's axis) the
+        direction is undefined: ``u = 0``, so ``J_ρ = 0`` and ``ρ̇ = 0``, and the curvature term is 0
+        too (divided by ``eps`` it would grow with ``‖ẋ‖²`` and switch the row off for a moving
+        point): a constraint row there asks ``0 ≤ −Kp·e``, met only by the QP's slack.
         """
         x, xd = self.data[..., _VALUE], self.data[..., _RATE]
         rho = torch.linalg.vector_norm(x, dim=-1, keepdim=True)  # (B, K, 1)
@@ -114,6 +120,7 @@ class Quantity:
         u = x / rho_safe
         rate = (u * xd).sum(-1, keepdim=True)
         curvature = ((xd * xd).sum(-1, keepdim=True) - rate * rate) / rho_safe
+        curvature = curvature.masked_fill(rho < eps, 0.0)
         data = u.unsqueeze(-2) @ self.data  # (B, K, 1, n + 3): [uᵀJ | u·x | u·ẋ | u·J̇q̇]
         data[..., _VALUE] = rho
         data[..., _BIAS] += curvature
@@ -336,6 +343,8 @@ def as_unit_vector(param: str, value, dim: int = 3) -> torch.Tensor:
     length = float(torch.linalg.vector_norm(t))
     if not length > 1e-12:
         raise TaskConfigError(f"{param} must have non-zero length, got {value!r}")
+    if not math.isfinite(length):
+        raise TaskConfigError(f"{param}: its length overflows float64, got {value!r}; scale it down")
     return t / length
 
 

@@ -155,9 +155,20 @@ class SelfCollisionConstraint(QuantityTask):
     def __init__(self, point, spheres: Sequence, *, kp: float = 1.0, kd: float = 2.0, name: str = "self_collision"):
         super().__init__(name, kp, kd)
         self.points = PointSet(point, "point")
+        self.spheres = spheres
+        self._cached = None  # see _tables
+
+    @property
+    def spheres(self) -> tuple:
+        """The :class:`LinkSphere` s, a tuple: assign a new sequence to change them (checked as at
+        construction); the rows' tables are rebuilt on assignment."""
+        return tuple(self._spheres)
+
+    @spheres.setter
+    def spheres(self, spheres) -> None:
         if not isinstance(spheres, (list, tuple)) or not spheres:
             raise TaskConfigError(f"spheres must be a non-empty sequence of LinkSphere, got {spheres!r}")
-        links, centers, radii = [], [], []
+        checked = []
         for i, s in enumerate(spheres):
             try:
                 link, center, radius = s
@@ -165,15 +176,13 @@ class SelfCollisionConstraint(QuantityTask):
                 raise TaskConfigError(f"spheres[{i}] must be a LinkSphere(link, center, radius), got {s!r}") from None
             if not isinstance(link, str) or not link:
                 raise TaskConfigError(f"spheres[{i}].link must be a non-empty link name, got {link!r}")
-            links.append(link)
-            centers.append(as_vector(f"spheres[{i}].center", center, 3))
-            radii.append(check_positive(f"spheres[{i}].radius", radius))
-        self.spheres = [LinkSphere(l, c, r) for l, c, r in zip(links, centers, radii)]
-        self._cached = None  # see _tables
+            checked.append(LinkSphere(link, as_vector(f"spheres[{i}].center", center, 3),
+                                      check_positive(f"spheres[{i}].radius", radius)))
+        self._spheres = checked  # a list of its own, never handed out: the tables' key is its identity
 
     @property
     def dim(self) -> int:
-        return len(self.points) * len(self.spheres)
+        return len(self.points) * len(self._spheres)
 
     @property
     def radii(self) -> torch.Tensor:
@@ -182,18 +191,18 @@ class SelfCollisionConstraint(QuantityTask):
 
     @radii.setter
     def radii(self, value) -> None:
-        r = _radii("radii", value, len(self.spheres))
-        self.spheres = [LinkSphere(s.link, s.center, float(ri)) for s, ri in zip(self.spheres, r)]
+        r = _radii("radii", value, len(self._spheres))
+        self.spheres = [LinkSphere(s.link, s.center, float(ri)) for s, ri in zip(self._spheres, r)]
 
     def _tables(self) -> tuple:
         """``(all points, point index, centre index, radius of each row, radii)``: the point(s) and
         every centre as one PointSet (one kinematics call), rebuilt when the points, their links or
         offsets, or the spheres are assigned anew."""
         points = self.points
-        key = (points, points.links, points.offsets, self.spheres)
+        key = (points, points.links, points.offsets, self._spheres)
         cached = self._cached
         if cached is None or any(a is not b for a, b in zip(cached[0], key)):
-            spheres = self.spheres
+            spheres = self._spheres
             refs = [PointRef(l, o) for l, o in zip(points.links, points.offsets)]
             with torch.inference_mode(False):  # kept across calls: never an inference tensor
                 every = PointSet(refs + [PointRef(s.link, s.center) for s in spheres], "point")

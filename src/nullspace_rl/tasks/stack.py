@@ -27,11 +27,13 @@ class TaskStack:
 
     ``rows(state)`` equals ``(cat([t.rows(state).A ...], 1), cat([t.rows(state).b ...], 1))``,
     rounding aside; the tasks' ``equality`` flags are not looked at (stack tasks of one kind, or
-    split the rows afterwards with the returned counts).
+    split the rows afterwards with the returned counts). ``tasks`` is a tuple, fixed at
+    construction (a task's own settings may change; the stack notices): make a new stack for other
+    tasks.
     """
 
     def __init__(self, tasks: Sequence[Task]):
-        self.tasks = list(tasks)
+        self.tasks = tuple(tasks)
         self._plan = None  # (key, [run, ...]) where a run is a task or a _LinearRun
 
     def rows(self, state) -> tuple[torch.Tensor, torch.Tensor, list[int]]:
