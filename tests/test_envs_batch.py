@@ -92,6 +92,22 @@ def test_envs_that_cannot_be_batched_are_refused_by_index():
         ArmEnvBatch([object()])
     with pytest.raises(EnvConfigError, match="env 1 has frame_skip=3"):
         ArmEnvBatch([make_env("planar_reach"), make_env("planar_reach", env_kwargs={"frame_skip": 3})])
+    # the batch reports env 0's configuration, and a safety layer is built on it
+    with pytest.raises(EnvConfigError, match="env 1's config differs from env 0's at control_timestep"):
+        ArmEnvBatch([make_env("planar_reach"), make_env("planar_reach", control_timestep=0.02)])
+
+
+def test_an_action_of_another_shape_or_not_finite_is_refused_by_name():
+    """The base env's action is the joint velocity command: NaN would reach MuJoCo as a physics
+    error (counted as unstable physics), a shorter action would be broadcast over the joints."""
+    env = make_env("panda_reach")
+    td = env.reset()
+    for action, match in ((torch.full((7,), float("nan"), dtype=torch.float64), "must be finite"),
+                          (torch.tensor([0.5, float("inf"), 0, 0, 0, 0, 0], dtype=torch.float64), "must be finite"),
+                          (torch.zeros(6, dtype=torch.float64), r"must have shape \(7,\).*got \(6,\)")):
+        with pytest.raises(ValueError, match=f"action: the joint velocity command {match}"):
+            env.step(td.clone().set("action", action))
+    assert env.physics_error_count == 0
 
 
 def test_seeding_chains_through_the_envs_as_a_serial_env_does():

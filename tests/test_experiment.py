@@ -75,7 +75,7 @@ def test_episode_stats_report_the_last_command_and_the_constraints_at_the_end():
 
 
 def test_a_batch_of_envs_steps_each_like_a_single_env():
-    """``num_envs=3``: one safety layer over a SerialEnv; every element follows the trajectory a
+    """``num_envs=3``: one safety layer over an ArmEnvBatch; every element follows the trajectory a
     single env takes under the same commands (the batched QP solves each element's problem)."""
     c = cfg("panda_book", "nullspace")
     kwargs = dict(policy_rate_hz=c.episode.policy_rate_hz, max_policy_steps=20)

@@ -63,7 +63,7 @@ def _vec(value, n: int, key: str, positive: bool = False) -> np.ndarray:
 def scalar(value, key: str, positive: bool = False) -> float:
     """``value`` as a finite float (``> 0`` if ``positive``), or an error naming ``key`` (``True`` and
     ``False`` are not numbers here)."""
-    if isinstance(value, (bool, np.bool_)):
+    if isinstance(value, (bool, np.bool_, str, bytes)):  # float("0.01") would pass, and stay a string in the config
         raise EnvConfigError(f"{key}: expected a number, got {value!r}")
     try:
         v = float(value)

@@ -73,7 +73,14 @@ class VelocityArmTask(base.Task):
         super().initialize_episode(physics)
 
     def before_step(self, action, physics):
+        """The joint velocity command ``action`` (one finite number per joint), clipped to the limits,
+        into the actuators; anything else is refused (NaN would reach MuJoCo as a physics error)."""
         action = np.asarray(getattr(action, "continuous_actions", action), dtype=np.float64)
+        if action.shape != self.velocity_limit.shape:
+            raise ValueError(f"action: the joint velocity command must have shape {self.velocity_limit.shape} "
+                             f"(one value per joint), got {action.shape}")
+        if not np.isfinite(action).all():
+            raise ValueError(f"action: the joint velocity command must be finite, got {action.tolist()}")
         physics.data.ctrl[self._actuators] = np.clip(action, -self.velocity_limit, self.velocity_limit)
 
     def get_observation(self, physics):
