@@ -251,3 +251,16 @@ def test_naf_learns_a_one_step_contextual_problem():
     with torch.no_grad():
         greedy = net.greedy_actor()(TensorDict({"observation": s}, [17]))["action"]
     assert (greedy + s).abs().max() < 0.1
+
+
+def test_the_greedy_action_and_the_actor_spec_keep_to_an_asymmetric_box():
+    """``c ± h`` of an asymmetric float32 box can miss its bounds by a float step; μ and the spec must not."""
+    low, high = [-2.3046653, -0.92226845], [0.33118099, 1.1783038]
+    net = make_naf_network(OBS, 2, low, high, hidden=8)
+    with torch.no_grad():
+        net.heads.loc_head.bias.copy_(torch.tensor([50.0, -50.0]))  # tanh saturated: μ at the corners
+    mu = net.heads.greedy_action(torch.zeros(1, OBS))
+    box_low, box_high = torch.tensor(low), torch.tensor(high)
+    assert mu[0, 0] == box_high[0] and mu[0, 1] == box_low[1]
+    spec = net.greedy_actor().spec["action"]
+    assert torch.equal(spec.space.low, box_low) and torch.equal(spec.space.high, box_high)

@@ -91,18 +91,24 @@ def check_trailing_size(x: torch.Tensor, size: int, what: str) -> None:
 
 class ScaleToBounds(nn.Module):
     r"""Maps ``u ∈ [-1, 1]`` (a tanh output) affinely onto the box ``[low, high]``:
-    :math:`a = c + h \odot u`, with centre :math:`c = (high + low)/2` and half-range :math:`h = (high - low)/2`.
+    :math:`a = \mathrm{clip}(c + h \odot u, low, high)`, with centre :math:`c = (high + low)/2` and
+    half-range :math:`h = (high - low)/2` (the clip only undoes rounding: ``c ± h`` can miss a bound of
+    an asymmetric box by one float step; on a symmetric one it changes nothing).
 
-    The bounds are buffers, so they follow the module across devices and are part of its state dict.
+    The centre and half-range are buffers of the state dict; ``low`` and ``high``, as given, are
+    buffers too, not saved (a module built with the same bounds has them). All follow the module
+    across devices.
     """
 
     def __init__(self, low: torch.Tensor, high: torch.Tensor):
         super().__init__()
         self.register_buffer("center", (high + low) / 2)
         self.register_buffer("half_range", (high - low) / 2)
+        self.register_buffer("low", low.clone(), persistent=False)
+        self.register_buffer("high", high.clone(), persistent=False)
 
     def forward(self, u: torch.Tensor) -> torch.Tensor:
-        return self.center + self.half_range * u
+        return torch.clamp(self.center + self.half_range * u, self.low, self.high)
 
 
 def scale_output_layer_(layer: nn.Linear, scale: float) -> nn.Linear:

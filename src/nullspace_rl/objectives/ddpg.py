@@ -116,8 +116,7 @@ def make_ddpg_actor_critic(
         obs_dim, action_dim, action_low, action_high, hidden=hidden, output_init_scale=output_init_scale
     )
     critic_net = DDPGCriticNet(obs_dim, action_dim, hidden=hidden, output_init_scale=output_init_scale)
-    low = actor_net.to_bounds.center - actor_net.to_bounds.half_range
-    high = actor_net.to_bounds.center + actor_net.to_bounds.half_range
+    low, high = actor_net.to_bounds.low, actor_net.to_bounds.high
     actor = Actor(actor_net, in_keys=[observation_key], out_keys=[action_key], spec=bounded_spec(low, high))
     critic = ValueOperator(critic_net, in_keys=[observation_key, action_key], out_keys=[state_action_value_key])
     return actor, critic

@@ -144,11 +144,11 @@ class NAFHeads(nn.Module):
 
     @property
     def action_low(self) -> torch.Tensor:
-        return self.to_bounds.center - self.to_bounds.half_range
+        return self.to_bounds.low
 
     @property
     def action_high(self) -> torch.Tensor:
-        return self.to_bounds.center + self.to_bounds.half_range
+        return self.to_bounds.high
 
     def _features(self, observation: torch.Tensor) -> torch.Tensor:
         check_trailing_size(observation, self.obs_dim, "observation")
