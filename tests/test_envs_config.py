@@ -159,8 +159,6 @@ BAD = {
     "control timestep negative": ("planar_reach", {"control_timestep": -0.01}, "control_timestep"),
     "control timestep a flag": ("planar_reach", {"control_timestep": True}, "control_timestep: expected a number, got True"),
     "control timestep a string": ("planar_reach", {"control_timestep": "0.01"}, "control_timestep: expected a number, got '0.01'"),
-    "a start that is already a success": ("planar_reach", {"goal": [0.486, 0.215]},
-                                          "the start pose (start_q) already counts as success"),
     "floor of negative size": ("planar_reach", {"scene": {"floor": {"half_size": [-1, -2]}}},
                                "scene.floor.half_size: expected 2 positive numbers"),
     "negative reward weight": ("planar_reach", {"reward": {"distance_weight": -1.0}}, "reward.distance_weight"),

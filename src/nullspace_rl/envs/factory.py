@@ -305,18 +305,6 @@ def _check_goal(cfg: Mapping, physics, robot: Robot, end_effector: str, rl_task:
         )
 
 
-def _check_not_done_at_start(task, physics) -> None:
-    """EnvConfigError if the start pose already counts as success: every episode would end, won, at
-    its first step (the start of an episode is the fixed ``start_q``)."""
-    with physics.reset_context():
-        task.initialize_episode(physics)
-    if task.success(physics):
-        raise EnvConfigError(
-            f"the start pose (start_q) already counts as success: its distance to the goal, "
-            f"{task.distance(physics):.4f} m, is below reward.success_distance ({task.success_distance} m); every "
-            f"episode would end at its first step; move the goal or the start pose")
-
-
 def _check_lines(cfg: Mapping, physics, robot: Robot, corners: list[str]) -> None:
     lines = np.asarray(require(cfg, "target_lines"), dtype=np.float64)
     if lines.shape != (len(corners), 2) or not np.all(np.isfinite(lines)):
@@ -407,7 +395,6 @@ def make_dm_env(name: str | None = None, cfg: Any = None, **overrides) -> ArmEnv
     safety_mod.check_start_pose(robot, config["safety"], built, q0)
 
     task = entry.task(physics, robot, config, info, end_effector)
-    _check_not_done_at_start(task, physics)
     return ArmEnvironment(physics, task, name=name, config=config, robot=robot, scene_info=info,
                           time_limit=float("inf"), control_timestep=dt)
 
