@@ -33,6 +33,7 @@ import yaml
 from omegaconf import OmegaConf
 
 from nullspace_rl.training.agents import IGNORED_SCHEDULE
+from nullspace_rl.training.episode_log import read_episodes
 from nullspace_rl.training.provenance import (code_info, first_difference, read_run_info, run_command, run_config,
                                               run_settings)
 
@@ -73,18 +74,12 @@ def read_json(path: Path):
 
 
 def read_records(path: Path) -> list[dict]:
-    """The records of a run's ``episodes.jsonl``; a damaged line is refused naming the file and line."""
-    if not path.is_file():
-        raise SystemExit(f"report: {path}: missing (its run's summary.json is there); rerun the run or leave it out")
-    records = []
-    for number, line in enumerate(path.read_text(errors="replace").splitlines(), start=1):
-        if line.strip():
-            try:
-                records.append(json.loads(line))
-            except json.JSONDecodeError as exc:
-                raise SystemExit(f"report: {path}, line {number}: not a JSON record ({exc}); rerun its run or "
-                                 "leave it out") from None
-    return records
+    """A run's episode records (:func:`~nullspace_rl.training.episode_log.read_episodes`); a missing
+    or damaged log is refused naming the file (and line)."""
+    try:
+        return read_episodes(path)
+    except (OSError, ValueError) as exc:
+        raise SystemExit(f"report: {exc}; rerun its run or leave it out") from None
 
 
 def unfinished_runs(dirs: list[Path]) -> list[Path]:

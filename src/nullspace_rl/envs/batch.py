@@ -15,7 +15,7 @@ first env (all ``B`` must have the same specs).
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Sequence
 
 import numpy as np
 import torch
@@ -46,11 +46,11 @@ class ArmEnvBatch(EnvBase):
             same = env.full_observation_spec == first.full_observation_spec and env.full_action_spec == first.full_action_spec
             if not same:
                 raise EnvConfigError(f"ArmEnvBatch: env {i} has other observation or action specs than env 0")
-            for what in ("config", "safety_config"):  # the batch reports env 0's, and a safety layer is built on them
-                key = _first_difference(getattr(env, what), getattr(first, what))
-                if key is not None:
-                    raise EnvConfigError(f"ArmEnvBatch: env {i}'s {what} differs from env 0's at {key}; a batch "
-                                         "holds envs of one configuration")
+            # the batch reports env 0's configuration (its safety_config included), and a safety layer is built on it
+            differing = sorted(k for k in set(env.config) | set(first.config) if env.config.get(k) != first.config.get(k))
+            if differing:
+                raise EnvConfigError(f"ArmEnvBatch: env {i}'s config differs from env 0's at {', '.join(differing)}; a batch "
+                                     "holds envs of one configuration")
         super().__init__(batch_size=torch.Size([len(envs)]), device=first.device)
         self.envs = envs
         self.name, self.config, self.safety_config = first.name, first.config, first.safety_config
@@ -129,20 +129,3 @@ class ArmEnvBatch(EnvBase):
 def _numpy_dtype(dtype: torch.dtype) -> np.dtype:
     return torch.empty((), dtype=dtype).numpy().dtype
 
-
-def _first_difference(a, b, path: str = "") -> str | None:
-    """The dotted key of the first entry that differs between two nested configurations, else None."""
-    if isinstance(a, Mapping) and isinstance(b, Mapping):
-        for key in sorted(set(a) | set(b), key=str):
-            sub = f"{path}.{key}" if path else str(key)
-            if key not in a or key not in b:
-                return sub
-            diff = _first_difference(a[key], b[key], sub)
-            if diff is not None:
-                return diff
-        return None
-    if isinstance(a, (list, tuple)) and isinstance(b, (list, tuple)):
-        if len(a) != len(b):
-            return path
-        return next((d for i, (x, y) in enumerate(zip(a, b)) if (d := _first_difference(x, y, f"{path}[{i}]"))), None)
-    return None if np.array_equal(np.asarray(a, dtype=object), np.asarray(b, dtype=object)) else path

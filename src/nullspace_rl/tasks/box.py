@@ -44,7 +44,9 @@ class BoxConstraint(LinearPointTask):
 
     @lower.setter
     def lower(self, value) -> None:
-        self._lower = self._corners(as_vector("lower", value, 3), self.upper)[0]
+        lower = as_vector("lower", value, 3)
+        _check_corners(lower, self.upper)
+        self._lower = lower
 
     @property
     def upper(self) -> torch.Tensor:
@@ -53,16 +55,10 @@ class BoxConstraint(LinearPointTask):
 
     @upper.setter
     def upper(self, value) -> None:
-        self._upper = self._corners(self._lower, as_vector("upper", value, 3))[1]
-
-    @staticmethod
-    def _corners(lower, upper) -> tuple:
-        """``(lower, upper)`` if ``lower < upper`` on every axis (or one is not set yet), else TaskConfigError."""
-        bad = [] if lower is None else [_AXES[i] for i in range(3) if not lower[i] < upper[i]]
-        if bad:
-            raise TaskConfigError(f"lower must be < upper on every axis; not on {', '.join(bad)} "
-                                  f"(lower={lower.tolist()}, upper={upper.tolist()})")
-        return lower, upper
+        upper = as_vector("upper", value, 3)
+        if self._lower is not None:  # (the constructor sets upper first)
+            _check_corners(self._lower, upper)
+        self._upper = upper
 
     @property
     def dim(self) -> int:
@@ -86,3 +82,11 @@ class BoxConstraint(LinearPointTask):
                 eye = torch.eye(3, dtype=torch.float64)
                 m = self._map = (self.lower, self.upper, torch.cat([-eye, eye]), torch.cat([self.lower, -self.upper]))
         return m[2], m[3]
+
+
+def _check_corners(lower: torch.Tensor, upper: torch.Tensor) -> None:
+    """TaskConfigError unless ``lower < upper`` on every axis."""
+    bad = [_AXES[i] for i in range(3) if not lower[i] < upper[i]]
+    if bad:
+        raise TaskConfigError(f"lower must be < upper on every axis; not on {', '.join(bad)} "
+                              f"(lower={lower.tolist()}, upper={upper.tolist()})")

@@ -22,16 +22,17 @@ from nullspace_rl.training.files import replace_text
 LOGGERS = ("csv", "tensorboard")
 
 
-def _lines(path: Path) -> list[tuple[str, dict]]:
+def _lines(path: Path, cut_short_ok: bool = True) -> list[tuple[str, dict]]:
     """Each line of ``path`` with its record; a last line cut short (the process stopped while writing
-    it, before that episode's checkpoint) is left out, any other line that does not parse is refused."""
-    lines = [ln for ln in path.read_text().splitlines() if ln.strip()]
+    it, before that episode's checkpoint) is left out if ``cut_short_ok``, any other line that does not
+    parse is refused (``ValueError`` naming the file and line)."""
+    lines = [ln for ln in Path(path).read_text(errors="replace").splitlines() if ln.strip()]
     parsed = []
     for i, line in enumerate(lines):
         try:
             parsed.append((line, json.loads(line)))
         except json.JSONDecodeError as exc:
-            if i == len(lines) - 1:
+            if cut_short_ok and i == len(lines) - 1:
                 break
             raise ValueError(f"{path}, line {i + 1}: not a JSON record ({exc}); the log is damaged") from None
     return parsed
@@ -94,5 +95,6 @@ class EpisodeLog:
 
 
 def read_episodes(path: Path) -> list[dict]:
-    """The records of an ``episodes.jsonl`` file, in episode order."""
-    return [json.loads(ln) for ln in Path(path).read_text().splitlines() if ln.strip()]
+    """The records of an ``episodes.jsonl`` file, in episode order; a line that does not parse is
+    refused, naming the file and the line."""
+    return [record for _, record in _lines(path, cut_short_ok=False)]
