@@ -15,7 +15,7 @@ from .frozen import FrozenBlock, freeze
 from .level import Level, LevelBatch
 from .result import EMPTY, NON_FINITE, SKIPPED, SOLVED, HQPBatchResult, HQPResult
 from .unconstrained import is_feasible, normal_equations, unconstrained_optimum
-from .workspace import DaqpWorkspace, LevelWorkspace
+from .workspace import DaqpWorkspace, LevelArrays, LevelWorkspace
 
 logger = logging.getLogger(__name__)
 
@@ -163,6 +163,8 @@ class HierarchicalQP:
         self.failure_count = 0  # solves with a failed level
         self.retry_count = 0  # levels that needed the retry
         self._workspaces: list[list[LevelWorkspace | None]] = []  # per problem of a batch, per level
+        self._arrays: list[LevelArrays | None] = []  # per level: the QP arrays of the batch's problems
+        self._workspace_type = DaqpWorkspace if solver == "daqp" else LevelWorkspace
 
     def solve(self, levels: Sequence[Level]) -> HQPResult:
         """Solve ``levels`` (index 0 = highest priority) one after another.
@@ -240,22 +242,28 @@ class HierarchicalQP:
                 x_p = np.empty((B, n))
                 todo = list(range(B)) if active is None else active.nonzero()[0].tolist()
             if todo:
-                M, g = normal
+                arrays = self._level_arrays(p, B, m_ineq, k, key)
+                arrays.load(normal, frozen, level)
+                failed: dict[int, str] = {}  # problem -> status of its failed solve
                 for i in todo:
-                    ws = self._workspace(i, p, m_ineq, k, key)
-                    ws.load(i, (M, g), frozen, level)
+                    ws = self._workspace(i, p, arrays)
                     solved, name = ws.outcome(ws.solve())
                     iterations[i, p] = ws.iterations
                     self.retry_count += ws.retried
-                    x_i = ws.x
-                    if not solved or not np.isfinite(x_i).all():
-                        failures[i] = name if not solved else NON_FINITE
-                        failed_level[i] = p
-                        if active is None:
-                            active = np.ones(B, dtype=bool)
-                        active[i] = False
+                    if solved:
+                        x_p[i] = ws.x
                     else:
-                        x_p[i] = x_i
+                        failed[i] = name
+                rows = np.asarray(todo)
+                for i in rows[~np.isfinite(x_p[rows]).all(axis=1)].tolist():
+                    failed.setdefault(i, NON_FINITE)
+                if failed:
+                    if active is None:
+                        active = np.ones(B, dtype=bool)
+                    for i, name in failed.items():
+                        failures[i] = name
+                        failed_level[i] = p
+                        active[i] = False
             if active is None:
                 x = x_p
             else:
@@ -315,6 +323,7 @@ class HierarchicalQP:
         DAQP's cannot be pickled), which a copy sets up afresh at its first solve."""
         state = self.__dict__.copy()
         state["_workspaces"] = []
+        state["_arrays"] = []
         return state
 
     def _check_batch(self, levels: Sequence[LevelBatch], batch_size: int | None) -> int:
@@ -338,18 +347,32 @@ class HierarchicalQP:
             raise HQPConfigError(f"HierarchicalQP.solve_batch: the levels hold {B} problems; a batch needs at least one")
         return B
 
-    def _workspace(self, element: int, p: int, m: int, k: int, key: tuple) -> LevelWorkspace:
-        """Problem ``element``'s solver of level ``p``, set up anew when the QP's shape ``key`` changed."""
+    def _level_arrays(self, p: int, batch_size: int, m: int, k: int, key: tuple) -> LevelArrays:
+        """Level ``p``'s QP arrays for ``batch_size`` problems, allocated anew when the QP's shape
+        ``key`` or the batch size changed."""
+        if len(self._arrays) <= p:
+            self._arrays.extend([None] * (p + 1 - len(self._arrays)))
+        arrays = self._arrays[p]
+        if arrays is None or arrays.key != key or arrays.batch_size != batch_size:
+            arrays = LevelArrays(batch_size, self.n, m, k, key, self._workspace_type.order)
+            self._arrays[p] = arrays
+        return arrays
+
+    def _workspace(self, element: int, p: int, arrays: LevelArrays) -> LevelWorkspace:
+        """Problem ``element``'s solver of level ``p`` on its part of ``arrays``: set up anew when the
+        QP's shape changed, moved onto ``arrays`` (its solver kept) when only the batch size did."""
         mine = self._workspaces[element]
         if len(mine) <= p:
             mine.extend([None] * (p + 1 - len(mine)))
         ws = mine[p]
-        if ws is None or ws.key != key:
+        if ws is None or ws.key != arrays.key:
             if self._solver == "daqp":
-                ws = DaqpWorkspace(self.n, m, k, key, self._settings, self._retry_settings, self._fallback_settings)
+                ws = DaqpWorkspace(arrays, element, self._settings, self._retry_settings, self._fallback_settings)
             else:
-                ws = LevelWorkspace(self.n, m, k, key, self._settings, self._retry_settings)
+                ws = LevelWorkspace(arrays, element, self._settings, self._retry_settings)
             mine[p] = ws
+        elif ws.arrays is not arrays:
+            ws.bind(arrays, element)
         return ws
 
 

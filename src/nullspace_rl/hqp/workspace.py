@@ -16,8 +16,62 @@ from .frozen import FrozenBlock
 from .level import LevelBatch
 
 
+class LevelArrays:
+    """The QP arrays of one level for a batch of ``B`` problems (see :class:`_Workspace`), filled at once.
+
+    ``H`` ``(B, n+m, n+m)``, ``c`` ``(B, n+m)``, ``G`` ``(B, k+m, n+m)``, ``h_l``, ``h_u``
+    ``(B, k+m)``; the parts that do not depend on the problem (``I`` on the slacks, ``-I`` on
+    their rows, ``-inf`` below the level's own rows) are written once. ``order`` is the memory
+    order of each problem's ``H[i]`` and ``G[i]`` (``"F"`` for PIQP, ``"C"`` for DAQP), so that a
+    problem's solver reads its view without a copy. Allocated once per ``(key, B)``.
+    """
+
+    __slots__ = ("key", "batch_size", "n", "m", "k", "H", "c", "G", "h_l", "h_u")
+
+    def __init__(self, batch_size: int, n: int, m: int, k: int, key: Any, order: str):
+        self.key, self.batch_size, self.n, self.m, self.k = key, batch_size, n, m, k
+        nz = n + m
+        self.H = _stacked(batch_size, (nz, nz), order)
+        self.H[:, n:, n:] = np.eye(m)
+        self.c = np.zeros((batch_size, nz))
+        self.G = _stacked(batch_size, (k + m, nz), order)
+        self.G[:, k:, n:] = -np.eye(m)
+        self.h_l = np.full((batch_size, k + m), -np.inf)
+        self.h_u = np.zeros((batch_size, k + m))
+
+    def load(self, normal: tuple[np.ndarray, np.ndarray], frozen: Sequence[FrozenBlock], level: LevelBatch) -> None:
+        """Write every problem's data of the batch (shapes must match ``key``).
+
+        ``normal`` is ``(A_eqᵀA_eq + λI, A_eqᵀ b_eq)`` (see
+        :func:`~nullspace_rl.hqp.unconstrained.normal_equations`), ``frozen`` the blocks of the
+        ``k`` frozen rows ``lo <= F x <= hi``, ``level`` the level whose own ``m`` inequality rows
+        this QP holds.
+        """
+        n, k = self.n, self.k
+        Hxx, g = normal
+        np.negative(g, out=self.c[:, :n])
+        self.H[:, :n, :n] = Hxx
+        r = 0
+        for F, lo, hi in frozen:
+            r1 = r + F.shape[1]
+            self.G[:, r:r1, :n] = F
+            self.h_l[:, r:r1] = lo
+            self.h_u[:, r:r1] = hi
+            r = r1
+        if self.m:
+            self.G[:, k:, :n] = level.A_ineq
+            self.h_u[:, k:] = level.b_ineq
+
+
+def _stacked(batch_size: int, shape: tuple[int, int], order: str) -> np.ndarray:
+    """Zeros of shape ``(batch_size, *shape)`` whose every ``[i]`` is contiguous in ``order``."""
+    if order == "C":
+        return np.zeros((batch_size, *shape))
+    return np.zeros((*shape, batch_size), order="F").transpose(2, 0, 1)
+
+
 class _Workspace:
-    """The QP of one level on decision variables ``z = [x, w]``.
+    """The QP of one problem's level on decision variables ``z = [x, w]``.
 
     With ``n`` variables ``x``, ``m`` own inequality rows (slacks ``w``) and ``k`` frozen
     rows ``lo <= F x <= hi`` of the levels above::
@@ -27,57 +81,28 @@ class _Workspace:
         G = [[F, 0], [A_ineq, -I]]               h_l = [lo, -inf],  h_u = [hi, b_ineq]
 
     i.e. ``½(‖w‖² + ‖A_eq x - b_eq‖² + λ‖x‖²)`` up to a constant: the equality slack
-    ``A_eq x - b_eq`` is eliminated into the objective. The solver is set up once and
-    then only updated while ``key`` (the row counts of this level and of the levels above)
-    is unchanged; the arrays are allocated once per key and overwritten in place.
+    ``A_eq x - b_eq`` is eliminated into the objective. The arrays are problem ``i``'s views of a
+    :class:`LevelArrays` (:meth:`bind`). The solver is set up once and then only updated while
+    ``key`` (the row counts of this level and of the levels above) is unchanged.
     """
 
-    __slots__ = ("key", "n", "m", "k", "H", "c", "G", "h_l", "h_u", "retry_settings",
+    __slots__ = ("key", "n", "arrays", "H", "c", "G", "h_l", "h_u", "retry_settings",
                  "iterations", "retried", "_ready")
 
-    def __init__(self, n: int, m: int, k: int, key: Any, retry_settings: Mapping[str, Any] | None, order: str):
-        self.key, self.n, self.m, self.k = key, n, m, k
+    def __init__(self, arrays: LevelArrays, i: int, retry_settings: Mapping[str, Any] | None):
+        self.key, self.n = arrays.key, arrays.n
         self.retry_settings = dict(retry_settings or {})
         self.iterations = 0
         self.retried = False
-        nz = n + m
-        self.H = np.zeros((nz, nz), order=order)
-        self.H[n:, n:] = np.eye(m)
-        self.c = np.zeros(nz)
-        self.G = np.zeros((k + m, nz), order=order)
-        self.G[k:, n:] = -np.eye(m)
-        self.h_l = np.full(k + m, -np.inf)
-        self.h_u = np.zeros(k + m)
         self._ready = False
+        self.bind(arrays, i)
 
-    def load(
-        self,
-        i: int,
-        normal: tuple[np.ndarray, np.ndarray],
-        frozen: Sequence[FrozenBlock],
-        level: LevelBatch,
-    ) -> None:
-        """Write problem ``i``'s data of a batch into the preallocated arrays (shapes must match ``key``).
-
-        ``normal`` is ``(A_eqᵀA_eq + λI, A_eqᵀ b_eq)`` (see
-        :func:`~nullspace_rl.hqp.unconstrained.normal_equations`), ``frozen`` the blocks of the
-        ``k`` frozen rows ``lo <= F x <= hi``, ``level`` the level whose own ``m`` inequality rows
-        this QP holds.
-        """
-        n, k = self.n, self.k
-        Hxx, g = normal
-        np.negative(g[i], out=self.c[:n])
-        self.H[:n, :n] = Hxx[i]
-        r = 0
-        for F, lo, hi in frozen:
-            r1 = r + F.shape[1]
-            self.G[r:r1, :n] = F[i]
-            self.h_l[r:r1] = lo if isinstance(lo, float) else lo[i]
-            self.h_u[r:r1] = hi[i]
-            r = r1
-        if self.m:
-            self.G[k:, :n] = level.A_ineq[i]
-            self.h_u[k:] = level.b_ineq[i]
+    def bind(self, arrays: LevelArrays, i: int) -> None:
+        """Use problem ``i``'s views of ``arrays`` (of this workspace's ``key``) from now on."""
+        if arrays.key != self.key:
+            raise ValueError(f"level arrays of shape key {arrays.key} for a workspace of key {self.key}")
+        self.arrays = arrays
+        self.H, self.c, self.G, self.h_l, self.h_u = arrays.H[i], arrays.c[i], arrays.G[i], arrays.h_l[i], arrays.h_u[i]
 
 
 class LevelWorkspace(_Workspace):
@@ -85,16 +110,17 @@ class LevelWorkspace(_Workspace):
 
     __slots__ = ("solver",)
 
+    #: Memory order of ``H`` and ``G`` that PIQP's ``DenseSolver`` reads without a copy.
+    order = "F"
+
     def __init__(
         self,
-        n: int,
-        m: int,
-        k: int,
-        key: Any,
+        arrays: LevelArrays,
+        i: int,
         settings: Mapping[str, Any],
         retry_settings: Mapping[str, Any] | None = None,
     ):
-        super().__init__(n, m, k, key, retry_settings, order="F")
+        super().__init__(arrays, i, retry_settings)
         self.solver = _piqp_solver(settings)
 
     @staticmethod
@@ -174,25 +200,26 @@ class DaqpWorkspace(_Workspace):
 
     __slots__ = ("model", "sense", "fallback_settings", "_fallback", "_x")
 
+    #: Memory order of ``H`` and ``G`` that DAQP reads without a copy.
+    order = "C"
+
     def __init__(
         self,
-        n: int,
-        m: int,
-        k: int,
-        key: Any,
+        arrays: LevelArrays,
+        i: int,
         settings: Mapping[str, Any],
         retry_settings: Mapping[str, Any] | None = None,
         fallback_settings: Mapping[str, Any] | None = None,
     ):
         import daqp
 
-        super().__init__(n, m, k, key, retry_settings, order="C")
+        super().__init__(arrays, i, retry_settings)
         self.model = daqp.Model()
         self.model.settings = dict(settings)
-        self.sense = np.zeros(k + m, dtype=np.int32)
+        self.sense = np.zeros(arrays.k + arrays.m, dtype=np.int32)
         self.fallback_settings = dict(fallback_settings or {})
         self._fallback: piqp.DenseSolver | None = None
-        self._x = np.zeros(n)
+        self._x = np.zeros(arrays.n)
 
     @staticmethod
     def outcome(status) -> tuple[bool, str]:
