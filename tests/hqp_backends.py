@@ -33,12 +33,25 @@ class FailingWorkspace:
         return piqp.PIQP_NUMERICS
 
 
-def fail_problem(monkeypatch, qp, element, level):
-    """Make level ``level`` of problem ``element`` fail in ``qp``'s batched solves."""
+class NonFiniteWorkspace(FailingWorkspace):
+    """A level's workspace that solves, reports success, and gives a NaN solution."""
+
+    def solve(self):
+        return self.ws.solve()
+
+    @property
+    def x(self):
+        return self.ws.x * float("nan")
+
+
+def fail_problem(monkeypatch, qp, element, level, non_finite=False):
+    """Make level ``level`` of problem ``element`` fail in ``qp``'s batched solves: its solver reports
+    PIQP_NUMERICS, or with ``non_finite`` success with a NaN solution."""
     original = qp._workspace
+    wrapper = NonFiniteWorkspace if non_finite else FailingWorkspace
 
     def workspace(i, p, *args):
         ws = original(i, p, *args)
-        return FailingWorkspace(ws) if (i, p) == (element, level) else ws
+        return wrapper(ws) if (i, p) == (element, level) else ws
 
     monkeypatch.setattr(qp, "_workspace", workspace)

@@ -105,6 +105,40 @@ def test_a_failed_problem_keeps_its_higher_levels_and_leaves_the_others_alone(mo
         % result.iterations[2, 2]]
 
 
+@pytest.mark.parametrize("shortcut", [True, False])
+def test_a_non_finite_solution_fails_its_problem_only(make_qp, shortcut, monkeypatch):
+    """A NaN solution reported as solved fails that problem at that level ("non_finite"); the batch's
+    other problems are solved as alone, with or without the shortcut (rows it leaves unsolved)."""
+    rng = np.random.default_rng(8)
+    B = 4
+    qp, alone = make_qp(3, shortcut=shortcut, log_failures=False), [make_qp(3, shortcut=shortcut) for _ in range(B)]
+    batch, problems = random_batch(rng, SHAPES[1], B)
+    fail_problem(monkeypatch, qp, element=1, level=2, non_finite=True)
+    result = qp.solve_batch(batch)
+    assert result.failed_level.tolist() == [-1, 2, -1, -1]
+    assert result.element(1).status == ("solved", "solved", "non_finite", "skipped")
+    np.testing.assert_array_equal(result.element(1).x, alone[1].solve(problems[1][:2]).x)
+    for i in (0, 2, 3):
+        assert_same(result, i, alone[i].solve(problems[i]))
+
+
+def test_batches_of_another_size_keep_each_positions_solver(make_qp):
+    """A batch of 3, a single problem, a batch of 3 on one HierarchicalQP: each problem as solved by a
+    solver of its own that saw the problems of its batch position before (set up once, then updated)."""
+    rng = np.random.default_rng(9)
+    qp, alone = make_qp(3, shortcut=False), [make_qp(3, shortcut=False) for _ in range(3)]
+    for B in (3, 1, 3):
+        batch, problems = random_batch(rng, SHAPES[0], B)
+        result = qp.solve(problems[0]) if B == 1 else qp.solve_batch(batch)
+        for i in range(B):
+            expected = alone[i].solve(problems[i])
+            if B == 1:
+                np.testing.assert_array_equal(result.x, expected.x)
+                assert result.iterations == expected.iterations
+            else:
+                assert_same(result, i, expected)
+
+
 def test_a_problem_failing_at_level_zero_has_no_solution(monkeypatch):
     rng = np.random.default_rng(6)
     qp = HierarchicalQP(3, shortcut=False, log_failures=False)

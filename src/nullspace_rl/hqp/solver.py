@@ -254,9 +254,11 @@ class HierarchicalQP:
                         x_p[i] = ws.x
                     else:
                         failed[i] = name
-                rows = np.asarray(todo)
-                for i in rows[~np.isfinite(x_p[rows]).all(axis=1)].tolist():
-                    failed.setdefault(i, NON_FINITE)
+                # One test for the batch; the rows of problems not solved here may trip it too.
+                if not np.logical_and.reduce(np.isfinite(x_p), axis=None):
+                    for i in todo:
+                        if not np.isfinite(x_p[i]).all():
+                            failed.setdefault(i, NON_FINITE)
                 if failed:
                     if active is None:
                         active = np.ones(B, dtype=bool)
