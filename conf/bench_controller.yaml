@@ -43,6 +43,8 @@ compile_kinematics: false   # also time the Panda kinematics (and with the rows)
 compile_options: {}         # inductor options of those compiles, e.g. +compile_options.cpp_wrapper=true
 compiled_controller: false  # also time every backend with HierarchicalController(compile=True)
 breakdown: false            # also split a Panda step at batch 1 into its sections, with their torch calls
+qp_only: false              # also time HierarchicalQP.solve_batch alone on the levels of the same states ...
+qp_passes: 5                # ... best of this many passes
 
 hydra:
   run:

@@ -25,7 +25,12 @@ levels and the Python around them: a whole step's time minus the three sections'
 counts the torch calls of each section and of the whole step (a ``TorchFunctionMode``, in a pass
 of its own); keys ``breakdown_<backend>_<section>_us`` and ``..._torch_calls``.
 
-    python scripts/bench_controller.py [qp_solvers=[piqp]] [compile_kinematics=true] [breakdown=true]
+With ``qp_only=true`` it also times the hierarchical QP alone: ``HierarchicalQP.solve_batch`` of each
+controller on the levels of the same states (every task's rows, built once beforehand), in µs per
+problem, the best of ``qp_passes`` passes; keys ``qp_planar_us_per_problem``,
+``qp_panda_us_per_problem`` and ``qp_panda_batch<batch>_us_per_problem``, suffixed as above.
+
+    python scripts/bench_controller.py [qp_solvers=[piqp]] [compile_kinematics=true] [breakdown=true] [qp_only=true]
 """
 
 from __future__ import annotations
@@ -42,6 +47,7 @@ from omegaconf import DictConfig
 from torch.overrides import TorchFunctionMode
 
 from nullspace_rl.control import HierarchicalController, build_levels
+from nullspace_rl.hqp import LevelBatch
 from nullspace_rl.robot import asset_path, load_robot
 from nullspace_rl.robot.kinematics import KinematicState
 from nullspace_rl.tasks import TaskStack
@@ -75,6 +81,27 @@ def mean_us(step, states) -> float:
 def time_control_step(controller: HierarchicalController, states) -> float:
     """Mean wall time in µs of ``controller.solve`` over ``states`` (after a warm-up)."""
     return mean_us(controller.solve, states)
+
+
+def time_qp(controller: HierarchicalController, states, passes: int) -> float:
+    """Mean µs per problem of ``controller.qp.solve_batch`` alone on the levels of ``states`` (the
+    controller's rows at each state, built beforehand): the best of ``passes`` passes after a warm-up."""
+    levels = []
+    with torch.inference_mode():
+        for q, qd, a in states:
+            controller.command_task.set_command(a)
+            levels.append([LevelBatch(*rows) for rows in controller.level_rows(controller.state(q, qd))])
+    batch = states[0][0].shape[0]
+    qp = controller.qp
+    for problem in levels[:10]:
+        qp.solve_batch(problem, batch_size=batch)
+    best = float("inf")
+    for _ in range(passes):
+        start = time.perf_counter()
+        for problem in levels:
+            qp.solve_batch(problem, batch_size=batch)
+        best = min(best, (time.perf_counter() - start) / (len(levels) * batch) * 1e6)
+    return best
 
 
 def time_physics_step(robot_name: str, repeats: int) -> float:
@@ -195,6 +222,12 @@ def main(cfg: DictConfig) -> None:
             batch_key: time_control_step(panda, batch_states) / cfg.batch,
             "failures": sum(c.partial_failure_count + c.brake_count for c in (planar, panda)),
         }
+        if cfg.qp_only and not compiled:
+            results[solver].update({
+                "qp_planar_us_per_problem": time_qp(planar, planar_states, cfg.qp_passes),
+                "qp_panda_us_per_problem": time_qp(panda, panda_states, cfg.qp_passes),
+                f"qp_panda_batch{cfg.batch}_us_per_problem": time_qp(panda, batch_states, cfg.qp_passes),
+            })
     physics_us = time_physics_step(cfg.planar.robot, cfg.physics_repeats)
     kin = {b: time_kinematics(cfg.panda, cfg, b, rng) for b in (1, cfg.batch)} if cfg.compile_kinematics else {}
     breakdown = {s: time_breakdown(_controller(cfg.panda, cfg, s), panda_states) for s in cfg.qp_solvers} \
@@ -209,6 +242,10 @@ def main(cfg: DictConfig) -> None:
         (batch_key, f"panda reaching stack, batch {cfg.batch}, per env"),
     ):
         print(f"{label:<40}" + "".join(f"{r[key]:>20.1f}" for r in results.values()))
+    qp_keys = [key for key in next(iter(results.values())) if key.startswith("qp_")]
+    for key in qp_keys:
+        label = key.removeprefix("qp_").removesuffix("_us_per_problem").replace("_", " ")
+        print(f"{f'QP alone, {label}, per problem':<40}" + "".join(f"{r.get(key, float('nan')):>20.1f}" for r in results.values()))
     print(f"{'MuJoCo physics step (planar3)':<40}{physics_us:>14.1f}")
     for b, parts in kin.items():
         for name, k in parts.items():
@@ -223,8 +260,9 @@ def main(cfg: DictConfig) -> None:
     out = {}
     for i, (solver, r) in enumerate(results.items()):
         suffix = "" if i == 0 else f"_{solver}"
-        for key in ("planar_us_per_step", "panda_us_per_step", batch_key):
-            out[key + suffix] = round(r[key], 1)
+        for key in ("planar_us_per_step", "panda_us_per_step", batch_key, *qp_keys):
+            if key in r:
+                out[key + suffix] = round(r[key], 1)
         if i == 0:
             out["physics_us_per_step"] = round(physics_us, 2)
     for b, parts in kin.items():

@@ -54,7 +54,8 @@ def test_bench_refuses_a_batch_env_it_does_not_build(tmp_path):
 def test_bench_controller_reports_every_figure(tmp_path):
     env = {**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "osmesa")}
     done = subprocess.run([sys.executable, str(ROOT / "scripts" / "bench_controller.py"), "repeats=10", "batch=2",
-                           "physics_repeats=10", "compile_kinematics=true", "breakdown=true", f"hydra.run.dir={tmp_path}"],
+                           "physics_repeats=10", "compile_kinematics=true", "breakdown=true", "qp_only=true", "qp_passes=1",
+                           f"hydra.run.dir={tmp_path}"],
                           capture_output=True, text=True, env=env, cwd=tmp_path, timeout=600)
     assert done.returncode == 0, done.stderr[-3000:]
     figures = json.loads(done.stdout.strip().splitlines()[-1])
@@ -63,6 +64,7 @@ def test_bench_controller_reports_every_figure(tmp_path):
                 "kinematics_batch1_eager_us", "kinematics_batch1_compiled_us", "kinematics_batch2_eager_us",
                 "kinematics_batch2_compiled_us", "kinematics_batch1_compile_s", "kinematics_batch2_compile_s"}
     expected |= {f"kinematics_rows_{k.removeprefix('kinematics_')}" for k in expected if k.startswith("kinematics_")}
+    expected |= {f"qp_{case}_us_per_problem{suffix}" for case in ("planar", "panda", "panda_batch2") for suffix in ("", "_daqp")}
     sections = ("robot_kinematics", "point_kinematics", "task_rows", "step")
     breakdown = {f"breakdown_{s}_{k}_{f}" for s in ("piqp", "daqp") for k in sections for f in ("us", "torch_calls")}
     breakdown |= {"breakdown_piqp_qp_and_rest_us", "breakdown_daqp_qp_and_rest_us"}
