@@ -1,7 +1,9 @@
-"""Solver and preallocated QP arrays for one level, reused across calls of equal shape.
+"""One level's QP: its preallocated arrays for a batch of problems and each problem's solver, reused
+across calls of equal shape.
 
-Two backends share the arrays and their layout: :class:`LevelWorkspace` (PIQP, interior point, the
-default) and :class:`DaqpWorkspace` (DAQP, dual active set).
+:class:`LevelArrays` holds the level's arrays for the whole batch and fills them at once; each
+problem's workspace solves its own views of them with one of two backends: :class:`LevelWorkspace`
+(PIQP, interior point, the default) or :class:`DaqpWorkspace` (DAQP, dual active set).
 """
 
 from __future__ import annotations
