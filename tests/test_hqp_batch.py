@@ -123,11 +123,12 @@ def test_a_non_finite_solution_fails_its_problem_only(make_qp, shortcut, monkeyp
 
 
 def test_batches_of_another_size_keep_each_positions_solver(make_qp):
-    """A batch of 3, a single problem, a batch of 3 on one HierarchicalQP: each problem as solved by a
-    solver of its own that saw the problems of its batch position before (set up once, then updated)."""
+    """Batches of 3, 1 (a single problem), 2 and 4 on one HierarchicalQP (smaller ones on the arrays of
+    the largest before, a larger one on new arrays): each problem as solved by a solver of its own
+    that saw the problems of its batch position before (set up once, then updated)."""
     rng = np.random.default_rng(9)
-    qp, alone = make_qp(3, shortcut=False), [make_qp(3, shortcut=False) for _ in range(3)]
-    for B in (3, 1, 3):
+    qp, alone = make_qp(3, shortcut=False), [make_qp(3, shortcut=False) for _ in range(4)]
+    for B in (3, 1, 2, 4):
         batch, problems = random_batch(rng, SHAPES[0], B)
         result = qp.solve(problems[0]) if B == 1 else qp.solve_batch(batch)
         for i in range(B):

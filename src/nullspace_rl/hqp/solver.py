@@ -164,7 +164,6 @@ class HierarchicalQP:
         self.retry_count = 0  # levels that needed the retry
         self._workspaces: list[list[LevelWorkspace | None]] = []  # per problem of a batch, per level
         self._arrays: list[LevelArrays | None] = []  # per level: the QP arrays of the batch's problems
-        self._workspace_type = DaqpWorkspace if solver == "daqp" else LevelWorkspace
 
     def solve(self, levels: Sequence[Level]) -> HQPResult:
         """Solve ``levels`` (index 0 = highest priority) one after another.
@@ -324,9 +323,12 @@ class HierarchicalQP:
         """For pickling and ``copy.deepcopy``: everything but the levels' solver objects (PIQP's and
         DAQP's cannot be pickled), which a copy sets up afresh at its first solve."""
         state = self.__dict__.copy()
-        state["_workspaces"] = []
-        state["_arrays"] = []
+        del state["_workspaces"], state["_arrays"]
         return state
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+        self._workspaces, self._arrays = [], []  # set up afresh at the first solve
 
     def _check_batch(self, levels: Sequence[LevelBatch], batch_size: int | None) -> int:
         """The batch size ``B`` of ``levels``, checked (see :meth:`solve_batch`)."""
@@ -350,13 +352,15 @@ class HierarchicalQP:
         return B
 
     def _level_arrays(self, p: int, batch_size: int, m: int, k: int, key: tuple) -> LevelArrays:
-        """Level ``p``'s QP arrays for ``batch_size`` problems, allocated anew when the QP's shape
-        ``key`` or the batch size changed."""
+        """Level ``p``'s QP arrays for ``batch_size`` problems: allocated anew when the QP's shape
+        ``key`` changed or the batch is larger than any before at that shape (a smaller batch
+        uses the first problems' arrays, so that batch sizes that vary keep one set)."""
         if len(self._arrays) <= p:
             self._arrays.extend([None] * (p + 1 - len(self._arrays)))
         arrays = self._arrays[p]
-        if arrays is None or arrays.key != key or arrays.batch_size != batch_size:
-            arrays = LevelArrays(batch_size, self.n, m, k, key, self._workspace_type.order)
+        if arrays is None or arrays.key != key or arrays.capacity < batch_size:
+            order = DaqpWorkspace.order if self._solver == "daqp" else LevelWorkspace.order
+            arrays = LevelArrays(batch_size, self.n, m, k, key, order)
             self._arrays[p] = arrays
         return arrays
 

@@ -19,30 +19,33 @@ from .level import LevelBatch
 
 
 class LevelArrays:
-    """The QP arrays of one level for a batch of ``B`` problems (see :class:`_Workspace`), filled at once.
+    """The QP arrays of one level for up to ``capacity`` problems of a batch (see :class:`_Workspace`),
+    filled for the whole batch at once.
 
-    ``H`` ``(B, n+m, n+m)``, ``c`` ``(B, n+m)``, ``G`` ``(B, k+m, n+m)``, ``h_l``, ``h_u``
-    ``(B, k+m)``; the parts that do not depend on the problem (``I`` on the slacks, ``-I`` on
-    their rows, ``-inf`` below the level's own rows) are written once. ``order`` is the memory
-    order of each problem's ``H[i]`` and ``G[i]`` (``"F"`` for PIQP, ``"C"`` for DAQP), so that a
-    problem's solver reads its view without a copy. Allocated once per ``(key, B)``.
+    ``H`` ``(capacity, n+m, n+m)``, ``c`` ``(capacity, n+m)``, ``G`` ``(capacity, k+m, n+m)``,
+    ``h_l``, ``h_u`` ``(capacity, k+m)``; the parts that do not depend on the problem (``I`` on the
+    slacks, ``-I`` on their rows, ``-inf`` below the level's own rows) are written once. A batch of
+    ``B <= capacity`` problems uses the first ``B``. ``order`` is the memory order of each problem's
+    ``H[i]`` and ``G[i]`` (``"F"`` for PIQP, ``"C"`` for DAQP), so that a problem's solver reads its
+    view without a copy.
     """
 
-    __slots__ = ("key", "batch_size", "n", "m", "k", "H", "c", "G", "h_l", "h_u")
+    __slots__ = ("key", "capacity", "n", "m", "k", "H", "c", "G", "h_l", "h_u")
 
-    def __init__(self, batch_size: int, n: int, m: int, k: int, key: Any, order: str):
-        self.key, self.batch_size, self.n, self.m, self.k = key, batch_size, n, m, k
+    def __init__(self, capacity: int, n: int, m: int, k: int, key: Any, order: str):
+        self.key, self.capacity, self.n, self.m, self.k = key, capacity, n, m, k
         nz = n + m
-        self.H = _stacked(batch_size, (nz, nz), order)
+        self.H = _stacked(capacity, (nz, nz), order)
         self.H[:, n:, n:] = np.eye(m)
-        self.c = np.zeros((batch_size, nz))
-        self.G = _stacked(batch_size, (k + m, nz), order)
+        self.c = np.zeros((capacity, nz))
+        self.G = _stacked(capacity, (k + m, nz), order)
         self.G[:, k:, n:] = -np.eye(m)
-        self.h_l = np.full((batch_size, k + m), -np.inf)
-        self.h_u = np.zeros((batch_size, k + m))
+        self.h_l = np.full((capacity, k + m), -np.inf)
+        self.h_u = np.zeros((capacity, k + m))
 
     def load(self, normal: tuple[np.ndarray, np.ndarray], frozen: Sequence[FrozenBlock], level: LevelBatch) -> None:
-        """Write every problem's data of the batch (shapes must match ``key``).
+        """Write every problem's data of a batch into the first ``B`` problems' arrays (``B`` the
+        batch size of ``normal``; shapes must match ``key``).
 
         ``normal`` is ``(A_eqᵀA_eq + λI, A_eqᵀ b_eq)`` (see
         :func:`~nullspace_rl.hqp.unconstrained.normal_equations`), ``frozen`` the blocks of the
@@ -51,25 +54,26 @@ class LevelArrays:
         """
         n, k = self.n, self.k
         Hxx, g = normal
-        np.negative(g, out=self.c[:, :n])
-        self.H[:, :n, :n] = Hxx
+        B = g.shape[0]
+        np.negative(g, out=self.c[:B, :n])
+        self.H[:B, :n, :n] = Hxx
         r = 0
         for F, lo, hi in frozen:
             r1 = r + F.shape[1]
-            self.G[:, r:r1, :n] = F
-            self.h_l[:, r:r1] = lo
-            self.h_u[:, r:r1] = hi
+            self.G[:B, r:r1, :n] = F
+            self.h_l[:B, r:r1] = lo
+            self.h_u[:B, r:r1] = hi
             r = r1
         if self.m:
-            self.G[:, k:, :n] = level.A_ineq
-            self.h_u[:, k:] = level.b_ineq
+            self.G[:B, k:, :n] = level.A_ineq
+            self.h_u[:B, k:] = level.b_ineq
 
 
-def _stacked(batch_size: int, shape: tuple[int, int], order: str) -> np.ndarray:
-    """Zeros of shape ``(batch_size, *shape)`` whose every ``[i]`` is contiguous in ``order``."""
+def _stacked(count: int, shape: tuple[int, int], order: str) -> np.ndarray:
+    """Zeros of shape ``(count, *shape)`` whose every ``[i]`` is contiguous in ``order``."""
     if order == "C":
-        return np.zeros((batch_size, *shape))
-    return np.zeros((*shape, batch_size), order="F").transpose(2, 0, 1)
+        return np.zeros((count, *shape))
+    return np.zeros((*shape, count), order="F").transpose(2, 0, 1)
 
 
 class _Workspace:
