@@ -5,7 +5,8 @@ defaults:
   - episode: default
   - _self_
 
-policy: random          # "random" or a checkpoint path (.pt)
+policy: random          # as scripts/evaluate.py's: "random", "constant" (the command below), "toward_goal" or a checkpoint path (.pt)
+command: null           # policy=constant: the command, e.g. [-1.0, -0.5]
 run: null               # a training run's directory: its policy.pt on its own env, safety and episode settings
 seed: 0
 frames: [0, 25, 100]    # policy steps whose state is written as PNG (step 0 = after reset); past the end: the last

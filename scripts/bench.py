@@ -53,6 +53,7 @@ from nullspace_rl.control import HierarchicalController, build_levels
 from nullspace_rl.envs import load_env_config, make_env
 from nullspace_rl.envs.safety import phases as safety_phases
 from nullspace_rl.experiment import OBSERVATION_KEY, make_experiment_env, policy_steps_per_decision
+from nullspace_rl.settings import integer
 from nullspace_rl.training.agents import make_agent
 
 TRAIN_SCRIPT = Path(__file__).resolve().parent / "train.py"
@@ -194,12 +195,14 @@ def check_config(cfg: DictConfig) -> None:
     if not cfg.qp_solvers:
         raise ValueError("qp_solvers: give at least one QP backend, e.g. [piqp]")
     for key in ("repeats", "physics_steps", "controller_states", "env_policy_steps", "batch_policy_steps",
-                "gradient_steps"):
-        if int(cfg[key]) < 1:
-            raise ValueError(f"{key} must be >= 1, got {cfg[key]!r}")
-    if any(int(b) < 2 for b in cfg.batch_sizes) or any(int(w) < 1 for w in cfg.parallel_workers):
-        raise ValueError(f"batch_sizes must be >= 2 and parallel_workers >= 1, got {list(cfg.batch_sizes)}, "
-                         f"{list(cfg.parallel_workers)}")
+                "gradient_steps", "gradient_replay", "train_episodes", "torch_threads"):
+        integer(key, cfg[key], 1)
+    integer("seed", cfg.seed, 0)
+    # A P of 1 would be the one-at-a-time run of train_episodes again (and in its directory).
+    for key, values, low in (("batch_sizes", cfg.batch_sizes, 2), ("parallel_workers", cfg.parallel_workers, 1),
+                             ("train_parallel_episodes", cfg.train_parallel_episodes, 2)):
+        for value in values:
+            integer(f"{key} entry", value, low)
     if cfg.batch_env not in cfg.envs:  # its controller also gives controller_over_physics
         raise ValueError(f"batch_env {cfg.batch_env!r} must be one of envs {list(cfg.envs)}")
     schedule_path = CONF / "train" / f"{cfg.train_env}.yaml"

@@ -48,8 +48,10 @@ from torch.overrides import TorchFunctionMode
 
 from nullspace_rl.control import HierarchicalController, build_levels
 from nullspace_rl.hqp import LevelBatch
+from nullspace_rl.hqp.solver import SOLVERS
 from nullspace_rl.robot import asset_path, load_robot
 from nullspace_rl.robot.kinematics import KinematicState
+from nullspace_rl.settings import flag, integer
 from nullspace_rl.tasks import TaskStack
 
 
@@ -200,8 +202,21 @@ def time_breakdown(controller: HierarchicalController, states, passes: int = 3) 
     return out
 
 
+def check_config(cfg: DictConfig) -> None:
+    """Refuse, before any work, settings the run could only fail on later or misread, naming the key."""
+    for key in ("repeats", "batch", "physics_repeats", "qp_passes", "torch_threads"):
+        integer(key, cfg[key], 1)
+    integer("seed", cfg.seed, 0)
+    for key in ("compile_kinematics", "compiled_controller", "breakdown", "qp_only"):
+        flag(key, cfg[key])
+    unknown = [s for s in cfg.qp_solvers if s not in SOLVERS]
+    if not cfg.qp_solvers or unknown:
+        raise ValueError(f"qp_solvers: give one or more of {list(SOLVERS)}, got {list(cfg.qp_solvers)}")
+
+
 @hydra.main(config_path="../conf", config_name="bench_controller", version_base="1.3")
 def main(cfg: DictConfig) -> None:
+    check_config(cfg)
     torch.set_num_threads(cfg.torch_threads)
     rng = np.random.default_rng(cfg.seed)
     # The same states for every backend.

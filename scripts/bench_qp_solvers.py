@@ -33,6 +33,7 @@ from omegaconf import DictConfig
 
 from bench_controller import _controller, _states  # scripts/ is on sys.path when this script runs
 from nullspace_rl.hqp import HierarchicalQP, Level
+from nullspace_rl.settings import integer
 
 HQP_BACKENDS = ("piqp", "daqp")
 QPSOLVERS_BACKENDS = ("quadprog",)
@@ -91,7 +92,10 @@ def qpsolvers_hierarchy(levels: list[Level], qp: HierarchicalQP, solver: str) ->
 
 
 def check_backends(cfg: DictConfig) -> None:
-    """Refuse, before any work, an unknown or missing backend and a reference outside ``backends``."""
+    """Refuse, before any work, an unknown or missing backend, a reference outside ``backends`` and a
+    number of states or passes that is not a positive integer."""
+    for key in ("repeats", "passes"):
+        integer(key, cfg[key], 1)
     known = [*HQP_BACKENDS, *QPSOLVERS_BACKENDS]
     for backend in cfg.backends:
         if backend not in known:

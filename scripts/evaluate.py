@@ -11,7 +11,8 @@ and episode settings (as its accepted starts recorded them in ``run_info.json``,
 its ``.hydra/config.yaml``: its phases, its threshold), whatever ``conf/`` says today; ``env``,
 ``safety``, ``episode``, ``policy`` and ``command`` are then not to be given.
 
-Writes ``episodes.jsonl`` (one line per episode) into the Hydra run directory and prints, as its
+Writes ``episodes.jsonl`` (one line per episode) into the Hydra run directory (refusing a directory
+that already holds one) and prints, as its
 last line, JSON ``{"env", "safety", "episodes", "violation_rate", "max_error", "success_rate", ...}``.
 ``violation_rate`` is the fraction of episodes in which any constraint's error exceeded the
 threshold (``safety.threshold``), measured at every controller step.
@@ -31,6 +32,7 @@ from omegaconf import DictConfig, OmegaConf
 from nullspace_rl.evaluation import run_episode, summarize
 from nullspace_rl.experiment import make_experiment_env
 from nullspace_rl.policies import load_policy
+from nullspace_rl.settings import integer
 from nullspace_rl.training.critic_fit import load_run_config
 from nullspace_rl.training.loop import TrainingError
 from nullspace_rl.training.provenance import run_setup
@@ -40,6 +42,7 @@ log = logging.getLogger(__name__)
 
 #: What ``run=`` takes from the run: settings that must not be given with it.
 RUN_SETTINGS = ("env", "safety", "episode", "policy", "command")
+_TAKEN = "evaluate: {} already holds an evaluation's episodes; give another hydra.run.dir"
 
 
 def output_subdir(run: str | None, env: str, safety: str) -> str:
@@ -66,20 +69,24 @@ def evaluation_setup(run: Path) -> tuple[DictConfig, str]:
 
 @hydra.main(config_path="../conf", config_name="evaluate", version_base="1.3")
 def main(cfg: DictConfig) -> None:
-    for key, low in (("episodes", 1), ("seed", 0)):
-        value = cfg[key]
-        if isinstance(value, bool) or not isinstance(value, int) or value < low:
-            raise ValueError(f"{key} must be an integer >= {low}, got {value!r}")
-    torch.manual_seed(cfg.seed)
+    episodes, seed = integer("episodes", cfg.episodes, 1), integer("seed", cfg.seed, 0)
+    out = Path(HydraConfig.get().runtime.output_dir)
+    results = out / "episodes.jsonl"
+    if results.exists():  # another evaluation wrote here (the same second's directory, or hydra.run.dir given twice)
+        raise SystemExit(_TAKEN.format(results))
+    torch.manual_seed(seed)
     setup, policy_spec = (cfg, cfg.policy) if cfg.run is None else evaluation_setup(Path(cfg.run))
     env = make_experiment_env(setup.env, setup.safety, policy_rate_hz=setup.episode.policy_rate_hz,
                               max_policy_steps=setup.episode.max_policy_steps)
-    env.set_seed(int(cfg.seed))
+    env.set_seed(seed)
     policy = load_policy(policy_spec, env, command=cfg.command)
-    out = Path(HydraConfig.get().runtime.output_dir)
     stats = []
-    with open(out / "episodes.jsonl", "w") as f:
-        for i in range(int(cfg.episodes)):
+    try:
+        f = open(results, "x")  # never over another evaluation's file, even one started at the same moment
+    except FileExistsError:
+        raise SystemExit(_TAKEN.format(results)) from None
+    with f:
+        for i in range(episodes):
             _, s = run_episode(env, policy, int(setup.episode.max_policy_steps))
             stats.append(s)
             f.write(json.dumps({"episode": i, **s.as_dict()}, allow_nan=False) + "\n")

@@ -18,15 +18,15 @@ import json
 import hydra
 from omegaconf import DictConfig
 
+from nullspace_rl.settings import flag, integer
 from nullspace_rl.training.critic_fit import critic_fit, greedy_episode_values
 
 
 @hydra.main(config_path="../conf", config_name="inspect_critic", version_base="1.3")
 def main(cfg: DictConfig) -> None:
-    if not isinstance(cfg.greedy_episode, bool):
-        raise ValueError(f"greedy_episode must be true or false, got {cfg.greedy_episode!r}")
-    out = {"run": str(cfg.run), **critic_fit(cfg.run, chunk=int(cfg.chunk))}
-    if cfg.greedy_episode:
+    greedy = flag("greedy_episode", cfg.greedy_episode)
+    out = {"run": str(cfg.run), **critic_fit(cfg.run, chunk=integer("chunk", cfg.chunk, 1))}
+    if greedy:
         out["greedy_episode"] = greedy_episode_values(cfg.run)
     print(json.dumps(out))
 

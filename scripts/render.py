@@ -29,10 +29,11 @@ from matplotlib import image as mpimg  # noqa: E402
 
 from nullspace_rl.experiment import make_experiment_env  # noqa: E402
 from nullspace_rl.policies import load_policy  # noqa: E402
+from nullspace_rl.settings import flag, integer, real  # noqa: E402
 from nullspace_rl.training.provenance import run_setup  # noqa: E402
 
 #: What ``run=`` takes from the run: settings that must not be given with it.
-RUN_SETTINGS = ("env", "safety", "episode", "policy")
+RUN_SETTINGS = ("env", "safety", "episode", "policy", "command")
 
 
 def render_episode(env, policy, max_steps: int, width: int, height: int, camera: str):
@@ -57,14 +58,17 @@ def main(cfg: DictConfig) -> None:
     bad = [k for k in cfg.frames if isinstance(k, bool) or not isinstance(k, int) or k < 0]
     if bad:
         raise ValueError(f"frames: policy steps are integers >= 0 (0 = after reset), got {bad}")
-    torch.manual_seed(cfg.seed)
+    seed, width, height = integer("seed", cfg.seed, 0), integer("width", cfg.width, 1), integer("height", cfg.height, 1)
+    mp4 = flag("mp4", cfg.mp4)
+    fps = real("fps", cfg.fps, positive=True) if mp4 else None
+    torch.manual_seed(seed)
     setup, policy_spec = (cfg, cfg.policy) if cfg.run is None else run_setup(cfg.run, HydraConfig.get().overrides.task,
                                                                             RUN_SETTINGS)
     env = make_experiment_env(setup.env, setup.safety, policy_rate_hz=setup.episode.policy_rate_hz,
                               max_policy_steps=setup.episode.max_policy_steps)
-    env.set_seed(int(cfg.seed))
-    policy = load_policy(str(policy_spec), env)
-    frames = render_episode(env, policy, int(setup.episode.max_policy_steps), cfg.width, cfg.height, cfg.camera)
+    env.set_seed(seed)
+    policy = load_policy(str(policy_spec), env, command=cfg.command)
+    frames = render_episode(env, policy, int(setup.episode.max_policy_steps), width, height, cfg.camera)
     out = Path(cfg.out_dir) if cfg.out_dir else Path(HydraConfig.get().runtime.output_dir)
     out.mkdir(parents=True, exist_ok=True)
     written = []
@@ -72,11 +76,11 @@ def main(cfg: DictConfig) -> None:
         path = out / f"{setup.env.name}_step{k:03d}.png"
         mpimg.imsave(path, frames[k])
         written.append(str(path))
-    if cfg.mp4:
+    if mp4:
         import imageio.v2 as imageio
 
         path = out / f"{setup.env.name}.mp4"
-        imageio.mimsave(path, frames, fps=cfg.fps)
+        imageio.mimsave(path, frames, fps=fps)
         written.append(str(path))
     env.base_env.physics.free()  # release the GL context now rather than at interpreter exit
     print(json.dumps({"env": setup.env.name, "safety": setup.safety.mode, "policy_steps": len(frames) - 1, "files": written}))

@@ -51,6 +51,19 @@ def test_bench_refuses_a_batch_env_it_does_not_build(tmp_path):
     assert done.returncode != 0 and "batch_env 'panda_reach'" in done.stderr
 
 
+@pytest.mark.parametrize(("script", "override", "message"), [
+    ("bench.py", "train_parallel_episodes=[1]", "train_parallel_episodes entry must be an integer >= 2, got 1"),
+    ("bench.py", "repeats=1.5", "repeats must be an integer >= 1, got 1.5"),
+    ("bench_controller.py", "physics_repeats=0", "physics_repeats must be an integer >= 1, got 0"),
+    ("bench_controller.py", "qp_solvers=[]", "qp_solvers: give one or more of ['piqp', 'daqp'], got []"),
+    ("bench_qp_solvers.py", "passes=0", "passes must be an integer >= 1, got 0"),
+])
+def test_benchmarks_refuse_bad_settings_before_any_work(tmp_path, script, override, message):
+    done = subprocess.run([sys.executable, str(ROOT / "scripts" / script), override, f"hydra.run.dir={tmp_path}"],
+                          capture_output=True, text=True, cwd=tmp_path, timeout=300)
+    assert done.returncode != 0 and message in done.stderr, done.stderr[-2000:]
+
+
 def test_bench_controller_reports_every_figure(tmp_path):
     env = {**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "osmesa")}
     done = subprocess.run([sys.executable, str(ROOT / "scripts" / "bench_controller.py"), "repeats=10", "batch=2",

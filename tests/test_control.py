@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import copy
+import logging
 
 import mujoco
 import numpy as np
@@ -407,6 +408,26 @@ def test_closed_loop_measures_the_state_its_last_command_led_to(model):
     after = errors()
     assert any(after[n] != before[n] for n in before)  # the arm moved
     assert log.max_error == {n: max(before[n], after[n]) for n in before}
+
+
+def test_closed_loop_stops_at_unstable_physics(model, caplog):
+    """A state MuJoCo resets as unstable (a huge joint position) stops the run at that step, said in the
+    log and its warning; the errors recorded are the finite ones measured before."""
+    data, robot, controller = at_start(model)
+    data.qpos[robot.qpos_indices[0]] = 1e12
+    with caplog.at_level(logging.WARNING, logger="nullspace_rl.control.closed_loop"):
+        log = run_closed_loop(model, data, controller, 50, DT, command=lambda k: np.zeros(2))
+    assert log.steps == 1 and log.physics_error.startswith("MuJoCo reset the unstable simulation (mjWARN_BADQPOS")
+    assert all(np.isfinite(v) for v in log.max_error.values())
+    assert any("closed loop stopped" in r.getMessage() for r in caplog.records)
+
+
+def test_closed_loop_stops_at_a_joint_state_that_is_not_finite(model):
+    data, robot, controller = at_start(model)
+    data.qvel[robot.qvel_indices[1]] = np.nan
+    log = run_closed_loop(model, data, controller, 5, DT, command=lambda k: np.zeros(2))
+    assert log.steps == 0 and log.physics_error == "the joint state is not finite after 0 control steps"
+    assert log.max_error and all(v == -np.inf for v in log.max_error.values())
 
 
 def test_velocity_actuators_refuses_other_actuator_kinds():

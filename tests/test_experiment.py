@@ -172,6 +172,12 @@ def test_evaluate_script_reports_rates(tmp_path):
     lines = (tmp_path / "episodes.jsonl").read_text().splitlines()
     assert len(lines) == 2
     assert out["violation_rate"] == sum(json.loads(ln)["violated"] for ln in lines) / 2
+    # the same directory again (two evaluations started in the same second share the default one): refused
+    env = {**os.environ, "MUJOCO_GL": "osmesa"}
+    again = subprocess.run([sys.executable, str(ROOT / "scripts" / "evaluate.py"), "episodes=1", f"hydra.run.dir={tmp_path}"],
+                           cwd=ROOT, env=env, capture_output=True, text=True, timeout=600)
+    assert again.returncode != 0 and "already holds an evaluation's episodes" in again.stderr, again.stderr[-2000:]
+    assert (tmp_path / "episodes.jsonl").read_text().splitlines() == lines
 
 
 def test_evaluate_script_refuses_a_missing_checkpoint(tmp_path):
@@ -206,6 +212,25 @@ def test_scripted_policies():
         load_policy("constant", env, command=[2.0, 0.0])
     with pytest.raises(ValueError, match="goal_error"):
         load_policy("toward_goal", experiment_env("panda_book", "nullspace", steps=5))
+    with pytest.raises(ValueError, match="policy=random does not take one"):
+        load_policy("random", env, command=[2.0, 0.0])
+    with pytest.raises(ValueError, match="command must be a list of finite numbers, got 'abc'"):
+        load_policy("constant", env, command="abc")
+
+
+def test_render_script_refuses_misread_settings(tmp_path):
+    """Checked before anything is built or rendered: ``mp4=no`` would be a true string, ``fps=0`` a bad video."""
+    env = {**os.environ, "MUJOCO_GL": "osmesa"}
+    for override, message in (("mp4=no", "mp4 must be true or false, got 'no'"),
+                              ("width=0", "width must be an integer >= 1, got 0"),
+                              ("seed=1.5", "seed must be an integer >= 0, got 1.5")):
+        proc = subprocess.run([sys.executable, str(ROOT / "scripts" / "render.py"), override, f"hydra.run.dir={tmp_path}"],
+                              cwd=ROOT, env=env, capture_output=True, text=True, timeout=600)
+        assert proc.returncode != 0 and message in proc.stderr, proc.stderr[-2000:]
+    proc = subprocess.run([sys.executable, str(ROOT / "scripts" / "render.py"), "mp4=true", "fps=0",
+                           f"hydra.run.dir={tmp_path}"], cwd=ROOT, env=env, capture_output=True, text=True, timeout=600)
+    assert proc.returncode != 0 and "fps must be a finite number > 0, got 0" in proc.stderr
+    assert not list(tmp_path.glob("*.png"))
 
 
 def test_the_book_task_is_solvable_through_the_safe_phase_entry():

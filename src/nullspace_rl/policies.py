@@ -18,6 +18,8 @@ import torch
 from tensordict.nn import TensorDictModule, TensorDictModuleBase
 from torchrl.envs.utils import RandomPolicy
 
+from nullspace_rl.settings import vector
+
 SCRIPTED = ("random", "constant", "toward_goal")
 GOAL_ERROR_KEY = "goal_error"
 
@@ -48,12 +50,14 @@ def load_policy(spec: str, env, command: Sequence[float] | None = None) -> Tenso
     :mod:`nullspace_rl.training.checkpoint`), whose greedy actor is returned."""
     spec = str(spec)
     action_spec = env.action_spec
+    if command is not None and spec != "constant":
+        raise ValueError(f"command is the command of policy=constant; policy={spec} does not take one")
     if spec == "random":
         return RandomPolicy(action_spec)
     if spec == "constant":
         if command is None:
             raise ValueError("policy=constant needs command=[a_1, ..., a_d]")
-        a = torch.as_tensor(list(command), dtype=action_spec.dtype)
+        a = torch.as_tensor(vector("command", command), dtype=action_spec.dtype)
         if a.shape != action_spec.shape[-1:]:
             raise ValueError(f"command: {a.numel()} numbers for an action of shape {tuple(action_spec.shape)}")
         if not bool(action_spec.is_in(a.expand(action_spec.shape))):

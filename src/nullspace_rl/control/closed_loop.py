@@ -3,7 +3,9 @@
 Each control step reads ``q, q̇`` from the simulator, solves the stack for ``q̈`` and commands the
 joints' velocity actuators with ``q̇_cmd = q̇ + q̈ · dt`` (the measured velocity integrated over one
 control period), then advances the physics by one control period. The task errors are measured from
-the simulator's joint state at the start of every control step and once after the last one.
+the simulator's joint state at the start of every control step and once after the last one. A run
+stops at unstable physics (MuJoCo's own reset of a state with NaN, Inf or huge values, or a joint
+state that is not finite) and says where in its log.
 """
 
 from __future__ import annotations
@@ -11,11 +13,18 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Callable
 
+import logging
+
 import mujoco
 import numpy as np
 import torch
 
 from nullspace_rl.control.controller import HierarchicalController
+
+_log = logging.getLogger(__name__)
+
+#: MuJoCo's warnings that it reset a simulation that had become unstable.
+UNSTABLE_WARNINGS = (mujoco.mjtWarning.mjWARN_BADQPOS, mujoco.mjtWarning.mjWARN_BADQVEL, mujoco.mjtWarning.mjWARN_BADQACC)
 
 
 def velocity_actuators(model: mujoco.MjModel, robot) -> np.ndarray:
@@ -56,13 +65,15 @@ class ClosedLoopLog:
     """What a closed-loop run measured.
 
     ``max_error[name]`` is the largest error of each task's rows over the run (for a constraint,
-    ``> 0`` is a violation by that much); ``partial_failures`` and ``brakes`` count QP failures.
+    ``> 0`` is a violation by that much); ``partial_failures`` and ``brakes`` count QP failures;
+    ``physics_error`` says why and where the run stopped early (None: it did not).
     """
 
     steps: int = 0
     max_error: dict[str, float] = field(default_factory=dict)
     partial_failures: int = 0
     brakes: int = 0
+    physics_error: str | None = None
 
 
 def run_closed_loop(
@@ -93,9 +104,15 @@ def run_closed_loop(
     tasks = [t for t in controller.tasks if not (constraints_only and t.equality)]
     log = ClosedLoopLog(max_error={t.name: -np.inf for t in tasks})
     failures0, brakes0 = controller.partial_failure_count, controller.brake_count
-    def measure() -> tuple[torch.Tensor, torch.Tensor]:
+    warned = [data.warning[w].number for w in UNSTABLE_WARNINGS]
+
+    def measure() -> tuple[torch.Tensor, torch.Tensor] | None:
+        """The joint state, its errors recorded; None (and ``physics_error`` set) if it is not finite."""
         q = torch.from_numpy(data.qpos[robot.qpos_indices].copy())
         qd = torch.from_numpy(data.qvel[robot.qvel_indices].copy())
+        if not (torch.isfinite(q).all() and torch.isfinite(qd).all()):
+            log.physics_error = f"the joint state is not finite after {log.steps} control steps"
+            return None
         state = controller.state(q, qd)
         for t in tasks:
             e = t.state_error(state)
@@ -104,15 +121,26 @@ def run_closed_loop(
         return q, qd
 
     for step in range(steps):
-        q, qd = measure()
+        joint_state = measure()
+        if joint_state is None:
+            break
+        q, qd = joint_state
         a = None if command is None else torch.as_tensor(command(step), dtype=torch.float64)
         out = controller.solve(q, qd, a)
         data.ctrl[actuators] = qd.numpy() + out.qdd[0].numpy() * control_dt
         for _ in range(substeps):
             mujoco.mj_step(model, data)
         log.steps += 1
-    if steps > 0:
-        measure()  # the state the last command led to
+        reset = [w.name for w, n in zip(UNSTABLE_WARNINGS, warned) if data.warning[w].number > n]
+        if reset:
+            log.physics_error = (f"MuJoCo reset the unstable simulation ({', '.join(reset)}) in control step "
+                                 f"{step} (counted from 0)")
+            break
+    else:
+        if steps > 0:
+            measure()  # the state the last command led to
+    if log.physics_error is not None:
+        _log.warning("closed loop stopped: %s", log.physics_error)
     log.partial_failures = controller.partial_failure_count - failures0
     log.brakes = controller.brake_count - brakes0
     return log

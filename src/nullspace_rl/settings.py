@@ -1,0 +1,51 @@
+"""Checks of a script's settings at start-up: each returns the value or raises ``ValueError`` naming the key.
+
+Hydra hands a script plain values from its config and the command line, where ``mp4=no`` is the string
+``"no"`` and ``chunk=2.7`` a float: read as they are, the first is true and the second becomes 2.
+"""
+
+from __future__ import annotations
+
+import math
+import numpy as np
+
+
+def integer(key: str, value, low: int | None = None) -> int:
+    """``value`` if it is an integer (not a bool) ``>= low``."""
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or (low is not None and value < low):
+        bound = "" if low is None else f" >= {low}"
+        raise ValueError(f"{key} must be an integer{bound}, got {value!r}")
+    return int(value)
+
+
+def real(key: str, value, low: float | None = None, positive: bool = False) -> float:
+    """``value`` as a float if it is a finite number (not a bool), ``>= low``, or ``> 0`` with ``positive``."""
+    ok = not isinstance(value, bool) and isinstance(value, (int, float, np.integer, np.floating))
+    ok = ok and math.isfinite(value) and (low is None or value >= low) and (not positive or value > 0)
+    if not ok:
+        bound = " > 0" if positive else ("" if low is None else f" >= {low}")
+        raise ValueError(f"{key} must be a finite number{bound}, got {value!r}")
+    return float(value)
+
+
+def flag(key: str, value) -> bool:
+    """``value`` if it is ``True`` or ``False``."""
+    if not isinstance(value, (bool, np.bool_)):
+        raise ValueError(f"{key} must be true or false, got {value!r}")
+    return bool(value)
+
+
+def vector(key: str, value, size: int | None = None) -> np.ndarray:
+    """``value`` as a float vector of finite numbers (of ``size`` entries if given)."""
+    message = f"{key} must be a list of finite numbers, got {value!r}"
+    if isinstance(value, (str, bytes)) or not hasattr(value, "__iter__"):
+        raise ValueError(message)
+    try:
+        out = np.asarray(list(value), dtype=float)
+    except (TypeError, ValueError):
+        raise ValueError(message) from None
+    if out.ndim != 1 or not np.isfinite(out).all():
+        raise ValueError(message)
+    if size is not None and out.size != size:
+        raise ValueError(f"{key} must have {size} entries, got {out.size}: {out.tolist()}")
+    return out

@@ -1,0 +1,43 @@
+"""nullspace_rl.settings: a script's settings checked by name, as Hydra hands them over."""
+
+import re
+
+import numpy as np
+import pytest
+from omegaconf import OmegaConf
+
+from nullspace_rl.settings import flag, integer, real, vector
+
+
+def test_good_values_are_returned_as_python_numbers():
+    assert integer("n", np.int64(3), 1) == 3 and type(integer("n", 3)) is int
+    assert real("x", 2, positive=True) == 2.0 and real("x", 0.0, low=0.0) == 0.0
+    assert flag("f", np.bool_(True)) is True
+    q = OmegaConf.create({"q": [0.3, -0.8, -1.3]}).q  # a ListConfig, as from a config file
+    np.testing.assert_array_equal(vector("q", q, 3), [0.3, -0.8, -1.3])
+
+
+@pytest.mark.parametrize(
+    ("check", "args", "message"),
+    [
+        (integer, ("chunk", 2.7, 1), "chunk must be an integer >= 1, got 2.7"),
+        (integer, ("chunk", True, 1), "chunk must be an integer >= 1, got True"),
+        (integer, ("seed", -1, 0), "seed must be an integer >= 0, got -1"),
+        (integer, ("n", "3"), "n must be an integer, got '3'"),
+        (real, ("fps", 0, None, True), "fps must be a finite number > 0, got 0"),
+        (real, ("bound", float("nan"), 0.0), "bound must be a finite number >= 0.0, got nan"),
+        (real, ("x", True), "x must be a finite number, got True"),
+        (real, ("x", "1.0"), "x must be a finite number, got '1.0'"),
+        (flag, ("mp4", "no"), "mp4 must be true or false, got 'no'"),
+        (flag, ("mp4", 1), "mp4 must be true or false, got 1"),
+        (vector, ("command", "abc"), "command must be a list of finite numbers, got 'abc'"),
+        (vector, ("command", 1.0), "command must be a list of finite numbers, got 1.0"),
+        (vector, ("command", [1.0, "a"]), "command must be a list of finite numbers"),
+        (vector, ("command", [[1.0], [2.0]]), "command must be a list of finite numbers"),
+        (vector, ("start_q", [0.0, float("inf")]), "start_q must be a list of finite numbers"),
+        (vector, ("start_q", [0.3, -0.8], 3), "start_q must have 3 entries, got 2: [0.3, -0.8]"),
+    ],
+)
+def test_bad_values_are_refused_by_name(check, args, message):
+    with pytest.raises(ValueError, match=re.escape(message)):
+        check(*args)
