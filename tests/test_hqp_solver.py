@@ -117,6 +117,17 @@ def test_shortcut_and_piqp_agree(n, make_qp):
     assert used > 10  # the shortcut was exercised
 
 
+@pytest.mark.parametrize("target", [1e-4, 1e-2])
+def test_shortcut_is_not_taken_just_outside_a_frozen_bound(target):
+    """Level 1 wants x₀ = target, just above level 0's bound x₀ ≤ 0: its unconstrained optimum breaks
+    the frozen row by ``target``, so the level goes to the solver and keeps x₀ within the band."""
+    qp = HierarchicalQP(3)
+    e0 = np.eye(3)[:1]
+    res = qp.solve([Level(A_ineq=e0, b_ineq=np.zeros(1)), Level(A_eq=e0, b_eq=np.array([target]))])
+    assert res.iterations[1] > 0
+    assert res.x[0] <= qp.inequality_band + 1e-9
+
+
 def test_result_fields(make_qp):
     res = make_qp(2).solve([Level(A_eq=np.eye(2), b_eq=np.ones(2)), Level()])
     assert isinstance(res, HQPResult)

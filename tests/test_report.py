@@ -81,7 +81,8 @@ def test_quick_profile_multirun_to_report(tmp_path):
     assert "python scripts/train.py env=panda_book algo=naf safety=baseline safety.threshold=0.05" in page
     assert f"hydra.run.dir={book}" in page  # a single run's command names its directory
     head = subprocess.run(["git", "rev-parse", "HEAD"], cwd=ROOT, capture_output=True, text=True).stdout.strip()
-    assert {run["code"].rstrip("+") for run in numbers["runs"]} == {head[:7]}
+    # outside a git checkout (an unpacked archive) a run records no commit
+    assert {run["code"].rstrip("+") for run in numbers["runs"]} == {head[:7] or "unknown"}
 
     # A run of another experiment in the same table cell is refused, naming the setting.
     other = tmp_path / "other"

@@ -851,3 +851,16 @@ def test_a_run_recorded_before_parallel_episodes_existed_resumes_with_one_at_a_t
                                                                 "parallel_episodes": 1}})
     assert _resumable(old) != _resumable({"seed": 0, "train": {"episodes": 10, "noise_scale": 1.2,
                                                                 "parallel_episodes": 2}})
+
+
+@pytest.mark.parametrize("algo", ["ddpg", "naf"])
+def test_algo_gamma_reaches_the_value_estimator(algo):
+    """Every config says 0.99, TorchRL's default too: a gamma that does not reach the TD target would go unseen."""
+    from torchrl.data import Bounded
+
+    from nullspace_rl.training.agents import make_agent
+
+    cfg = config(f"algo={algo}", "algo.gamma=0.5")
+    agent = make_agent(OmegaConf.to_container(cfg.algo), 4, Bounded(-1.0, 1.0, shape=(2,)),
+                       OmegaConf.to_container(cfg.train))
+    assert float(agent.loss.value_estimator.gamma) == 0.5

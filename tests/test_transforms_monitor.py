@@ -248,3 +248,23 @@ def test_a_partial_step_neither_penalizes_nor_ends_the_elements_it_leaves_alone(
     assert not out["done"][0].item() and not out["terminated"][0].item()
     assert out["reward"][1].item() == pytest.approx((base_reward[1] - out["constraint_penalty"][1]).item(), abs=1e-12)
     assert out["violation"][1].item() and out["terminated"][1].item()
+
+
+def test_the_threshold_decides_the_violation_flag(robot):
+    """An error of 0.03 violates at a threshold of 0.01 and not at 0.05 (per constraint or for all); an
+    error exactly at the threshold is not a violation (``e > threshold``)."""
+    ee = robot.site("ee")
+    q = torch.tensor([[0.3, -0.8, -1.3]], dtype=torch.float64)
+    y = robot.state(q).points([ee]).position[0, 0, 1].item()
+    plane = PlaneConstraint(ee, [0.0, 1.0, 0.0], y + 0.03, name="p")  # e = 0.03
+    td = TensorDict({"joint_position": q, "joint_velocity": torch.zeros_like(q)}, batch_size=[1])
+    monitor = ConstraintMonitor([plane], robot=robot, threshold={"p": 0.05})
+    out = monitor.measure(td)
+    assert out["constraint_errors"].item() == pytest.approx(0.03, abs=1e-12) and not out["violation"].item()
+    monitor.thresholds = 0.01
+    assert monitor.measure(td)["violation"].item()
+
+    at_limit = robot.limits.position_upper.reshape(1, -1).to(torch.float64)  # the joint-limit error is exactly 0
+    td = TensorDict({"joint_position": at_limit, "joint_velocity": torch.zeros_like(at_limit)}, batch_size=[1])
+    out = ConstraintMonitor([JointLimits(robot.limits, 0.01)], robot=robot, threshold=0.0).measure(td)
+    assert out["constraint_errors"].item() == 0.0 and not out["violation"].item()
