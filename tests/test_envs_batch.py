@@ -119,3 +119,32 @@ def test_seeding_chains_through_the_envs_as_a_serial_env_does():
     serial = SerialEnv(3, functools.partial(make_env, "planar_reach"))
     assert batch.set_seed(7) == serial.set_seed(7)
     serial.close()
+
+
+def test_a_partial_reset_resets_its_elements_only():
+    env = ArmEnvBatch([make_env("planar_reach") for _ in range(2)])
+    td = env.reset()
+    start = td["joint_position"].clone()
+    td["action"] = 0.5 * env.robot.limits.velocity.to(torch.float64).expand(2, -1)
+    moved = env.step(td)["next"]["joint_position"].clone()
+    assert not torch.allclose(moved, start)
+    out = env._reset(td.empty().set("_reset", torch.tensor([[True], [False]])))
+    torch.testing.assert_close(out["joint_position"][0], start[0])
+    torch.testing.assert_close(out["joint_position"][1], moved[1])
+    np.testing.assert_array_equal(env.envs[1].physics.data.qpos[: env.robot.dof], moved[1].numpy())
+
+
+def test_an_element_that_is_truncated_is_done():
+    env = ArmEnvBatch([make_env("planar_reach") for _ in range(2)])
+    td = env.reset()
+    td["action"] = torch.zeros(2, env.robot.dof, dtype=torch.float64)
+    second, step_arrays = env.envs[1], env.envs[1].step_arrays
+
+    def truncated(action):  # as at a time limit: not terminated, truncated
+        out = step_arrays(action)
+        return (out[0], out[1], False, True, out[4])
+
+    second.step_arrays = truncated
+    out = env.step(td)["next"]
+    assert out["truncated"].flatten().tolist() == [False, True] and out["terminated"].flatten().tolist() == [False, False]
+    assert out["done"].flatten().tolist() == [False, True]

@@ -49,10 +49,15 @@ def test_reward_is_minus_alpha0_distance(envs, name):
     # The goal-related observation is what the reward measures.
     key = "corner_error" if name == "panda_book" else "goal_error"
     err = td[key].numpy()
+    sites = env.physics.named.data.site_xpos
     if name == "panda_book":
         assert np.linalg.norm(err.reshape(4, 2), axis=1).sum() == pytest.approx(_expected_distance(env))
+        corners = np.array([sites[f"book_corner_{i}"][1:] for i in range(4)])  # (y, z) of each corner
+        np.testing.assert_allclose(err.reshape(4, 2), corners - np.asarray(env.config["target_lines"]), atol=1e-6)
     else:
         assert np.linalg.norm(err) == pytest.approx(_expected_distance(env))
+        goal = np.asarray(env.config["goal"])
+        np.testing.assert_allclose(err, sites["ee"][: goal.size] - goal, atol=1e-6)  # the error's sign: ee − goal
 
 
 def _success_pose(env) -> np.ndarray:

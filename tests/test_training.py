@@ -864,3 +864,51 @@ def test_algo_gamma_reaches_the_value_estimator(algo):
     agent = make_agent(OmegaConf.to_container(cfg.algo), 4, Bounded(-1.0, 1.0, shape=(2,)),
                        OmegaConf.to_container(cfg.train))
     assert float(agent.loss.value_estimator.gamma) == 0.5
+
+
+def _small_ddpg(updates_per_episode=3, tau=0.01, batch_size=4):
+    """A DDPG agent on 3 observations and a 2-D action, small enough to update on a few transitions."""
+    from torchrl.data import Bounded
+
+    from nullspace_rl.training.agents import DDPGAgent
+
+    algo = dict(gamma=0.99, tau=tau, actor_lr=1e-3, critic_lr=1e-3, hidden=16, batch_size=batch_size, buffer_size=100,
+                store_violating=True, updates_per_episode=updates_per_episode, grad_clip=0.0,
+                noise=dict(theta=0.15, sigma=0.2, dt=1.0))
+    return DDPGAgent(3, Bounded(-1.0, 1.0, shape=(2,)), algo, dict(noise_scale=1.0, noise_scale_end=0.0, exploration_end=10))
+
+
+def _random_episode(steps):
+    from tensordict import TensorDict
+
+    g = torch.Generator().manual_seed(1)
+    return TensorDict({
+        "observation": torch.randn(steps, 3, generator=g), "action": torch.rand(steps, 2, generator=g) * 2 - 1,
+        "next": {"observation": torch.randn(steps, 3, generator=g), "reward": torch.randn(steps, 1, generator=g),
+                 "done": torch.zeros(steps, 1, dtype=torch.bool), "terminated": torch.zeros(steps, 1, dtype=torch.bool)},
+    }, [steps])
+
+
+def test_the_exploration_noise_decays_linearly_to_its_end_value():
+    from nullspace_rl.training.agents import noise_scale
+
+    assert [noise_scale(e, 1.0, 0.2, 10) for e in (0, 5, 10, 20)] == pytest.approx([1.0, 0.6, 0.2, 0.2])
+    agent = _small_ddpg()
+    agent.begin_episode(10)
+    assert agent.exploration.ou.eps.item() == pytest.approx(0.0)
+
+
+def test_an_update_makes_its_gradient_steps_and_moves_the_targets_by_tau():
+    agent = _small_ddpg(updates_per_episode=1, tau=0.01)
+    targets = [p.detach().clone() for p in agent.loss.target_value_network_params.values(True, True)]
+    agent.update(_random_episode(8))
+    online = agent.loss.value_network_params.values(True, True)
+    for old, new, p in zip(targets, agent.loss.target_value_network_params.values(True, True), online, strict=True):
+        torch.testing.assert_close(new, 0.99 * old + 0.01 * p, atol=1e-6, rtol=0)
+    # the TD target's next action comes from the target actor, which lags the online one
+    assert any(not torch.equal(t, o) for t, o in zip(agent.loss.target_actor_network_params.values(True, True),
+                                                     agent.loss.actor_network_params.values(True, True)))
+    agent = _small_ddpg(updates_per_episode=3)
+    assert agent.update(_random_episode(4)) != {}  # one full batch in the replay is enough for the first update
+    steps = [state["step"].item() for state in agent.actor_optimizer.state.values()]
+    assert steps and all(step == 3 for step in steps)

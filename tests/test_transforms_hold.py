@@ -121,6 +121,38 @@ def test_batched_elements_that_finish_stop_while_others_go_on(robot):
     assert torch.allclose(r["next", "joint_position"][0, done_at], rs[-1]["next", "joint_position"], atol=1e-12)
 
 
+def test_an_element_that_finishes_sums_only_its_own_sub_steps(robot):
+    """``reward="sum"`` in a batch of 2 whose first element violates within a policy step: that step's
+    reward is the sum over the sub-steps it executed, as the unheld env collects them; and under a
+    partial ``_step`` it stops at its own sub-step too."""
+    full = table1(robot)
+    single = TransformedEnv(Planar3Env(), Compose(NullSpaceProjection(baseline_controller(full)),
+                                                  ConstraintMonitor.from_controllers(full)))
+    rs = single.rollout(500, lambda td: td.set("action", PUSH_RIGHT.clone()))
+    n = rs.shape[0]
+    assert n % 10 != 0
+    cmd = torch.stack([PUSH_RIGHT, torch.tensor([0.0, 0.3], dtype=torch.float64)])
+
+    def held():
+        base = Planar3Env(batch_size=(2,))
+        return base, TransformedEnv(base, Compose(NullSpaceProjection(baseline_controller(full)),
+                                                  ConstraintMonitor.from_controllers(full), HoldCommand(10, reward="sum")))
+
+    _, env = held()
+    r = env.rollout(100, lambda td: td.set("action", cmd.clone()))
+    k = int(torch.nonzero(r["next", "done"][0].squeeze(-1))[0])
+    torch.testing.assert_close(r["next", "reward"][0, k].sum(), rs["next", "reward"][10 * k:].sum(), atol=1e-9, rtol=0)
+
+    base, env = held()
+    td = env.reset()
+    for _ in range(100):
+        out = env.step(td.set("action", cmd.clone()).set("_step", torch.tensor([True, False])))["next"]
+        if out["done"][0].any():
+            break
+        td = out
+    assert int(base.steps[0]) == n
+
+
 @pytest.mark.parametrize("reward", ["last", "sum"])
 def test_no_sub_step_penalty_or_error_peak_is_lost(robot, reward):
     """Without termination on violation: the held step's penalty is the sum of its sub-steps', its
