@@ -7,6 +7,7 @@ Hydra hands a script plain values from its config and the command line, where ``
 from __future__ import annotations
 
 import math
+
 import numpy as np
 
 
