@@ -104,7 +104,7 @@ class ConstraintMonitor(EnvStepTransform):
     terminate = Setting(flag)
     #: ``(C,)`` float64 thresholds, one per constraint, each ≥ 0; a number for all of them, or a mapping
     #: of constraint names to numbers (the others keep theirs), may be assigned.
-    thresholds = Setting(lambda m, name, v: _thresholds(name, v, m.constraint_names, m))
+    thresholds = Setting(lambda m, name, v: _thresholds(name, v, m))
     #: The constructor's name for :attr:`thresholds`: reads and assigns them.
     threshold = property(lambda self: self.thresholds, lambda self, value: setattr(self, "thresholds", value))
 
@@ -153,19 +153,14 @@ class ConstraintMonitor(EnvStepTransform):
                     order.append(t.name)
             phase_tasks.append(kept)
         default = real("default_threshold", default_threshold, low=0.0)
-        if isinstance(threshold, Mapping):
-            unknown = sorted(set(threshold) - set(order))
-            if unknown:
-                raise TransformConfigError(f"threshold: no constraint named {unknown}; constraints: {order}")
-            values = [real(f"threshold[{n!r}]", threshold[n], low=0.0) if n in threshold else default for n in order]
-        else:
-            values = [real("threshold", threshold, low=0.0)] * len(order)
 
         self.robot = robot
         self.phase_names = names
         self.phase_tasks = phase_tasks
         self.constraint_names = order
-        self.thresholds = values
+        self.thresholds = default if isinstance(threshold, Mapping) else real("threshold", threshold, low=0.0)
+        if isinstance(threshold, Mapping):  # the listed constraints' own, over the default
+            self.thresholds = _thresholds("threshold", threshold, self)
         self.penalty_weight = penalty_weight
         self.terminate = terminate
         self.joint_position_key = unravel_key(joint_position_key)
@@ -376,9 +371,10 @@ class ConstraintMonitor(EnvStepTransform):
         )
 
 
-def _thresholds(name: str, value, constraint_names: Sequence[str], monitor) -> torch.Tensor:
+def _thresholds(name: str, value, monitor) -> torch.Tensor:
     """``value`` (a number, one number per constraint, or a mapping of some constraints' names to
     numbers, the others keeping ``monitor``'s thresholds) as a ``(count,)`` float64 tensor ≥ 0."""
+    constraint_names = monitor.constraint_names
     count = len(constraint_names)
     if isinstance(value, Mapping):
         unknown = sorted(set(value) - set(constraint_names), key=str)
