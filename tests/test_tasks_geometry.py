@@ -575,3 +575,61 @@ def test_settings_assigned_after_construction_are_checked_as_at_construction():
         collision.spheres.append(LinkSphere("link1", [0.1, 0.0, 0.0], 0.05))
     with pytest.raises(TaskConfigError, match=r"normal: its length overflows float64"):
         PlaneConstraint(ee, [1e308, 1e308, 0.0], 0.0)
+
+
+def test_runs_of_one_kind_on_different_points_keep_their_own_points():
+    """Consecutive planes (and spheres) on different points are not fused into one run on the first
+    task's points: the stack still gives every task's own rows and errors."""
+    robot = get_robot("planar3")
+    q, qd = random_state(robot, 3, seed=7)
+    ee, elbow = robot.site("ee"), PointRef("link2", torch.zeros(3, dtype=F64))
+    tasks = [PlaneConstraint(ee, [1, 0, 0], -0.3, name="a"), PlaneConstraint(elbow, [1, 0, 0], -0.3, name="b"),
+             SphereConstraint(ee, [0.2, 0.1, 0.0], 0.1, name="c"), SphereConstraint(elbow, [0.2, 0.1, 0.0], 0.1, name="d")]
+    A, b, counts = TaskStack(tasks).rows(robot.state(q, qd))
+    ref = [t.rows(robot.state(q, qd)) for t in tasks]
+    assert counts == [1, 1, 1, 1]
+    torch.testing.assert_close(A, torch.cat([r.A for r in ref], 1), atol=1e-13, rtol=0)
+    torch.testing.assert_close(b, torch.cat([r.b for r in ref], 1), atol=1e-13, rtol=0)
+    errors, _ = TaskStack(tasks).state_errors(robot.state(q, qd))
+    torch.testing.assert_close(errors, torch.cat([t.error(robot.state(q, qd)) for t in tasks], 1), atol=1e-13, rtol=0)
+
+
+def test_gains_assigned_after_a_call_reach_the_fused_runs():
+    """``b = −Kp e − Kd ė − J̇_e q̇`` (eq. 6) with the gains assigned since the stack's last call."""
+    robot = get_robot("planar3")
+    q, qd = random_state(robot, 2, seed=8)
+    ee = robot.site("ee")
+    planes = [PlaneConstraint(ee, [0, 0, 1], 0.1 * i, name=f"p{i}") for i in range(3)]
+    spheres = [SphereConstraint(ee, [0.3, 0.1 * i, 0.0], 0.1, name=f"s{i}") for i in range(2)]
+    stack = TaskStack(planes + spheres)
+    stack.rows(robot.state(q, qd))
+    planes[1].kp, planes[2].kd, spheres[0].kp = 5.0, 7.0, 3.0
+    _, b, _ = stack.rows(robot.state(q, qd))
+    ref = []
+    for t in planes + spheres:
+        k = t.kinematics(robot.state(q, qd))
+        ref.append(-t.kp * k.error - t.kd * k.rate - k.bias)
+    torch.testing.assert_close(b, torch.cat(ref, 1), atol=1e-13, rtol=0)
+
+
+def test_self_collision_rows_use_each_spheres_own_radius():
+    """``e_j = r_j − ‖p − c_j‖`` for spheres of different radii, positions from MuJoCo itself."""
+    import mujoco
+
+    robot = get_robot("planar3")
+    q, qd = random_state(robot, 4, seed=9)
+    spheres = [LinkSphere("link1", torch.tensor([0.1, 0.0, 0.0], dtype=F64), 0.05),
+               LinkSphere("link1", torch.tensor([0.2, 0.0, 0.0], dtype=F64), 0.12),
+               LinkSphere("base", torch.zeros(3, dtype=F64), 0.3)]
+    task = SelfCollisionConstraint(robot.site("ee"), spheres)
+    data = mujoco.MjData(robot.model)
+    expected = []
+    for qi in q:
+        data.qpos[:] = qi.numpy()
+        mujoco.mj_kinematics(robot.model, data)
+        p = data.site("ee").xpos
+        centers = [data.body(s.link).xpos + data.body(s.link).xmat.reshape(3, 3) @ s.center.numpy() for s in spheres]
+        expected.append([s.radius - math.dist(p, c) for s, c in zip(spheres, centers)])
+    expected = torch.tensor(expected, dtype=F64)
+    torch.testing.assert_close(task.error(robot.state(q, qd)), expected, atol=1e-10, rtol=0)
+    torch.testing.assert_close(task.kinematics(robot.state(q, qd)).error, expected, atol=1e-10, rtol=0)

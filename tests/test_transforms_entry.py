@@ -101,6 +101,32 @@ def test_tolerance_moves_the_bounds_out_for_the_check():
         unsafe_entry_rows([], state)
 
 
+def test_every_row_of_a_task_must_be_entry_safe_and_the_worst_row_is_listed_first():
+    """A plane on two points with only one of them on the wrong side blocks the entry;
+    ``unsafe_entry_rows`` lists the rows by error, largest first (e = d − n·p by hand)."""
+    from nullspace_rl.robot.types import PointRef
+    from nullspace_rl.transforms import unsafe_entry_rows
+
+    robot = load_robot("planar3")
+    q = torch.tensor([[0.3, -0.8, -1.3]], dtype=F64)
+    state = robot.state(q, torch.zeros_like(q))
+    points = [robot.site("ee"), PointRef("link2", torch.zeros(3, dtype=F64))]
+    x = state.points(points).position[0, :, 0]
+    assert float((x[0] - x[1]).abs()) > 0.1
+    between = PlaneConstraint(points, [1, 0, 0], float(x.mean()))  # allowed side: x ≥ d
+    assert ((float(x.mean()) - x) > 0).tolist().count(True) == 1  # one row violated, one not
+    assert not bool(target_phase_safe([between], {}, "c")(state, None))
+    clear = PlaneConstraint(points, [1, 0, 0], float(x.min()) - 0.5)
+    assert bool(target_phase_safe([clear], {}, "c")(state, None))
+
+    x_ee = float(x[0])
+    small = PlaneConstraint(points[0], [1, 0, 0], x_ee + 0.01, name="small")
+    large = PlaneConstraint(points[0], [1, 0, 0], x_ee + 0.2, name="large")
+    rows = unsafe_entry_rows([small, large], state)
+    assert [r["task"] for r in rows] == ["large", "small"]
+    assert [r["error"] for r in rows] == [pytest.approx(0.2), pytest.approx(0.01)]
+
+
 def test_all_combines_conditions_and_unknown_types_are_named():
     robot = load_robot("planar3")
     q = torch.tensor([[0.3, -0.8, -1.3]], dtype=F64)

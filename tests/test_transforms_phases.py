@@ -9,6 +9,7 @@ from torchrl.envs.utils import check_env_specs
 from test_transforms_env import DT, KinematicEnv, Planar3Env, STACK
 from nullspace_rl.control import HierarchicalController, build_levels
 from nullspace_rl.robot import Robot
+from nullspace_rl.robot.types import PointRef
 from nullspace_rl.transforms import (
     CONDITION_TYPES,
     ConstraintMonitor,
@@ -102,6 +103,19 @@ def test_a_partial_step_switches_only_the_elements_it_advances(robot):
     assert out["phase_switches_fired"].flatten().tolist() == [False, True]
 
 
+def test_the_first_listed_switch_that_holds_fires_and_only_it(robot):
+    """Two switches out of C0 that both hold: the first listed one fires (C0 -> C1), the other does not."""
+    rl = baseline_controller(HierarchicalController(robot, build_levels(robot, STACK, DT), DT))
+    switches = [{"from": "C0", "to": "C1", "condition": always}, {"from": "C0", "to": "C2", "condition": always}]
+    env = TransformedEnv(Planar3Env(), Compose(
+        NullSpaceProjection({"C0": rl, "C1": rl, "C2": rl}, phase_key="phase"),
+        ConstraintPhases(["C0", "C1", "C2"], switches, robot=robot),
+    ))
+    out = env.step(env.reset().set("action", torch.zeros(2, dtype=torch.float64)))["next"]
+    assert out["phase"].tolist() == [1] and out["phase_switched"].tolist() == [True]
+    assert out["phase_switches_fired"].tolist() == [True, False]
+
+
 def test_projection_and_monitor_follow_the_phase(robot):
     ee = robot.site("ee")
     from nullspace_rl.tasks import PlaneConstraint
@@ -147,6 +161,19 @@ def test_conditions(robot):
     above = build_condition(robot, {"type": "points_above", "points": ["ee", {"link": "link3", "offset": [0, 0, 0]}], "height": -0.1})
     assert above(state, None).tolist() == [True, True]
     assert build_condition(robot, always) is always
+    # Over several points, both conditions hold only when every point does (ee and link2's origin,
+    # apart along x and y at the first state).
+    link2 = {"link": "link2", "offset": [0, 0, 0]}
+    two = state.points([robot.site("ee"), PointRef("link2", torch.zeros(3, dtype=torch.float64))]).position[0]
+    (x_low, x_high), far = sorted(two[:, 0].tolist()), float((two[0] - two[1]).abs().max())
+    assert x_high - x_low > 0.1 and far > 0.1
+    above = {"type": "points_above", "points": ["ee", link2], "axis": [1.0, 0.0, 0.0]}
+    assert build_condition(robot, {**above, "height": x_low - 0.01})(state, None).tolist()[0]
+    assert not build_condition(robot, {**above, "height": 0.5 * (x_low + x_high)})(state, None).tolist()[0]
+    around_ee = {"lower": (two[0] - 0.01).tolist(), "upper": (two[0] + 0.01).tolist()}
+    inside = {"type": "points_inside_box", **around_ee}
+    assert build_condition(robot, {**inside, "points": "ee"})(state, None).tolist()[0]
+    assert not build_condition(robot, {**inside, "points": ["ee", link2]})(state, None).tolist()[0]
 
     register_condition("never", lambda robot, spec, path: (lambda state, td: torch.zeros(state.q.shape[0], dtype=torch.bool)))
     try:
