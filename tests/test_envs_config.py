@@ -216,6 +216,19 @@ def test_start_inside_an_obstacle_is_refused():
         make_env("planar_reach", start_q=q)
 
 
+@pytest.mark.parametrize("x", [0.601, 0.599])
+def test_a_start_pose_is_refused_for_any_violation_however_small(x):
+    """The end effector 1 mm beyond the right plane (x ≤ 0.6) at the start is refused, 1 mm inside is not."""
+    q = _planar_q_with_ee_at([x, 0.0, 0.0])
+    if x > 0.6:
+        with pytest.raises(EnvConfigError, match="'right_plane'") as info:
+            make_env("planar_reach", start_q=q)
+        depth = float(str(info.value).split(" by ")[1].split()[0])
+        assert depth == pytest.approx(1e-3, abs=1e-5)
+    else:
+        assert make_env("planar_reach", start_q=q).name == "planar_reach"
+
+
 def test_config_for_another_env_is_refused():
     with pytest.raises(EnvConfigError, match="name: the configuration is for 'planar_reach', not 'panda_reach'"):
         make_env("panda_reach", cfg=load_env_config("planar_reach"))

@@ -9,7 +9,7 @@ from torchrl.envs import Compose, TransformedEnv
 from torchrl.envs.utils import check_env_specs
 
 from test_transforms_env import DT, KinematicEnv, Planar3Env, STACK, table1
-from nullspace_rl.control import HierarchicalController, build_levels
+from nullspace_rl.control import ControlOutput, HierarchicalController, build_levels
 from nullspace_rl.robot import Robot
 from nullspace_rl.transforms import ConstraintMonitor, NullSpaceProjection, TransformConfigError, baseline_controller
 
@@ -270,6 +270,24 @@ def test_a_partial_step_solves_only_the_elements_it_advances(robot):
     assert torch.equal(out["nullspace", "qdd"][1], torch.zeros(3, dtype=torch.float64))
     assert torch.equal(out["action"][1], td["joint_velocity"][1])  # q̇ + 0·dt
     assert not out["nullspace", "qp_failed"][1] and out["nullspace", "failed_level"][1] == -1
+
+
+def test_a_failure_at_level_zero_and_the_brake_are_recorded(robot):
+    """The controller reports level 0 failed and the brake used: the step says so in ``next``
+    (``qp_failed`` is "any level failed", level 0 included)."""
+    ctrl = table1(robot)
+    solve = ctrl.solve
+
+    def failing(q, qd, command=None):
+        out = solve(q, qd, command)
+        return ControlOutput(out.qdd, out.slacks, torch.zeros_like(out.failed_level), torch.ones_like(out.braked))
+
+    ctrl.solve = failing
+    env = TransformedEnv(Planar3Env(), NullSpaceProjection(ctrl))
+    out = env.step(env.reset().set("action", torch.zeros(2, dtype=torch.float64)))["next"]
+    assert out["nullspace", "failed_level"].tolist() == [0]
+    assert out["nullspace", "qp_failed"].tolist() == [True]
+    assert out["nullspace", "braked"].tolist() == [True]
 
 
 def test_configuration_errors(robot):
