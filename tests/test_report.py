@@ -260,3 +260,66 @@ def test_damaged_unfinished_and_troubled_runs_are_named(tmp_path):
     page = (tmp_path / "docs" / "results.md").read_text()
     assert f"Left out, with no `summary.json` (running, stopped or failed): `{stopped}`." in page
     assert f"| `{runs / 'seed0'}` | 1 | 3 |" in page
+
+
+# ------------------------------------------------------------------ the report's arithmetic, by hand
+@pytest.fixture(scope="module")
+def report():
+    """scripts/report.py as a module, for its aggregation functions."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("report_script", ROOT / "scripts" / "report.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def _episodes(**columns):
+    n = len(next(iter(columns.values())))
+    return {"episodes": [{k: v[i] for k, v in columns.items()} for i in range(n)]}
+
+
+def test_violation_rate_counts_the_episodes_strictly_above_the_threshold(report):
+    run = _episodes(max_error=[0.01, 0.02, 0.03, None, 0.05])  # None: no active constraint in the episode
+    assert report.violation_pct(run, 0.02) == pytest.approx(40.0)  # 0.03 and 0.05 of 5 episodes
+    assert report.violation_pct(run, 0.0) == pytest.approx(80.0)
+
+
+def test_learned_at_is_the_first_episode_from_one_whose_window_reaches_the_rate(report):
+    # trailing windows of 4 end at episodes 4, 5, ...: success rates 0.5, 0.75 -> episode 5
+    assert report.learned_at(_episodes(success=[0, 1, 1, 0, 1, 1, 1, 0]), 0.75, 4) == 5
+    assert report.learned_at(_episodes(success=[1, 1, 1, 0, 0]), 1.0, 3) == 3  # the first full window, exactly
+    assert report.learned_at(_episodes(success=[1, 1, 0, 1, 1]), 1.0, 3) is None
+    assert report.learned_at(_episodes(success=[1, 1]), 0.5, 3) is None  # fewer episodes than the window
+
+
+def test_a_cell_is_the_mean_then_the_range_of_its_seeds(report):
+    assert report.spread([1.0, 2.0, 6.0]) == "3.0 (1.0–6.0), 3 seeds"
+    assert report.spread([4.0]) == "4.0, 1 seed"
+
+
+def test_a_learning_curve_is_the_mean_with_a_band_of_one_sample_standard_deviation(report):
+    runs = [_episodes(episode_return=[0.0, 0.0, 5.0]), _episodes(episode_return=[2.0, 4.0, 5.0])]
+    fig, ax = report.plt.subplots()
+    try:
+        assert report.plot_panel(ax, {("env", "naf", "nullspace"): runs}, "env", "nullspace", ("naf",), "t")
+        (line,) = ax.get_lines()
+        assert line.get_ydata().tolist() == [1.0, 2.0, 5.0]
+        band = ax.collections[0].get_paths()[0].vertices
+        for x, top in {1.0: 1.0 + 2**0.5, 2.0: 2.0 + 2 * 2**0.5, 3.0: 5.0}.items():  # std of (0, 2), (0, 4), (5, 5)
+            assert band[band[:, 0] == x, 1].max() == pytest.approx(top)
+    finally:
+        report.plt.close(fig)
+
+
+def test_the_least_wall_time_is_the_longest_run_when_it_exceeds_each_jobs_share(tmp_path):
+    jobs = OmegaConf.load(ROOT / "conf" / "report.yaml").parallel_jobs
+    walls = [100.0, 10000.0]
+    for seed, wall in enumerate(walls):
+        summary = _finished_run(tmp_path / "runs" / f"seed{seed}", f"seed={seed}") / "summary.json"
+        summary.write_text(json.dumps({**json.loads(summary.read_text()), "wall_s": wall}))
+    proc, numbers = _report(tmp_path, tmp_path / "runs")
+    assert proc.returncode == 0, proc.stderr
+    assert max(walls) > sum(walls) / jobs  # the case of this test
+    assert numbers["wall_time"]["all"] == {"count": 2, "total_h": pytest.approx(sum(walls) / 3600),
+                                           "least_h": pytest.approx(max(walls) / 3600), "longest_s": max(walls)}
