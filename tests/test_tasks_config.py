@@ -69,6 +69,9 @@ BAD = {
     "self-collision center dim": ("spheres[0].center", lambda: SelfCollisionConstraint(EE, [LinkSphere("link1", [0.0], 0.1)])),
     "self-collision link empty": ("spheres[0].link", lambda: SelfCollisionConstraint(EE, [("", ORIGIN, 0.1)])),
     "self-collision point": ("point", lambda: SelfCollisionConstraint(None, [LinkSphere("link1", ORIGIN, 0.1)])),
+    "self-collision sphere on the point's link": (  # rigidly together: a distance that never changes
+        "spheres[1] is on link 'link3', the link of point 0",
+        lambda: SelfCollisionConstraint(EE, [LinkSphere("link1", ORIGIN, 0.1), LinkSphere("link3", ORIGIN, 0.1)])),
     "spheres_along spacing": ("spacing", lambda: spheres_along("link1", ORIGIN, Z, 0.05, 0.0)),
     "spheres_along radius": ("radius", lambda: spheres_along("link1", ORIGIN, Z, -0.05, 0.1)),
     "spheres_along end": ("end", lambda: spheres_along("link1", ORIGIN, [1.0], 0.05, 0.1)),

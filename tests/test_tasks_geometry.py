@@ -573,6 +573,11 @@ def test_settings_assigned_after_construction_are_checked_as_at_construction():
     collision = SelfCollisionConstraint(ee, [LinkSphere("link1", [0.0, 0.0, 0.0], 0.05)])
     with pytest.raises(AttributeError):
         collision.spheres.append(LinkSphere("link1", [0.1, 0.0, 0.0], 0.05))
+    with pytest.raises(TaskConfigError, match=r"spheres\[0\] is on link 'link3'"):
+        collision.spheres = [LinkSphere(ee.link, [0.0, 0.0, 0.0], 0.05)]
+    collision.points.links = ["link1"]  # the point moved onto the sphere's link: refused at the next rows
+    with pytest.raises(TaskConfigError, match=r"spheres\[0\] is on link 'link1', the link of point 0"):
+        collision.rows(state)
     with pytest.raises(TaskConfigError, match=r"normal: its length overflows float64"):
         PlaneConstraint(ee, [1e308, 1e308, 0.0], 0.0)
 

@@ -75,6 +75,16 @@ def _radii(param: str, radius, count: int | None = None) -> torch.Tensor:
     return r
 
 
+def _check_other_links(point_links: Sequence[str], spheres: Sequence[LinkSphere]) -> None:
+    """``TaskConfigError`` for a sphere on the link of one of the points: the two move together, so
+    their distance is constant, its row ``0 · q̈ ≤ b`` cannot act, and a point inside stays inside."""
+    for i, sphere in enumerate(spheres):
+        if sphere.link in point_links:
+            raise TaskConfigError(
+                f"spheres[{i}] is on link {sphere.link!r}, the link of point {list(point_links).index(sphere.link)}: "
+                "their distance never changes; attach the sphere to another link")
+
+
 class SphereConstraint(DistancePointTask):
     r"""Inequality: keep every point ``p`` outside fixed spheres (centres ``c_j`` in the world).
 
@@ -178,6 +188,7 @@ class SelfCollisionConstraint(QuantityTask):
                 raise TaskConfigError(f"spheres[{i}].link must be a non-empty link name, got {link!r}")
             checked.append(LinkSphere(link, as_vector(f"spheres[{i}].center", center, 3),
                                       check_positive(f"spheres[{i}].radius", radius)))
+        _check_other_links(self.points.links, checked)
         self._spheres = checked  # a list of its own, never handed out: the tables' key is its identity
 
     @property
@@ -203,6 +214,7 @@ class SelfCollisionConstraint(QuantityTask):
         cached = self._cached
         if cached is None or any(a is not b for a, b in zip(cached[0], key)):
             spheres = self._spheres
+            _check_other_links(points.links, spheres)  # the points' links may have been assigned anew
             refs = [PointRef(l, o) for l, o in zip(points.links, points.offsets)]
             with torch.inference_mode(False):  # kept across calls: never an inference tensor
                 every = PointSet(refs + [PointRef(s.link, s.center) for s in spheres], "point")
