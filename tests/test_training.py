@@ -912,3 +912,16 @@ def test_an_update_makes_its_gradient_steps_and_moves_the_targets_by_tau():
     assert agent.update(_random_episode(4)) != {}  # one full batch in the replay is enough for the first update
     steps = [state["step"].item() for state in agent.actor_optimizer.state.values()]
     assert steps and all(step == 3 for step in steps)
+
+
+@pytest.mark.parametrize("override, named", [("episode.max_policy_steps=5", r"episode.max_policy_steps \(4 vs 5\)"),
+                                             ("episode.policy_rate_hz=5", r"episode.policy_rate_hz \(10 vs 5\)")])
+def test_resume_with_other_episode_settings_is_refused_by_name(tmp_path, override, named):
+    """A run is resumed with the episode settings it was started with; the refused resume records no start."""
+    from nullspace_rl.training.provenance import read_run_info
+
+    train(config("algo=ddpg", "train.episodes=1", "episode.max_policy_steps=4"), tmp_path)
+    with pytest.raises(TrainingError, match=named):
+        train(config("algo=ddpg", "train.episodes=2", "episode.max_policy_steps=4", override, "resume=true"), tmp_path)
+    assert [r["start_episode"] for r in read_run_info(tmp_path)] == [0]
+    assert read_run_info(tmp_path)[0]["settings"]["episode"]["max_policy_steps"] == 4

@@ -1,0 +1,52 @@
+"""Which code and settings a run records, and which settings a script evaluating a run may not override."""
+
+from __future__ import annotations
+
+import re
+import shutil
+import subprocess
+
+import pytest
+
+from nullspace_rl.training.provenance import code_info, override_keys, run_setup
+
+
+@pytest.mark.parametrize("override", ["env=panda_reach", "env.goal=[0.1,0.2]", "+safety.threshold=0.1",
+                                      "~safety.command_bound", "++episode.max_policy_steps=5"])
+def test_run_setup_refuses_any_override_of_the_settings_the_run_owns(tmp_path, override):
+    """A group given whole, one of its keys, or one added or deleted with Hydra's ``+``/``++``/``~``:
+    each is a setting of the run's own and is refused by name."""
+    (tmp_path / "policy.pt").write_bytes(b"")
+    with pytest.raises(ValueError, match=re.escape(f"drop [{override!r}]")):
+        run_setup(tmp_path, [override], ("env", "safety", "episode"))
+
+
+def test_run_setup_lets_other_overrides_through_to_the_policy_check(tmp_path):
+    with pytest.raises(FileNotFoundError, match="no policy.pt"):
+        run_setup(tmp_path, ["episodes=3", "seed=1", "environment_note=x"], ("env", "safety", "episode"))
+
+
+def test_override_keys_strip_hydra_prefixes():
+    assert override_keys(["a.b=1", "+c=2", "++d.e=3", "~f", "~g.h=4"]) == ["a.b", "c", "d.e", "f", "g.h"]
+
+
+@pytest.mark.skipif(shutil.which("git") is None, reason="needs git")
+def test_code_info_reports_the_commit_and_whether_tracked_files_changed(tmp_path):
+    def git(*args):
+        return subprocess.run(["git", "-c", "user.email=t@t", "-c", "user.name=t", *args], cwd=tmp_path,
+                              capture_output=True, text=True, check=True).stdout.strip()
+
+    git("init", "-q")
+    (tmp_path / "a.py").write_text("x = 1\n")
+    git("add", "a.py")
+    git("commit", "-q", "-m", "one")
+    head = git("rev-parse", "HEAD")
+    info = code_info(tmp_path)
+    assert (info["commit"], info["dirty"]) == (head, False)
+    (tmp_path / "untracked.py").write_text("")  # untracked files do not make the tree dirty
+    assert code_info(tmp_path)["dirty"] is False
+    (tmp_path / "a.py").write_text("x = 2\n")
+    assert code_info(tmp_path) == {**info, "dirty": True}
+    outside = tmp_path.parent / (tmp_path.name + "_nogit")
+    outside.mkdir()
+    assert (code_info(outside)["commit"], code_info(outside)["dirty"]) == (None, None)
