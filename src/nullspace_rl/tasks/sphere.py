@@ -156,7 +156,8 @@ class SelfCollisionConstraint(QuantityTask):
     Args:
         point: a :class:`~nullspace_rl.robot.types.PointRef` (or a sequence of them).
         spheres: a non-empty sequence of :class:`LinkSphere` (or ``(link, center, radius)`` tuples),
-            e.g. from :func:`spheres_along`.
+            e.g. from :func:`spheres_along`, on links other than the point's (``TaskConfigError``
+            otherwise: on the point's own link the distance never changes).
         kp, kd: positive gains.
     """
 
