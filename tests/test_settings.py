@@ -41,3 +41,15 @@ def test_good_values_are_returned_as_python_numbers():
 def test_bad_values_are_refused_by_name(check, args, message):
     with pytest.raises(ValueError, match=re.escape(message)):
         check(*args)
+
+@pytest.mark.parametrize("low", [0, 1, 5])
+def test_integer_accepts_its_lower_bound(low):
+    assert integer("train.episodes", low, low=low) == low
+    with pytest.raises(ValueError, match=rf"train.episodes must be an integer >= {low}, got {low - 1}"):
+        integer("train.episodes", low - 1, low=low)
+
+
+def test_real_accepts_its_lower_bound():
+    assert real("chunk", 0.0, low=0.0) == 0.0
+    with pytest.raises(ValueError, match=r"chunk must be a finite number >= 0.0"):
+        real("chunk", -1e-12, low=0.0)
