@@ -39,11 +39,10 @@ def main(cfg: DictConfig) -> None:
     data = mujoco.MjData(model)
     robot = Robot.from_model(model)
     start_q = vector("start_q", cfg.start_q, robot.dof)
-    lower, upper = (limit.numpy() for limit in (robot.limits.position_lower, robot.limits.position_upper))
-    outside = [i for i in range(robot.dof) if not lower[i] <= start_q[i] <= upper[i]]
+    outside = robot.limits.joints_outside(start_q)
     if outside:
-        raise ValueError(f"start_q: joints {outside} outside the joint limits [{lower.tolist()}, {upper.tolist()}], "
-                         f"got {start_q.tolist()}")
+        lower, upper = robot.limits.position_lower.tolist(), robot.limits.position_upper.tolist()
+        raise ValueError(f"start_q: joints {outside} outside the joint limits [{lower}, {upper}], got {start_q.tolist()}")
     control_dt = 1.0 / control_rate
     controller = HierarchicalController(
         robot, build_levels(robot, cfg.stack.levels, control_dt), control_dt, regularization=cfg.regularization,

@@ -136,3 +136,14 @@ def test_bench_refuses_gradient_settings_it_could_not_time(override, match):
         cfg = compose(config_name="bench", overrides=[override])
     with pytest.raises(ValueError, match=match):
         bench.check_config(cfg)
+
+
+@pytest.mark.parametrize(("override", "message"), [
+    ("start_q=[2.5,-0.8,-2.5]", "start_q: joints [0, 2] outside the joint limits"),
+    ("start_q=[0.3,-0.8]", "start_q must have 3 entries, got 2"),
+    ("command_rate_hz=30", "command_rate_hz (30) must divide control_rate_hz (100)"),
+])
+def test_demo_controller_refuses_bad_settings_before_the_run(tmp_path, override, message):
+    done = subprocess.run([sys.executable, str(ROOT / "scripts" / "demo_controller.py"), override,
+                           f"hydra.run.dir={tmp_path}"], capture_output=True, text=True, cwd=tmp_path, timeout=300)
+    assert done.returncode != 0 and message in done.stderr, done.stderr[-2000:]

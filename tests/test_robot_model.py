@@ -80,6 +80,16 @@ def test_panda_asset_limits():
     assert all(m.body_gravcomp[m.body(f"link{i}").id] == 1 for i in range(1, 8))
 
 
+def test_joints_outside_their_position_limits():
+    """The controller limits of the Panda: the bounds themselves are inside, a joint just beyond one
+    and a NaN joint are outside."""
+    limits = load_robot("panda", limits="controller").limits
+    q = [0.0, -1.17, 0.0, -2.85, 0.0, 1.82, 0.84]
+    assert limits.joints_outside(q) == []
+    assert limits.joints_outside(limits.position_lower) == [] and limits.joints_outside(limits.position_upper) == []
+    assert limits.joints_outside([1.5001, -1.17, 0.0, -0.1, 0.0, 1.82, float("nan")]) == [0, 3, 6]
+
+
 def test_panda_kinematics_from_franka_dh():
     """At q = 0 the flange is at (a7, 0, d1 + d3 + d5 − d_flange) = (0.088, 0, 0.926); ee 0.1 m further."""
     robot = load_robot("panda")

@@ -10,10 +10,9 @@ state that is not finite) and says where in its log.
 
 from __future__ import annotations
 
+import logging
 from dataclasses import dataclass, field
 from typing import Callable
-
-import logging
 
 import mujoco
 import numpy as np

@@ -220,14 +220,14 @@ def _check_start(q, robot: Robot, limits_name: str) -> np.ndarray:
         raise EnvConfigError(f"start_q must be {robot.dof} numbers, got {q!r}") from None
     if q.shape != (robot.dof,) or not np.all(np.isfinite(q)):
         raise EnvConfigError(f"start_q must be {robot.dof} finite numbers, got {q.tolist()}")
-    lo = robot.limits.position_lower.numpy()
-    hi = robot.limits.position_upper.numpy()
-    for i, name in enumerate(robot.joint_names):
-        if not lo[i] <= q[i] <= hi[i]:
-            raise EnvConfigError(
-                f"start_q[{i}] = {q[i]} is outside the joint limits [{lo[i]}, {hi[i]}] of {name!r} "
-                f"(limit set {limits_name!r})"
-            )
+    outside = robot.limits.joints_outside(q)
+    if outside:
+        i = outside[0]
+        lo, hi = float(robot.limits.position_lower[i]), float(robot.limits.position_upper[i])
+        raise EnvConfigError(
+            f"start_q[{i}] = {q[i]} is outside the joint limits [{lo}, {hi}] of {robot.joint_names[i]!r} "
+            f"(limit set {limits_name!r})"
+        )
     return q
 
 

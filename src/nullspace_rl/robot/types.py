@@ -22,6 +22,13 @@ class JointLimits(NamedTuple):
     velocity: torch.Tensor
     acceleration: torch.Tensor
 
+    def joints_outside(self, q) -> list[int]:
+        """Indices of the joints whose position in ``q`` ``(n,)`` lies outside
+        ``[position_lower, position_upper]`` (the bounds themselves are inside; NaN is outside)."""
+        q = torch.as_tensor(q, dtype=self.position_lower.dtype)
+        inside = (self.position_lower <= q) & (q <= self.position_upper)
+        return torch.nonzero(~inside).flatten().tolist()
+
 
 class PointRef(NamedTuple):
     """A point rigidly attached to a link: ``offset`` (shape ``(3,)``) is given in the link's frame."""

@@ -158,9 +158,11 @@ class ConstraintMonitor(EnvStepTransform):
         self.phase_names = names
         self.phase_tasks = phase_tasks
         self.constraint_names = order
-        self.thresholds = default if isinstance(threshold, Mapping) else real("threshold", threshold, low=0.0)
         if isinstance(threshold, Mapping):  # the listed constraints' own, over the default
+            self.thresholds = default
             self.thresholds = _thresholds("threshold", threshold, self)
+        else:
+            self.thresholds = real("threshold", threshold, low=0.0)
         self.penalty_weight = penalty_weight
         self.terminate = terminate
         self.joint_position_key = unravel_key(joint_position_key)
