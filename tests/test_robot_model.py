@@ -88,6 +88,8 @@ def test_joints_outside_their_position_limits():
     assert limits.joints_outside(q) == []
     assert limits.joints_outside(limits.position_lower) == [] and limits.joints_outside(limits.position_upper) == []
     assert limits.joints_outside([1.5001, -1.17, 0.0, -0.1, 0.0, 1.82, float("nan")]) == [0, 3, 6]
+    with pytest.raises(ValueError, match=r"q must have shape \(7,\), got \(3,\)"):
+        limits.joints_outside([0.0, 0.0, 0.0])
 
 
 def test_panda_kinematics_from_franka_dh():

@@ -24,8 +24,11 @@ class JointLimits(NamedTuple):
 
     def joints_outside(self, q) -> list[int]:
         """Indices of the joints whose position in ``q`` ``(n,)`` lies outside
-        ``[position_lower, position_upper]`` (the bounds themselves are inside; NaN is outside)."""
+        ``[position_lower, position_upper]`` (the bounds themselves are inside; NaN is outside);
+        ``ValueError`` for a ``q`` of another shape."""
         q = torch.as_tensor(q, dtype=self.position_lower.dtype)
+        if q.shape != self.position_lower.shape:
+            raise ValueError(f"q must have shape {tuple(self.position_lower.shape)}, got {tuple(q.shape)}")
         inside = (self.position_lower <= q) & (q <= self.position_upper)
         return torch.nonzero(~inside).flatten().tolist()
 
