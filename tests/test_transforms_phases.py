@@ -244,3 +244,39 @@ def test_bad_phase_in_the_data_names_the_key(robot):
         env.step(td.clone().set("phase", torch.tensor([7])))
     with pytest.raises(ValueError, match="'phase'.*integer"):
         env.step(td.clone().set("phase", torch.tensor([0.5])))
+
+
+def test_the_book_phases_pickle_and_copy_and_decide_as_the_original():
+    """The book's switch (``all`` of ``points_above`` and ``target_phase_safe``) survives pickling
+    and deep-copying, after steps, with every transform of its Compose; each copy's condition gives
+    the original's value, and the switch fires at a state where it holds (the book lifted)."""
+    import copy
+    import pickle
+
+    from hydra import compose, initialize_config_dir
+    from pathlib import Path
+
+    from nullspace_rl.experiment import make_experiment_env
+    from nullspace_rl.transforms.phases import AllOf, PointsAbove, TargetPhaseSafe
+
+    with initialize_config_dir(config_dir=str(Path(__file__).resolve().parents[1] / "conf"), version_base="1.3"):
+        cfg = compose(config_name="config", overrides=["env=panda_book"])
+    env = make_experiment_env(cfg.env, cfg.safety, policy_rate_hz=cfg.episode.policy_rate_hz, max_policy_steps=5)
+    env.rollout(2)
+    phases = next(t for t in env.transform if isinstance(t, ConstraintPhases))
+    condition = phases.switches[0].condition
+    assert isinstance(condition, AllOf)
+    assert [type(c) for c in condition.conditions] == [PointsAbove, TargetPhaseSafe]
+    robot = phases.robot
+    q0 = env.reset()["joint_position"].reshape(1, -1)
+    raised = q0 + torch.tensor([0.0, 0.0, 0.0, 0.3, 0.0, 0.0, 0.0], dtype=torch.float64)  # the elbow opened
+    inside = q0 + torch.tensor([0.0, 0.25, 0.17, 0.48, 0.0, 0.10, 0.0], dtype=torch.float64)
+    states = [robot.state(q, torch.zeros_like(q)) for q in (q0, raised, inside)]
+    parts = [[bool(c(s, None)) for c in condition.conditions] for s in states]
+    # the start: the book below the height; raised: above it, but C1's cuboid not yet safe to enter; then both
+    assert parts == [[False, False], [True, False], [True, True]]
+    original = [bool(condition(s, None)) for s in states]
+    assert original == [False, False, True]
+    for clone in (pickle.loads(pickle.dumps(env.transform)), copy.deepcopy(env.transform)):
+        cloned = next(t for t in clone if isinstance(t, ConstraintPhases)).switches[0].condition
+        assert [bool(cloned(s, None)) for s in states] == original

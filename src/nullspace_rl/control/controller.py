@@ -12,7 +12,7 @@ With ``compile=True`` step 1 and 2 run as one ``torch.compile``d graph of ``(q, 
 its C++ wrapper, which needs a C++ compiler): the same rows up to rounding (≈ 1e-13), after a
 compilation of several seconds at the first step of each batch size (and again when a task's Python
 parameters change, e.g. a gain or a plane's offset assigned anew). A step on new states then costs
-12–45 % less at batch 1 (``docs/performance.md``); where the state's kinematics were already
+12–49 % less at batch 1 (``docs/performance.md``); where the state's kinematics were already
 evaluated (:meth:`Robot.state` keeps the last state, which an environment's constraint monitor has
 just measured) the eager step reuses them and compiling saves little. Off by default.
 

@@ -106,13 +106,35 @@ def points_above(robot: Robot | None, spec: Mapping, path: str) -> Condition:
     axis = _vector(spec, "axis", path, default=[0.0, 0.0, 1.0])
     if not float(axis.norm()) > 0:
         raise PhaseSpecError(f"{path}.axis: must be non-zero")
-    axis = axis / axis.norm()
+    return PointsAbove(points, axis / axis.norm(), height)
 
-    def condition(state, tensordict) -> torch.Tensor:
-        p = state.points(points).position  # (N, K, 3)
-        return ((p @ axis) > height).all(dim=-1)
 
-    return condition
+# The built conditions are small classes rather than closures so that a ConstraintPhases (and every
+# transform of its Compose, which pickles its container) pickles.
+@dataclass(frozen=True, eq=False)
+class PointsAbove:
+    """``axis·p > height`` for every one of ``points`` (``axis`` a unit vector): built by :func:`points_above`."""
+
+    points: list
+    axis: torch.Tensor
+    height: float
+
+    def __call__(self, state, tensordict) -> torch.Tensor:
+        p = state.points(self.points).position  # (N, K, 3)
+        return ((p @ self.axis) > self.height).all(dim=-1)
+
+
+@dataclass(frozen=True, eq=False)
+class PointsInsideBox:
+    """``lower ≤ p ≤ upper`` for every one of ``points``: built by :func:`points_inside_box`."""
+
+    points: list
+    lower: torch.Tensor
+    upper: torch.Tensor
+
+    def __call__(self, state, tensordict) -> torch.Tensor:
+        p = state.points(self.points).position
+        return ((p >= self.lower) & (p <= self.upper)).all(dim=-1).all(dim=-1)
 
 
 def points_inside_box(robot: Robot | None, spec: Mapping, path: str) -> Condition:
@@ -122,12 +144,7 @@ def points_inside_box(robot: Robot | None, spec: Mapping, path: str) -> Conditio
     lower, upper = _vector(spec, "lower", path), _vector(spec, "upper", path)
     if not bool((lower < upper).all()):
         raise PhaseSpecError(f"{path}: lower {lower.tolist()} must be below upper {upper.tolist()} on every axis")
-
-    def condition(state, tensordict) -> torch.Tensor:
-        p = state.points(points).position
-        return ((p >= lower) & (p <= upper)).all(dim=-1).all(dim=-1)
-
-    return condition
+    return PointsInsideBox(points, lower, upper)
 
 
 def callable_condition(robot: Robot | None, spec: Mapping, path: str) -> Condition:
@@ -207,15 +224,23 @@ def target_phase_safe(tasks: Sequence[Task], spec: Mapping, path: str) -> Condit
     checked = _checked_tasks(tasks)
     if not checked:
         raise PhaseSpecError(f"{path}: the target phase has no PD constraint to check")
+    return TargetPhaseSafe(checked, margin, tolerance)
 
-    def condition(state, tensordict) -> torch.Tensor:
+
+@dataclass(frozen=True, eq=False)
+class TargetPhaseSafe:
+    """Every row of every ``(task, λ)`` of ``checked`` safe to enter: built by :func:`target_phase_safe`."""
+
+    checked: list
+    margin: float
+    tolerance: float
+
+    def __call__(self, state, tensordict) -> torch.Tensor:
         ok = None
-        for task, rate in checked:
-            row_ok = _rows_safe(task, rate, state, margin, tolerance)[0].all(dim=-1)
+        for task, rate in self.checked:
+            row_ok = _rows_safe(task, rate, state, self.margin, self.tolerance)[0].all(dim=-1)
             ok = row_ok if ok is None else ok & row_ok
         return ok
-
-    return condition
 
 
 def unsafe_entry_rows(tasks: Sequence[Task], state, spec: Mapping | None = None) -> list[dict]:
@@ -249,6 +274,19 @@ CONDITION_TYPES: dict[str, Callable[[Robot | None, Mapping, str], Condition]] = 
 }
 
 
+@dataclass(frozen=True, eq=False)
+class AllOf:
+    """Every one of ``conditions`` holds (a ``{type: all, of: [...]}`` spec)."""
+
+    conditions: list
+
+    def __call__(self, state, tensordict) -> torch.Tensor:
+        ok = self.conditions[0](state, tensordict)
+        for c in self.conditions[1:]:
+            ok = ok & c(state, tensordict)
+        return ok
+
+
 def register_condition(name: str, builder: Callable[[Robot | None, Mapping, str], Condition]) -> None:
     """Add a condition type: ``builder(robot, spec, path)`` returns ``condition(state, td) -> (N,) bool``."""
     if not isinstance(name, str) or not name:
@@ -270,15 +308,7 @@ def build_condition(robot: Robot | None, spec: Any, path: str = "condition", tar
         parts = spec.get("of")
         if not isinstance(parts, Sequence) or isinstance(parts, (str, Mapping)) or not parts:
             raise PhaseSpecError(f"{path}.of: a non-empty list of conditions, got {parts!r}")
-        built = [build_condition(robot, c, f"{path}.of[{i}]", target_tasks) for i, c in enumerate(parts)]
-
-        def every(state, tensordict) -> torch.Tensor:
-            ok = built[0](state, tensordict)
-            for c in built[1:]:
-                ok = ok & c(state, tensordict)
-            return ok
-
-        return every
+        return AllOf([build_condition(robot, c, f"{path}.of[{i}]", target_tasks) for i, c in enumerate(parts)])
     if kind in PHASE_CONDITION_TYPES:
         if target_tasks is None:
             raise PhaseSpecError(f"{path}.type: {kind!r} needs the phases' tasks: give ConstraintPhases a mapping "
