@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 import torch
 
-from nullspace_rl.robot import Robot, load_robot
+from nullspace_rl.robot import KinematicState, Robot, load_robot
 
 N_CONFIGS = 24
 TOL = 1e-8
@@ -330,8 +330,10 @@ def test_prefetched_union_serves_each_set_as_a_slice(robot):
     union = robot.point_union(sets)
     assert len(union.points.links) == 4  # ee once, the three body points once
     assert union.members[id(sets[3])][1] == slice(0, 1)
-    plain = robot.state(q, qd)
+    qt, qdt = torch.from_numpy(q), torch.from_numpy(qd)
+    plain = KinematicState(robot, qt, qdt, *robot.transforms(qt))  # its own state, not the one Robot.state keeps
     state = robot.state(q, qd)
+    assert state is not plain
     state.prefetch(union)
     for ps in sets:
         torch.testing.assert_close(state.point_data(ps), plain.point_data(ps), atol=1e-15, rtol=0)

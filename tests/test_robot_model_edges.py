@@ -1,0 +1,83 @@
+"""Limits of unlimited joints, limit and index bounds at their edges, end effectors and sites that
+are not on the chain."""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+import pytest
+import torch
+
+from nullspace_rl.robot import JointLimits, Robot, RobotModelError, load_robot
+from nullspace_rl.robot import mjcf_chain
+
+# Two hinges, the first limited and the second not; a finger on a slide joint below the last link.
+XML = """
+<mujoco>
+  <compiler angle="radian"/>
+  <worldbody>
+    <body name="l1">
+      <joint name="j1" type="hinge" axis="0 0 1" range="-1 1" limited="true"/>
+      <geom size="0.05"/>
+      <body name="l2" pos="0.3 0 0">
+        <joint name="j2" type="hinge" axis="0 0 1"/>
+        <geom size="0.05"/>
+        <site name="ee" pos="0.2 0 0"/>
+        <body name="finger" pos="0.25 0 0">
+          <joint name="slide" type="slide" axis="1 0 0" range="0 0.04" limited="true"/>
+          <geom size="0.01"/>
+          <site name="finger_tip" pos="0.01 0 0"/>
+        </body>
+      </body>
+    </body>
+  </worldbody>
+</mujoco>
+"""
+
+
+def _f64(values):
+    return torch.tensor(values, dtype=torch.float64)
+
+
+def test_hardware_limits_of_an_unlimited_joint_are_infinite():
+    robot = Robot.from_mjcf(XML, end_effector="ee")
+    assert robot.joint_names == ("j1", "j2")
+    assert robot.limits.position_lower.tolist() == [-1.0, -np.inf]
+    assert robot.limits.position_upper.tolist() == [1.0, np.inf]
+
+
+def test_limits_at_the_edges_of_their_checks_are_accepted():
+    """position_lower == position_upper (a joint held in place) and zero velocity or acceleration
+    bounds are valid (the checks are lower ≤ upper and ≥ 0)."""
+    limits = JointLimits(position_lower=_f64([-1.0, 0.5, -1.0]), position_upper=_f64([1.0, 0.5, 1.0]),
+                         velocity=_f64([2.0, 0.0, 2.0]), acceleration=_f64([0.0, 3.0, 3.0]))
+    robot = load_robot("planar3", limits=limits)
+    assert robot.limits.position_lower[1] == robot.limits.position_upper[1] == 0.5
+    assert robot.limits.velocity[1] == 0.0 and robot.limits.acceleration[0] == 0.0
+
+
+def test_the_world_body_is_not_an_end_effector():
+    model = mujoco.MjModel.from_xml_string(XML)
+    with pytest.raises(RobotModelError, match="end effector 'world' is neither a site nor a body"):
+        Robot.from_model(model, end_effector="world")
+
+
+def test_a_site_on_a_jointed_body_below_a_link_is_refused():
+    """The finger moves on its own slide joint, which is not a joint of the chain to 'ee': its site is
+    not a fixed point of link l2."""
+    robot = Robot.from_mjcf(XML, end_effector="ee")
+    with pytest.raises(RobotModelError, match="site 'finger_tip' is on body 'finger', which is neither a link"):
+        robot.site("finger_tip")
+
+
+def test_link_and_object_indices_one_past_the_end_are_refused():
+    robot = load_robot("planar3")
+    n_links = len(robot.link_names)
+    with pytest.raises(RobotModelError, match=rf"link indices \[{n_links}\] out of range"):
+        robot.point_set(torch.tensor([n_links]))
+    robot.point_set(torch.tensor([n_links - 1]))  # the last one is fine
+    model = robot.model
+    with pytest.raises(RobotModelError, match=rf"body id {model.nbody} out of range \[0, {model.nbody}\)"):
+        mjcf_chain.chain_from_model(model, bodies=[model.nbody])
+    with pytest.raises(RobotModelError, match=rf"joint id {model.njnt} out of range \[0, {model.njnt}\)"):
+        mjcf_chain.chain_from_model(model, joints=[model.njnt])
