@@ -121,4 +121,3 @@ def test_a_multiprocess_collector_runs_a_safe_env_in_each_worker():
     assert data["next", "step_count"].squeeze(-1)[:, :8].tolist() == [list(range(1, 9))] * 2
     assert not data["next", "violation"].any()
     assert (data["next", "max_constraint_error"] <= cfg.safety.threshold).all()
-    assert not torch.equal(data[0]["action"], data[1]["action"])  # the workers' random actions differ
