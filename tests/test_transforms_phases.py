@@ -1,13 +1,18 @@
 """ConstraintPhases: the switch fires exactly when its condition first holds, once per episode."""
 
+import copy
+import pickle
+from pathlib import Path
 
 import pytest
 import torch
+from hydra import compose, initialize_config_dir
 from torchrl.envs import Compose, TransformedEnv
 from torchrl.envs.utils import check_env_specs
 
 from test_transforms_env import DT, KinematicEnv, Planar3Env, STACK
 from nullspace_rl.control import HierarchicalController, build_levels
+from nullspace_rl.experiment import make_experiment_env
 from nullspace_rl.robot import Robot
 from nullspace_rl.robot.types import PointRef
 from nullspace_rl.transforms import (
@@ -22,6 +27,7 @@ from nullspace_rl.transforms import (
     build_condition,
     register_condition,
 )
+from nullspace_rl.transforms.phases import AllOf, PointsAbove, TargetPhaseSafe
 
 RIGHT_OF_055 = {"type": "points_above", "points": "ee", "axis": [1.0, 0.0, 0.0], "height": 0.55}
 
@@ -250,15 +256,6 @@ def test_the_book_phases_pickle_and_copy_and_decide_as_the_original():
     """The book's switch (``all`` of ``points_above`` and ``target_phase_safe``) survives pickling
     and deep-copying, after steps, with every transform of its Compose; each copy's condition gives
     the original's value, and the switch fires at a state where it holds (the book lifted)."""
-    import copy
-    import pickle
-
-    from hydra import compose, initialize_config_dir
-    from pathlib import Path
-
-    from nullspace_rl.experiment import make_experiment_env
-    from nullspace_rl.transforms.phases import AllOf, PointsAbove, TargetPhaseSafe
-
     with initialize_config_dir(config_dir=str(Path(__file__).resolve().parents[1] / "conf"), version_base="1.3"):
         cfg = compose(config_name="config", overrides=["env=panda_book"])
     env = make_experiment_env(cfg.env, cfg.safety, policy_rate_hz=cfg.episode.policy_rate_hz, max_policy_steps=5)
