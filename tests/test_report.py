@@ -186,6 +186,12 @@ def test_report_reads_each_run_once_and_refuses_mixed_or_unfinished_cells(tmp_pa
     summary.write_text(json.dumps({**json.loads(summary.read_text()), "episodes": 1}))
     proc, _ = _report(tmp_path, runs)
     assert proc.returncode != 0 and "holds 1 (numbered 1), the run's train.episodes is 2" in proc.stderr
+    # A record without its number, before a numbered one, is named as such.
+    kept = json.loads(log.read_text())
+    log.write_text(json.dumps({k: v for k, v in kept.items() if k != "episode"}) + "\n" + json.dumps(kept) + "\n")
+    summary.write_text(json.dumps({**json.loads(summary.read_text()), "episodes": 2}))
+    proc, _ = _report(tmp_path, runs)
+    assert proc.returncode != 0 and "holds 2 (numbered None, 1)" in proc.stderr, proc.stderr
 
 
 def test_seeds_may_differ_in_settings_their_algorithm_does_not_read(tmp_path):

@@ -1,0 +1,148 @@
+"""scripts/report.py's reading of runs into tables: which runs each table counts, how runs are grouped
+into cells (and refused), the labels of a run's code and of its episode numbers, the commands the
+page prints, and which runs are left out as unfinished."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+from pathlib import Path
+
+import pytest
+
+import nullspace_rl
+
+ROOT = Path(nullspace_rl.__file__).resolve().parents[2]  # the checkout whose src/ is imported
+
+
+@pytest.fixture(scope="module")
+def report():
+    """scripts/report.py as a module, for its functions."""
+    spec = importlib.util.spec_from_file_location("report_script", ROOT / "scripts" / "report.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def _run(env="planar_reach", algo="naf", safety="nullspace", threshold=0.02, seed=0, settings=None, **extra):
+    return {"env": env, "algo": algo, "safety": safety, "threshold": threshold, "seed": seed,
+            "dir": Path(f"/runs/{env}/{algo}/{safety}/{threshold}/seed{seed}"),
+            "settings": settings if settings is not None else {"algo": {"name": algo, "lr": 1e-3}}, **extra}
+
+
+def test_table2_counts_reaching_runs_of_the_three_algorithms_at_its_threshold(report):
+    assert report.in_table2(_run(), 0.02)
+    assert report.in_table2(_run(env="panda_reach", algo="reinforce"), 0.02)
+    assert report.in_table2(_run(threshold=0.02 + 1e-12), 0.02)  # the same threshold, as written in another run
+    assert not report.in_table2(_run(threshold=0.05), 0.02)
+    assert not report.in_table2(_run(env="panda_book"), 0.02)
+    assert not report.in_table2(_run(algo="sac"), 0.02)
+
+
+def test_table3_counts_naf_book_runs_at_any_of_its_thresholds(report):
+    assert report.in_table3(_run(env="panda_book", threshold=0.05), [0.02, 0.05])
+    assert report.in_table3(_run(env="panda_book", threshold=0.02), [0.02, 0.05])
+    assert not report.in_table3(_run(env="panda_book", threshold=0.03), [0.02, 0.05])
+    assert not report.in_table3(_run(env="panda_book", algo="ddpg", threshold=0.02), [0.02, 0.05])
+    assert not report.in_table3(_run(env="panda_reach", threshold=0.02), [0.02, 0.05])
+
+
+def test_runs_are_grouped_by_env_algorithm_and_mode_at_the_threshold(report):
+    runs = [_run(seed=0), _run(seed=1), _run(safety="baseline"), _run(algo="ddpg"), _run(threshold=0.05, seed=7)]
+    groups = report.group(runs, 0.02)
+    assert sorted(groups) == [("planar_reach", "ddpg", "nullspace"), ("planar_reach", "naf", "baseline"),
+                              ("planar_reach", "naf", "nullspace")]
+    assert [r["seed"] for r in groups[("planar_reach", "naf", "nullspace")]] == [0, 1]
+    assert [r["seed"] for r in report.group(runs, 0.05)[("planar_reach", "naf", "nullspace")]] == [7]
+
+
+def test_a_cell_whose_runs_differ_in_a_setting_is_refused_naming_it(report):
+    runs = [_run(seed=0), _run(seed=1, settings={"algo": {"name": "naf", "lr": 1e-2}})]
+    with pytest.raises(SystemExit, match=r"belong to one table cell but differ in algo.lr \(0.001 vs 0.01\)"):
+        report.group(runs, 0.02)
+
+
+def test_a_cell_with_a_seed_twice_is_refused_naming_the_seed(report):
+    with pytest.raises(SystemExit, match=r"have the same seed 3"):
+        report.group([_run(seed=3), _run(seed=3)], 0.02)
+
+
+def test_episode_numbers_are_shown_as_ranges(report):
+    assert report._ranges([0, 1, 2, 5, 6]) == "0-2, 5-6"
+    assert report._ranges([0, 2, 3, 9]) == "0, 2-3, 9"
+    assert report._ranges([4]) == "4"
+    assert report._ranges([]) == "none"
+    assert report._ranges([0, 1, None]) == "0-1, None"  # a record without its number
+    assert report._ranges([0, None, 1, 2]) == "0, None, 1-2"
+    assert report._ranges([0, True, 2]) == "0, True, 2"
+
+
+def test_the_code_label_lists_each_commit_once_marking_uncommitted_changes(report):
+    starts = [{"commit": "0123456789abcdef", "dirty": False}, {"commit": "0123456789abcdef", "dirty": False},
+              {"commit": "fedcba9876543210", "dirty": True}, {"commit": None, "dirty": None}]
+    assert report.code_label(starts) == "0123456, fedcba9+, unknown"
+    assert report.code_label([]) == "not recorded"
+
+
+def test_the_papers_learned_within_is_given_for_null_space_runs_of_a_task_that_has_one(report):
+    cfg = {"paper": {"learned_within_episodes": {"planar_reach": 40}}}
+    assert report.paper_learned(cfg, _run()) == "~40"
+    assert report.paper_learned(cfg, _run(safety="baseline")) == "—"
+    assert report.paper_learned(cfg, _run(env="panda_reach")) == "—"
+    assert report.paper_learned({"paper": {}}, _run()) == "—"
+
+
+def test_a_train_command_marks_a_multirun_and_leaves_out_hydras_own_mode(report):
+    assert report.train_command("RUN", ["algo=naf"], ["hydra.mode=RUN", "hydra.run.dir=/tmp/x"]) == \
+        "python scripts/train.py algo=naf hydra.run.dir=/tmp/x"
+    assert report.train_command("MULTIRUN", ["seed=0,1"], []) == "python scripts/train.py -m seed=0,1"
+    assert report.train_command(None, ["env.goal=[0.1, 0.2]"], []) == "python scripts/train.py 'env.goal=[0.1, 0.2]'"
+
+
+def test_a_job_outside_its_multiruns_values_is_not_covered(report):
+    multirun = {"overrides": {"task": ["seed=0,1", "algo=naf"]}, "sweeper": None}
+    assert report.sweep_covers(multirun, ["seed=1", "algo=naf"])
+    assert report.sweep_covers(multirun, ["seed=0,1"])  # the sweep's own value, whole
+    assert not report.sweep_covers(multirun, ["seed=2"])
+    assert not report.sweep_covers(multirun, ["env=panda_reach"])  # a key the multirun does not set
+    assert report.sweep_covers({"overrides": {"task": ["+experiment=quick"]}}, ["+experiment=quick"])
+
+
+def test_override_values_are_compared_as_yaml_reads_them(report):
+    assert report._value("false") is False and report._value("0.50") == 0.5 and report._value("[1, 2]") == [1, 2]
+    assert report._value("a: [") == "a: ["  # not YAML: the text itself
+
+
+def test_a_job_command_is_the_recorded_one_else_hydras_saved_one(report, tmp_path):
+    from omegaconf import OmegaConf
+
+    assert report.job_command(tmp_path) is None
+    (tmp_path / ".hydra").mkdir()
+    OmegaConf.save(OmegaConf.create({"hydra": {"mode": "RUN", "overrides": {"task": ["seed=3"], "hydra": []}}}),
+                   tmp_path / ".hydra" / "hydra.yaml")
+    assert report.job_command(tmp_path) == {"mode": "RUN", "task": ["seed=3"], "hydra": []}
+    recorded = {"mode": "RUN", "task": ["seed=4"], "hydra": []}
+    (tmp_path / "run_info.json").write_text(json.dumps([{"start_episode": 0, "command": recorded}]))
+    assert report.job_command(tmp_path) == recorded
+
+
+def test_runs_that_started_and_have_no_summary_are_unfinished(report, tmp_path):
+    for name, files in {"done": ["run_info.json", "episodes.jsonl", "summary.json"], "running": ["episodes.jsonl"],
+                        "failed": ["run_info.json"], "empty": []}.items():
+        (tmp_path / "runs" / name).mkdir(parents=True)
+        for f in files:
+            (tmp_path / "runs" / name / f).write_text("")
+    assert report.unfinished_runs([tmp_path / "runs"]) == [(tmp_path / "runs" / n).resolve() for n in ("failed", "running")]
+
+
+def test_a_path_is_quoted_as_one_hydra_override_value(report):
+    assert report._quoted_value(Path("/a/b,c=d")) == "'/a/b,c=d'"
+    assert report._quoted_value(Path("/it's")) == "'/it\\'s'"
+
+
+def test_the_largest_allowed_success_rate_and_one_job_are_accepted(report):
+    cfg = {"parallel_jobs": 1, "learned_window": 1, "learned_success_rate": 1.0, "table2_threshold": 0.02,
+           "thresholds": [0.02], "paper": {"table3": {"naf": {m: {"0.02": 1.0} for m in ("nullspace", "baseline")}}}}
+    report.check_report_config(cfg)
+    with pytest.raises(SystemExit, match=r"paper.table3.naf.baseline has no entry for the threshold 0.02"):
+        report.check_report_config({**cfg, "paper": {"table3": {"naf": {"nullspace": {"0.02": 1.0}}}}})

@@ -1,0 +1,89 @@
+"""``policy.pt``: the greedy policy saved by :func:`save_policy` is rebuilt by :func:`load_actor` for an
+env of the same observation and action sizes and acts as the saved one did; other files are refused."""
+
+from __future__ import annotations
+
+from types import SimpleNamespace
+
+import pytest
+import torch
+from tensordict import TensorDict
+from torchrl.data import Bounded, Composite, Unbounded
+
+from nullspace_rl.training.agents import make_agent
+from nullspace_rl.training.checkpoint import CheckpointError, load_actor, save_policy
+
+OBS, ACT = 3, 2
+SPEC = Bounded(-torch.ones(ACT), torch.ones(ACT), shape=(ACT,))
+SCHEDULE = {"noise_scale": 0.5, "noise_scale_end": 0.1, "exploration_end": 10}
+ALGOS = {
+    "naf": dict(name="naf", gamma=0.99, tau=0.01, lr=1e-3, hidden=8, batch_size=4, buffer_size=100,
+                store_violating=True, updates_per_episode=1, grad_clip=0.0, input_norm="none",
+                noise=dict(theta=0.15, sigma=0.2, dt=1.0)),
+    "ddpg": dict(name="ddpg", gamma=0.99, tau=0.01, actor_lr=1e-3, critic_lr=1e-3, hidden=8, batch_size=4,
+                 buffer_size=100, store_violating=True, updates_per_episode=1, grad_clip=0.0,
+                 noise=dict(theta=0.15, sigma=0.2, dt=1.0)),
+    "reinforce": dict(name="reinforce", gamma=0.99, lr=1e-3, hidden=8, entropy_coeff=0.0, grad_clip=0.0),
+}
+
+
+def _env(obs=OBS, act=ACT):
+    return SimpleNamespace(observation_spec=Composite(observation=Unbounded(shape=(obs,))),
+                           action_spec=Bounded(-torch.ones(act), torch.ones(act), shape=(act,)))
+
+
+def _act(policy, obs):
+    return policy(TensorDict({"observation": obs.clone()}, [obs.shape[0]]))["action"]
+
+
+@pytest.mark.parametrize("algo", ["naf", "ddpg", "reinforce"])
+def test_a_saved_policy_loads_and_acts_as_the_greedy_policy_did(tmp_path, algo):
+    torch.manual_seed(0)
+    agent = make_agent(ALGOS[algo], OBS, SPEC, SCHEDULE)
+    with torch.no_grad():  # weights that differ from a fresh network's
+        for p in agent.greedy.parameters():
+            p.add_(0.3 * torch.randn_like(p))
+    save_policy(tmp_path / "policy.pt", algo, agent, OBS, SPEC, hidden=8)
+    actor = load_actor(tmp_path / "policy.pt", _env())
+    obs = torch.randn(4, OBS)
+    with torch.no_grad():
+        torch.testing.assert_close(_act(actor, obs), _act(agent.greedy, obs))
+    state = torch.load(tmp_path / "policy.pt", weights_only=True)
+    assert (state["algo"], state["obs_dim"], state["action_dim"], state["hidden"]) == (algo, OBS, ACT, 8)
+
+
+@pytest.mark.parametrize("obs, act", [(OBS + 1, ACT), (OBS, ACT + 1)])
+def test_a_policy_for_other_sizes_is_refused_naming_both(tmp_path, obs, act):
+    agent = make_agent(ALGOS["naf"], OBS, SPEC, SCHEDULE)
+    save_policy(tmp_path / "policy.pt", "naf", agent, OBS, SPEC, hidden=8)
+    with pytest.raises(CheckpointError, match=rf"sizes {OBS}/{ACT}, the env has {obs}/{act}"):
+        load_actor(tmp_path / "policy.pt", _env(obs, act))
+
+
+def test_a_file_that_is_not_a_policy_is_refused(tmp_path):
+    torch.save({"format": "nullspace_rl.checkpoint/1"}, tmp_path / "x.pt")
+    with pytest.raises(CheckpointError, match=r"not a nullspace_rl.policy/1 policy file"):
+        load_actor(tmp_path / "x.pt", _env())
+    torch.save([1, 2], tmp_path / "y.pt")
+    with pytest.raises(CheckpointError, match=r"not a nullspace_rl.policy/1 policy file"):
+        load_actor(tmp_path / "y.pt", _env())
+
+
+def test_a_policy_of_an_unknown_algorithm_is_refused(tmp_path):
+    agent = make_agent(ALGOS["naf"], OBS, SPEC, SCHEDULE)
+    save_policy(tmp_path / "policy.pt", "sac", agent, OBS, SPEC, hidden=8)
+    with pytest.raises(CheckpointError, match=r"unknown algorithm 'sac'"):
+        load_actor(tmp_path / "policy.pt", _env())
+
+
+class _Opaque:
+    """An object that is neither a tensor nor a plain container."""
+
+
+def test_a_policy_file_holding_arbitrary_objects_is_refused_as_unreadable(tmp_path):
+    """Policies are loaded with ``weights_only=True``: a pickled object of another class is not
+    unpickled but refused, naming the file."""
+    torch.save({"format": "nullspace_rl.policy/1", "obs_dim": OBS, "action_dim": ACT, "extra": _Opaque()},
+               tmp_path / "policy.pt")
+    with pytest.raises(CheckpointError, match=r"policy.pt: unreadable"):
+        load_actor(tmp_path / "policy.pt", _env())

@@ -1,0 +1,120 @@
+"""A run's start records (``run_info.json``), the settings and command read from them, the comparison
+of two runs' settings, and the run directory's lock (:mod:`nullspace_rl.training.provenance`)."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+from omegaconf import OmegaConf
+
+from nullspace_rl.training.provenance import (
+    RunDirectoryInUse,
+    first_difference,
+    read_run_info,
+    record_start,
+    recorded_settings,
+    run_config,
+    run_lock,
+    run_settings,
+    run_setup,
+)
+
+
+def test_first_difference_names_the_first_differing_key_with_both_values():
+    a = {"algo": {"lr": 1e-3, "tau": 0.01}, "seed": 0}
+    b = {"algo": {"lr": 1e-3, "tau": 0.02}, "seed": 1}
+    assert first_difference(a, b) == "algo.tau (0.01 vs 0.02)"
+    assert first_difference(a, a) is None
+
+
+def test_first_difference_compares_a_name_before_the_other_keys():
+    """Another algorithm is the difference to report, not a setting only one of them has."""
+    a = {"algo": {"name": "naf", "batch_size": 8, "lr": 1e-3}}
+    b = {"algo": {"name": "ddpg", "batch_size": 16, "actor_lr": 1e-3}}
+    assert first_difference(a, b) == "algo.name ('naf' vs 'ddpg')"
+
+
+@pytest.mark.parametrize("a, b", [({"x": 1, "y": 2}, {"x": 1}), ({"x": 1}, {"x": 1, "y": 2})])
+def test_first_difference_names_a_key_set_in_one_run_only(a, b):
+    assert first_difference(a, b) == "y (set in one run only)"
+
+
+def test_first_difference_of_equal_nested_settings_is_none():
+    a = {"env": {"name": "planar_reach", "goal": [0.1, 0.2]}, "train": {"episodes": 3}}
+    assert first_difference(a, json.loads(json.dumps(a))) is None
+
+
+def test_recorded_settings_are_those_of_the_latest_start_that_recorded_them():
+    records = [{"settings": {"seed": 0}}, {"settings": {"seed": 1}}, {"settings": None}, {}]
+    assert recorded_settings(records) == {"seed": 1}
+    assert recorded_settings([{"settings": None}]) is None
+
+
+def test_record_start_appends_a_record_per_start(tmp_path):
+    first = record_start(tmp_path, 0, {"seed": 0})
+    second = record_start(tmp_path, 3, {"seed": 0})
+    assert len(first) == 1 and len(second) == 2
+    records = read_run_info(tmp_path)
+    assert [r["start_episode"] for r in records] == [0, 3]
+    assert all(r["settings"] == {"seed": 0} and r["command"] is None for r in records)  # outside a Hydra job
+    assert {"started", "commit", "dirty", "versions"} <= set(records[0])
+
+
+def test_a_run_without_start_records_has_none(tmp_path):
+    assert read_run_info(tmp_path) == []
+
+
+def test_a_run_info_that_is_not_a_list_is_refused(tmp_path):
+    (tmp_path / "run_info.json").write_text(json.dumps({"started": "x"}))
+    with pytest.raises(ValueError, match=r"run_info.json: expected a list of start records, got dict"):
+        read_run_info(tmp_path)
+
+
+def _hydra_run(tmp_path, cfg, records=None):
+    (tmp_path / ".hydra").mkdir()
+    OmegaConf.save(OmegaConf.create(cfg), tmp_path / ".hydra" / "config.yaml")
+    if records is not None:
+        (tmp_path / "run_info.json").write_text(json.dumps(records))
+
+
+def test_run_config_takes_the_recorded_groups_whole_over_hydras_file(tmp_path):
+    """A refused start left its settings in ``.hydra/config.yaml``; the recorded ones win, each group
+    replaced whole (a key only the refused start had is gone)."""
+    _hydra_run(tmp_path, {"seed": 5, "algo": {"name": "naf", "lr": 0.1, "extra": 1}, "logger": "csv"},
+               [{"start_episode": 0, "settings": {"seed": 0, "algo": {"name": "naf", "lr": 0.001}}}])
+    cfg = run_config(tmp_path)
+    assert cfg.seed == 0 and OmegaConf.to_container(cfg.algo) == {"name": "naf", "lr": 0.001}
+    assert cfg.logger == "csv"
+
+
+def test_run_config_of_a_directory_without_hydra_config_is_refused(tmp_path):
+    with pytest.raises(FileNotFoundError, match=r"not a training run directory"):
+        run_config(tmp_path)
+
+
+def test_run_setup_returns_the_runs_config_and_policy(tmp_path):
+    _hydra_run(tmp_path, {"seed": 2, "env": {"name": "planar_reach"}})
+    (tmp_path / "policy.pt").write_bytes(b"")
+    cfg, policy = run_setup(tmp_path, ["episodes=3"], ("env",))
+    assert cfg.seed == 2 and policy == tmp_path / "policy.pt"
+
+
+def test_run_settings_are_plain_values_of_the_named_keys():
+    cfg = OmegaConf.create({"seed": 1, "algo": {"lr": "${x}"}, "x": 0.5, "logger": "csv"})
+    settings = run_settings(cfg, ("seed", "algo"))
+    assert settings == {"seed": 1, "algo": {"lr": 0.5}} and type(settings["algo"]) is dict
+
+
+def test_a_held_run_lock_refuses_a_second_holder_naming_the_first(tmp_path):
+    """While one holder has the lock, another open of it is refused naming the holder; once released
+    the lock can be taken again and its file is emptied."""
+    import os
+
+    with run_lock(tmp_path):
+        with pytest.raises(RunDirectoryInUse, match=rf"in use by process {os.getpid()} on "):
+            with run_lock(tmp_path):
+                pass
+    assert (tmp_path / ".lock").read_text() == ""
+    with run_lock(tmp_path):
+        pass
