@@ -124,11 +124,15 @@ def load_runs(dirs: list[Path]) -> list[dict]:
     return runs
 
 
+def _is_integer(n) -> bool:
+    return isinstance(n, int) and not isinstance(n, bool)
+
+
 def _ranges(numbers: list) -> str:
-    """``[0, 1, 2, 5, 6]`` as ``"0-2, 5-6"``."""
+    """``[0, 1, 2, 5, 6]`` as ``"0-2, 5-6"``; anything but an integer (a missing number) is a span of its own."""
     spans: list[list] = []
     for n in numbers:
-        if spans and isinstance(n, int) and n == spans[-1][1] + 1:
+        if spans and _is_integer(n) and _is_integer(spans[-1][1]) and n == spans[-1][1] + 1:
             spans[-1][1] = n
         else:
             spans.append([n, n])
