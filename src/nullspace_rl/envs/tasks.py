@@ -11,9 +11,10 @@ Panda) or ``corner_error`` (book: each corner's ``(y, z)`` minus its target line
 numbers, corner by corner); and ``success`` (bool, ``(1,)``): the goal is reached at this state.
 
 **Reward** (paper eq. 10 / 11 without the constraint term, which the monitor transform adds):
-``r = −α0 · dist`` with ``dist = ‖p − p_goal‖`` (reaching) or ``Σᵢ δᵢ`` (book, ``δᵢ`` the distance of
-corner ``i`` to its line along world x); when ``dist < success_distance`` the bonus is added and the
-episode terminates (discount 0). There is no time limit here: episode length is enforced above.
+``r = −α0 · dist`` with ``dist = ‖p − p_goal‖`` (reaching) or ``Σᵢ δᵢ`` (book, ``δᵢ`` the distance
+of corner ``i`` to its target line, which runs along world x: the norm of the corner's ``(y, z)``
+offset from the line's); when ``dist < success_distance`` the bonus is added and the episode
+terminates (discount 0). There is no time limit here: episode length is enforced above.
 """
 
 from __future__ import annotations
