@@ -8,6 +8,7 @@ import pytest
 
 from nullspace_rl.hqp import HierarchicalQP, Level
 from nullspace_rl.hqp.workspace import DaqpWorkspace, LevelArrays, LevelWorkspace
+from test_hqp_failure import fail_daqp
 
 
 @pytest.mark.parametrize("order, flag", [("F", "F_CONTIGUOUS"), ("C", "C_CONTIGUOUS")])
@@ -50,33 +51,11 @@ def test_a_solve_that_succeeds_is_not_retried():
     assert again.ok and qp.retry_count == 0
 
 
-def _daqp_reports(monkeypatch, exitflag):
-    """Make every DAQP solve report ``exitflag`` after really solving."""
-    daqp = pytest.importorskip("daqp")
-    real = daqp.Model
-
-    class Failing:
-        def __init__(self):
-            object.__setattr__(self, "_model", real())
-
-        def __getattr__(self, name):
-            return getattr(self._model, name)
-
-        def __setattr__(self, name, value):
-            setattr(self._model, name, value)
-
-        def solve(self):
-            x, fval, _, info = self._model.solve()
-            return x, fval, exitflag, info
-
-    monkeypatch.setattr(daqp, "Model", Failing)
-
-
 def test_a_level_solved_by_the_piqp_fallback_counts_both_solvers_iterations(monkeypatch):
     levels = [Level(A_ineq=np.array([[1.0, 0.0], [0.0, 1.0]]), b_ineq=np.array([-1.0, -2.0])),
               Level(A_eq=np.eye(2), b_eq=np.array([0.5, 0.5]))]
     piqp_only = HierarchicalQP(2, shortcut=False).solve(levels)
-    _daqp_reports(monkeypatch, -1)
+    fail_daqp(monkeypatch, -1)
     res = HierarchicalQP(2, solver="daqp", shortcut=False).solve(levels)
     assert res.ok and piqp_only.ok
     for p in range(2):

@@ -108,12 +108,7 @@ GOOD_REPORT_CFG = {"parallel_jobs": 2, "learned_window": 10, "learned_success_ra
     ("thresholds", [0.02, 0.02], "thresholds has a value twice"),
     ("thresholds", [0.02, 0.03], "paper.table3.naf.nullspace has no entry for the threshold 0.03"),
 ])
-def test_report_refuses_a_bad_setting_of_its_config(key, bad, match):
-    import importlib.util
-
-    spec = importlib.util.spec_from_file_location("report_script", ROOT / "scripts" / "report.py")
-    report = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(report)
+def test_report_refuses_a_bad_setting_of_its_config(report, key, bad, match):
     report.check_report_config(GOOD_REPORT_CFG)
     with pytest.raises(SystemExit, match=f"conf/report.yaml: {match}"):
         report.check_report_config({**GOOD_REPORT_CFG, key: bad})
@@ -269,17 +264,6 @@ def test_damaged_unfinished_and_troubled_runs_are_named(tmp_path):
 
 
 # ------------------------------------------------------------------ the report's arithmetic, by hand
-@pytest.fixture(scope="module")
-def report():
-    """scripts/report.py as a module, for its aggregation functions."""
-    import importlib.util
-
-    spec = importlib.util.spec_from_file_location("report_script", ROOT / "scripts" / "report.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
 def _episodes(**columns):
     n = len(next(iter(columns.values())))
     return {"episodes": [{k: v[i] for k, v in columns.items()} for i in range(n)]}

@@ -4,24 +4,10 @@ page prints, and which runs are left out as unfinished."""
 
 from __future__ import annotations
 
-import importlib.util
 import json
 from pathlib import Path
 
 import pytest
-
-import nullspace_rl
-
-ROOT = Path(nullspace_rl.__file__).resolve().parents[2]  # the checkout whose src/ is imported
-
-
-@pytest.fixture(scope="module")
-def report():
-    """scripts/report.py as a module, for its functions."""
-    spec = importlib.util.spec_from_file_location("report_script", ROOT / "scripts" / "report.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
 
 
 def _run(env="planar_reach", algo="naf", safety="nullspace", threshold=0.02, seed=0, settings=None, **extra):
