@@ -1,4 +1,4 @@
-"""Test-wide settings."""
+"""Test-wide settings, and the fixture that loads scripts/report.py."""
 
 import importlib.util
 import os
