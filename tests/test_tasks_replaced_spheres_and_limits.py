@@ -22,8 +22,9 @@ def robot():
     return load_robot("planar3")
 
 
-def _state(robot):
-    g = torch.Generator().manual_seed(11)
+def random_state(robot, seed=11):
+    """Two states of ``robot``: q uniform in [−1.5, 1.5], q̇ in [−1, 1], drawn from ``seed``."""
+    g = torch.Generator().manual_seed(seed)
     q = 3.0 * torch.rand(2, robot.dof, generator=g, dtype=F64) - 1.5
     qd = 2 * torch.rand(2, robot.dof, generator=g, dtype=F64) - 1
     return robot.state(q, qd)
@@ -38,7 +39,7 @@ def test_a_sphere_obstacle_given_more_points_has_rows_for_each(robot):
     ee = robot.site("ee")
     elbow = PointRef("link2", torch.tensor([0.1, 0.0, 0.0], dtype=F64))
     task = SphereConstraint(ee, [[0.3, 0.0, 0.3], [0.0, 0.0, 0.5]], 0.1)
-    state = _state(robot)
+    state = random_state(robot)
     assert task.rows(state).b.shape[-1] == 2
     task.points = PointSet([ee, elbow])
     rows = task.rows(state)
@@ -49,7 +50,7 @@ def test_a_sphere_obstacle_given_more_points_has_rows_for_each(robot):
 def test_a_self_collision_task_given_other_spheres_uses_them(robot):
     ee = robot.site("ee")
     task = SelfCollisionConstraint(ee, [LinkSphere("link1", torch.tensor([0.1, 0.0, 0.0], dtype=F64), 0.05)])
-    state = _state(robot)
+    state = random_state(robot)
     before = task.rows(state)
     new = [LinkSphere("base", torch.tensor([0.0, 0.0, 0.1], dtype=F64), 0.08)]
     task.spheres = new
@@ -80,7 +81,7 @@ def test_a_joint_whose_lower_limit_equals_its_upper_one_is_refused(robot):
 
 def test_a_joint_limit_tasks_new_position_gain_is_used(robot):
     """kp assigned after a call gives the position rows of a task built with it."""
-    state = _state(robot)
+    state = random_state(robot)
     task = JointLimits(robot.limits, 0.01, kp=1.0, kd=2.0)
     before = task.rows(state).b
     task.kp = 16.0

@@ -8,20 +8,12 @@ import torch
 
 from nullspace_rl.robot import load_robot
 from nullspace_rl.tasks import CylinderConstraint, PlaneConstraint, TaskStack
-
-F64 = torch.float64
+from test_tasks_replaced_spheres_and_limits import random_state
 
 
 @pytest.fixture(scope="module")
 def robot():
     return load_robot("planar3")
-
-
-def _state(robot):
-    g = torch.Generator().manual_seed(5)
-    q = 3.0 * torch.rand(2, robot.dof, generator=g, dtype=F64) - 1.5
-    qd = 2 * torch.rand(2, robot.dof, generator=g, dtype=F64) - 1
-    return robot.state(q, qd)
 
 
 def _concatenated(tasks, state):
@@ -33,7 +25,7 @@ def test_a_run_of_infinite_cylinders_uses_a_radius_assigned_anew(robot):
     ee = robot.site("ee")
     tasks = [CylinderConstraint(ee, [0.3, 0.0, 0.3], [0.0, 1.0, 0.0], 0.1),
              CylinderConstraint(ee, [-0.2, 0.0, 0.4], [0.0, 1.0, 0.0], 0.15)]
-    stack, state = TaskStack(tasks), _state(robot)
+    stack, state = TaskStack(tasks), random_state(robot, seed=5)
     stack.rows(state)
     tasks[1].radius = 0.3
     A, b, counts = stack.rows(state)
@@ -57,7 +49,7 @@ def test_a_state_without_point_data_gets_each_tasks_own_rows(robot):
     """Called twice (the second time from the kept plan), the rows are the tasks' own."""
     ee = robot.site("ee")
     tasks = [PlaneConstraint(ee, [0.0, 0.0, 1.0], 0.1), PlaneConstraint(ee, [1.0, 0.0, 0.0], -0.5)]
-    stack, state = TaskStack(tasks), _PointsOnlyState(_state(robot))
+    stack, state = TaskStack(tasks), _PointsOnlyState(random_state(robot, seed=5))
     A_ref, b_ref = _concatenated(tasks, state)
     for _ in range(2):
         A, b, counts = stack.rows(state)
@@ -71,7 +63,7 @@ def test_one_stack_serves_states_with_and_without_point_data_in_turn(robot):
     the reverse."""
     ee = robot.site("ee")
     tasks = [PlaneConstraint(ee, [0.0, 0.0, 1.0], 0.1), PlaneConstraint(ee, [1.0, 0.0, 0.0], -0.5)]
-    stack, full = TaskStack(tasks), _state(robot)
+    stack, full = TaskStack(tasks), random_state(robot, seed=5)
     A_ref, b_ref = _concatenated(tasks, full)
     for state in (full, _PointsOnlyState(full), full):
         A, b, _ = stack.rows(state)
