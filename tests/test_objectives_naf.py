@@ -8,6 +8,7 @@ from torchrl.modules import OrnsteinUhlenbeckProcessModule
 
 from nullspace_rl.objectives import (
     NAFLoss,
+    NAFStateValue,
     ObjectiveConfigError,
     check_finite_losses,
     make_naf_network,
@@ -73,6 +74,39 @@ def test_greedy_action_is_the_maximiser_and_inside_the_box(net):
 def test_next_state_without_action_gets_only_the_heads(net):
     td = net(TensorDict({"observation": torch.randn(5, OBS)}, [5]))
     assert "state_value" in td.keys() and "state_action_value" not in td.keys()
+
+
+@pytest.mark.parametrize("input_norm", ["none", "batch"])
+def test_state_value_network_writes_the_networks_v_alone(input_norm):
+    """The state-value module writes V bit for bit as the whole network does, nothing else, and
+    follows the shared parameters."""
+    torch.manual_seed(0)
+    net = make_naf_network(OBS, ACT, input_norm=input_norm)
+    value_net = net.state_value_network()
+    assert isinstance(value_net, NAFStateValue)
+    assert value_net.in_keys == ["observation"] and value_net.out_keys == ["state_value"]
+    obs = torch.randn(7, OBS)
+    full = net(TensorDict({"observation": obs}, [7]))["state_value"]
+    alone = value_net(TensorDict({"observation": obs}, [7]))
+    assert set(alone.keys()) == {"observation", "state_value"}
+    assert torch.equal(alone["state_value"], full)
+    with torch.no_grad():
+        net.heads.value_head.bias.add_(2.0)
+    moved = value_net(TensorDict({"observation": obs}, [7]))["state_value"]
+    torch.testing.assert_close(moved, full + 2.0)
+
+
+def test_loss_target_uses_the_state_value_network_under_the_target_parameters(net):
+    """The TD target's network is the V-only module, and its names take the target parameters."""
+    loss = NAFLoss(net)
+    assert isinstance(loss.value_estimator.value_network, NAFStateValue)
+    td = batch(8)
+    with torch.no_grad():
+        loss.target_value_network_params["heads", "value_head", "bias"].add_(3.0)
+        with loss.target_value_network_params.to_module(net):
+            v_next, _, _ = net.heads(td["next", "observation"])
+    expected = td["next", "reward"].squeeze(-1) + 0.99 * v_next.squeeze(-1)
+    torch.testing.assert_close(loss(td)["target_value"], expected)
 
 
 @pytest.mark.parametrize("obs_scale", [1.0, 1e3, 1e6])
@@ -181,6 +215,10 @@ def test_set_keys_renames(net):
 
     with pytest.raises(ObjectiveConfigError, match="not written"):
         loss.set_keys(state_value="value")
+    with pytest.raises(ObjectiveConfigError, match="state-value module"):
+        NAFLoss(net).set_keys(state_value="loc")  # written by the network, but not V
+    with pytest.raises(ObjectiveConfigError, match=r"'q' is not written by the NAF network \(out_keys"):
+        NAFLoss(net).set_keys(state_action_value="q")
     with pytest.raises(ValueError):
         loss.set_keys(not_a_key="x")
 

@@ -31,7 +31,7 @@ Every hyper-parameter is an argument; defaults equal the reference (documented w
 from .ddpg import DDPGActorNet, DDPGCriticNet, make_ddpg_actor_critic
 from .errors import NonFiniteLossError, ObjectiveConfigError
 from .normalization import ObservationBatchNorm
-from .naf import NAFHeads, NAFLoss, NAFQValueNetwork, make_naf_network, naf_q_value
+from .naf import NAFHeads, NAFLoss, NAFQValueNetwork, NAFStateValue, make_naf_network, naf_q_value
 from .reinforce import DeterministicActor, EpisodicReinforceLoss, GaussianPolicyNet, discounted_returns, make_reinforce_policy
 from .utils import check_finite_losses, make_target_updater
 
@@ -44,6 +44,7 @@ __all__ = [
     "NAFHeads",
     "NAFLoss",
     "NAFQValueNetwork",
+    "NAFStateValue",
     "NonFiniteLossError",
     "ObjectiveConfigError",
     "ObservationBatchNorm",

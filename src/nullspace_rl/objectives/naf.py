@@ -19,11 +19,13 @@ Pieces:
   normalization of the observation in front of the torso (``input_norm="batch"``).
 - :class:`NAFQValueNetwork` -- the TensorDict module around the heads. It reads ``observation``
   and, when present, ``action``; it writes ``state_value``, ``loc`` (μ), ``precision_tril`` (L)
-  and, when the action is present, ``state_action_value``. Without an action (e.g. on the next
-  state inside a TD target) only ``V``, ``μ``, ``L`` are written.
+  and, when the action is present, ``state_action_value``. Without an action only ``V``, ``μ``,
+  ``L`` are written.
 - :meth:`NAFQValueNetwork.greedy_actor` -- a TorchRL :class:`~torchrl.modules.Actor` that
   writes ``μ(s)`` to ``action``, sharing the parameters, for exploration (e.g. followed by
   :class:`~torchrl.modules.OrnsteinUhlenbeckProcessModule`) and evaluation.
+- :meth:`NAFQValueNetwork.state_value_network` -- the module writing ``V(s)`` alone, sharing the
+  parameters: the network of the loss's TD target, which needs neither ``μ`` nor ``L``.
 - :class:`NAFLoss` -- TD regression of ``Q(s, a)`` on ``r + γ (1 - terminated) V_target(s')``.
 - :func:`make_naf_network` -- the reference network from plain numbers.
 
@@ -60,7 +62,7 @@ from ._common import (
 from .errors import ObjectiveConfigError
 from .normalization import make_input_norm
 
-__all__ = ["NAFHeads", "NAFLoss", "NAFQValueNetwork", "make_naf_network", "naf_q_value"]
+__all__ = ["NAFHeads", "NAFLoss", "NAFQValueNetwork", "NAFStateValue", "make_naf_network", "naf_q_value"]
 
 
 def naf_q_value(
@@ -158,6 +160,10 @@ class NAFHeads(nn.Module):
         """``μ(s)``, the maximiser of ``Q(s, ·)``, inside the action box."""
         return self.to_bounds(torch.tanh(self.loc_head(self._features(observation))))
 
+    def state_value(self, observation: torch.Tensor) -> torch.Tensor:
+        """``V(s) = max_a Q(s, a)``, ``[..., 1]``: the ``V`` of :meth:`forward`, without ``μ`` and ``L``."""
+        return self.value_head(self._features(observation))
+
     def forward(self, observation: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         h = self._features(observation)
         value = self.value_head(h)
@@ -180,6 +186,23 @@ class _GreedyAction(nn.Module):
 
     def forward(self, observation: torch.Tensor) -> torch.Tensor:
         return self.heads.greedy_action(observation)
+
+
+class NAFStateValue(TensorDictModuleBase):
+    """TensorDict module writing ``V(observation)`` of the wrapped heads to ``state_value_key``
+    (parameters shared, not copied, under the same names as in :class:`NAFQValueNetwork`, so that
+    the loss's target parameters apply to it). Built by :meth:`NAFQValueNetwork.state_value_network`."""
+
+    def __init__(self, heads: NAFHeads, observation_key: NestedKey, state_value_key: NestedKey):
+        super().__init__()
+        self.heads = heads
+        self.in_keys = [unravel_key(observation_key)]
+        self.out_keys = [unravel_key(state_value_key)]
+
+    @dispatch(auto_batch_size=False)
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        tensordict.set(self.out_keys[0], self.heads.state_value(tensordict.get(self.in_keys[0])))
+        return tensordict
 
 
 class NAFQValueNetwork(TensorDictModuleBase):
@@ -262,6 +285,11 @@ class NAFQValueNetwork(TensorDictModuleBase):
             spec=bounded_spec(self.heads.action_low, self.heads.action_high),
         )
 
+    def state_value_network(self) -> NAFStateValue:
+        """A module writing ``V(observation)`` alone to ``state_value_key``, sharing the parameters:
+        bit for bit the ``state_value`` this network writes, without computing ``μ`` and ``L``."""
+        return NAFStateValue(self.heads, self.observation_key, self.state_value_key)
+
 
 def make_naf_network(
     obs_dim: int,
@@ -336,8 +364,9 @@ class NAFLoss(LazyInKeys, LossModule):
         Attributes:
             action: the action ``a`` scored by ``Q(s, a)``. Defaults to the network's action key.
             state_value: ``V`` written by the network, read on the next state for the target.
-                Defaults to the network's key; a new name must be one of the network's out_keys.
-            state_action_value: ``Q`` written by the network. Same rule as ``state_value``.
+                Must be the network's own ``state_value_key`` (the default).
+            state_action_value: ``Q`` written by the network. Defaults to the network's key; a new
+                name must be one of the network's out_keys.
             priority: where the squared TD error is written. Defaults to ``"td_error"``.
             reward, done, terminated: read under ``"next"``. Default to their own names.
             priority_weight: per-sample weights of prioritised replay. Defaults to ``"priority_weight"``.
@@ -398,13 +427,18 @@ class NAFLoss(LazyInKeys, LossModule):
 
     # -- keys -----------------------------------------------------------------------------
     def _forward_value_estimator_keys(self, **kwargs) -> None:
-        for name in ("state_value", "state_action_value"):
-            key = unravel_key(getattr(self.tensor_keys, name))
-            if key not in self.value_network.out_keys:
-                raise ObjectiveConfigError(
-                    f"{name} key {key!r} is not written by the NAF network "
-                    f"(out_keys {self.value_network.out_keys})"
-                )
+        value_key = unravel_key(self.tensor_keys.state_value)
+        if value_key != self.value_network.state_value_key:  # the target's network writes V alone
+            raise ObjectiveConfigError(
+                f"state_value key {value_key!r} is not written by the NAF network's state-value "
+                f"module (it writes V to {self.value_network.state_value_key!r})"
+            )
+        key = unravel_key(self.tensor_keys.state_action_value)
+        if key not in self.value_network.out_keys:
+            raise ObjectiveConfigError(
+                f"state_action_value key {key!r} is not written by the NAF network "
+                f"(out_keys {self.value_network.out_keys})"
+            )
         if self._value_estimator is not None:
             self._value_estimator.set_keys(
                 value=self.tensor_keys.state_value,
@@ -448,7 +482,7 @@ class NAFLoss(LazyInKeys, LossModule):
                 "done": self.tensor_keys.done,
                 "terminated": self.tensor_keys.terminated,
             },
-            value_network=self.value_network,
+            value_network=self.value_network.state_value_network(),
             **hp,
         )
         return self
