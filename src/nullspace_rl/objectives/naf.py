@@ -210,8 +210,8 @@ class NAFQValueNetwork(TensorDictModuleBase):
 
     Reads ``observation_key`` and, if present, ``action_key``. Writes ``state_value_key`` (V,
     ``[..., 1]``), ``loc_key`` (μ), ``precision_tril_key`` (L) and, only when the action is present,
-    ``state_action_value_key`` (Q, ``[..., 1]``). Because the action is optional, the same module
-    (and the same parameters) serves as the state-value network of TD targets.
+    ``state_action_value_key`` (Q, ``[..., 1]``). TD targets need ``V`` alone:
+    :meth:`state_value_network` computes it on the same parameters without ``μ`` and ``L``.
 
     Args:
         heads: the torch module computing ``(V, μ, L)``.
