@@ -196,6 +196,9 @@ def test_spec_errors_name_the_entry(robot):
         ConstraintPhases(["C0", "C1"], [{**ok, "condition": {"type": "above"}}], robot=robot)
     with pytest.raises(PhaseSpecError, match=r"switches\[0\]\.condition\.height: missing"):
         ConstraintPhases(["C0", "C1"], [{**ok, "condition": {"type": "points_above", "points": "ee"}}], robot=robot)
+    for height in (float("nan"), float("-inf"), "inf"):  # would never hold (NaN) or always (-inf)
+        with pytest.raises(PhaseSpecError, match=r"switches\[0\]\.condition\.height: expected a finite number"):
+            ConstraintPhases(["C0", "C1"], [{**ok, "condition": {**RIGHT_OF_055, "height": height}}], robot=robot)
     with pytest.raises(PhaseSpecError, match=r"switches\[0\]\.condition\.points"):
         ConstraintPhases(["C0", "C1"], [{**ok, "condition": {**RIGHT_OF_055, "points": "nope"}}], robot=robot)
     with pytest.raises(PhaseSpecError, match=r"switches\[0\]\.condition\.fn: cannot import"):

@@ -27,6 +27,7 @@ step's output tensordict; a plain callable can be given instead of a spec.
 from __future__ import annotations
 
 import importlib
+import math
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -103,6 +104,8 @@ def points_above(robot: Robot | None, spec: Mapping, path: str) -> Condition:
         height = float(spec["height"])
     except (TypeError, ValueError):
         raise PhaseSpecError(f"{path}.height: expected a number, got {spec['height']!r}") from None
+    if not math.isfinite(height):  # NaN would never hold, -inf always
+        raise PhaseSpecError(f"{path}.height: expected a finite number, got {spec['height']!r}")
     axis = _vector(spec, "axis", path, default=[0.0, 0.0, 1.0])
     if not float(axis.norm()) > 0:
         raise PhaseSpecError(f"{path}.axis: must be non-zero")
