@@ -1,7 +1,8 @@
 """Learning objectives and networks of the three algorithms (TorchRL losses).
 
 - NAF (Gu et al. 2016): :class:`NAFQValueNetwork` (heads V, μ, L; ``.greedy_actor()`` for the
-  policy), :class:`NAFLoss`, :func:`make_naf_network`.
+  policy, ``.state_value_network()`` a :class:`NAFStateValue` for V alone, the TD target's network),
+  :class:`NAFLoss`, :func:`make_naf_network`.
 - DDPG: TorchRL's own :class:`~torchrl.objectives.DDPGLoss` with the reference networks from
   :func:`make_ddpg_actor_critic`.
 - REINFORCE: :class:`EpisodicReinforceLoss` (Monte-Carlo returns, entropy bonus, one update per
