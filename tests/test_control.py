@@ -357,11 +357,11 @@ def test_build_task_accepts_link_points(model):
     assert e.shape == (2,) and torch.allclose(e[0], e[1])
 
 
-def at_start(model):
-    """MuJoCo data at rest in the start pose, the robot and its Table I controller."""
+def at_start(model, dt=DT):
+    """MuJoCo data at rest in the start pose, the robot and its Table I controller (period ``dt``)."""
     data = mujoco.MjData(model)
     robot = Robot.from_model(model)
-    controller = HierarchicalController(robot, build_levels(robot, STACK, DT), DT)
+    controller = HierarchicalController(robot, build_levels(robot, STACK, dt), dt)
     data.qpos[robot.qpos_indices] = START
     mujoco.mj_forward(model, data)
     return data, robot, controller

@@ -2,30 +2,21 @@
 
 from __future__ import annotations
 
-from pathlib import Path
 from types import SimpleNamespace
 
 import mujoco
 import numpy as np
 import pytest
-from omegaconf import OmegaConf
 
-from nullspace_rl.control import HierarchicalController, build_levels, run_closed_loop, velocity_actuators
+from test_control import DT, at_start
+from nullspace_rl.control import run_closed_loop, velocity_actuators
 from nullspace_rl.hqp import HQPBatchResult
-from nullspace_rl.robot import Robot, asset_path
-
-STACK = OmegaConf.load(Path(__file__).resolve().parents[1] / "conf" / "stack" / "planar3_table1.yaml").levels
-START = np.array([0.3, -0.8, -1.3])
-DT = 0.01
+from nullspace_rl.robot import asset_path
 
 
 def _setup(dt=DT):
     model = mujoco.MjModel.from_xml_path(asset_path("planar3"))
-    data = mujoco.MjData(model)
-    robot = Robot.from_model(model)
-    controller = HierarchicalController(robot, build_levels(robot, STACK, dt), dt)
-    data.qpos[robot.qpos_indices] = START
-    mujoco.mj_forward(model, data)
+    data, _, controller = at_start(model, dt)
     return model, data, controller
 
 
