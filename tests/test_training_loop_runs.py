@@ -108,7 +108,6 @@ def test_each_episode_handed_to_the_update_marks_its_first_step(tmp_path, monkey
 
 def test_a_finished_run_resumed_with_its_own_length_plays_nothing_and_finishes_again(tmp_path):
     """resume=true with train.episodes equal to the episodes done: accepted, no episode is played, the summary is rewritten."""
-
     first = train(config("train.episodes=2"), tmp_path)
     log = (tmp_path / "episodes.jsonl").read_text()
     again = train(config("train.episodes=2", "resume=true"), tmp_path)

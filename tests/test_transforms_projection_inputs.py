@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import copy
+
 import pytest
 import torch
 from torchrl.data import Bounded, Composite, Unbounded
@@ -87,8 +89,6 @@ def test_a_partial_step_solves_no_phase_whose_elements_it_leaves_alone(robot):
 
 def test_the_recorded_slacks_are_the_controllers_own(robot):
     """Each level's slacks in the step's output are those the controller's solve returns (non-zero ones included)."""
-    import copy
-
     ctrl = table1(robot)
     reference = copy.deepcopy(ctrl)
     env = TransformedEnv(Planar3Env(), NullSpaceProjection(ctrl))
@@ -106,7 +106,6 @@ class _NestedActionEnv(KinematicEnv):
 
     def __init__(self):
         super().__init__()
-
         self.full_action_spec = Composite(arm=Composite(velocity=Bounded(-2.0, 2.0, shape=(3,), dtype=torch.float64)))
 
     def _step(self, td):
