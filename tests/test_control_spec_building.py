@@ -2,13 +2,12 @@
 
 from __future__ import annotations
 
-import mujoco
 import pytest
 import torch
 from omegaconf import OmegaConf
 
 from nullspace_rl.control import StackSpecError, build_levels, build_task, resolve_points
-from nullspace_rl.robot import Robot, asset_path
+from nullspace_rl.robot import load_robot
 from nullspace_rl.tasks import AxisAlignment, PlaneConstraint
 
 DT = 0.01
@@ -16,7 +15,7 @@ DT = 0.01
 
 @pytest.fixture(scope="module")
 def robot():
-    return Robot.from_model(mujoco.MjModel.from_xml_path(asset_path("planar3")))
+    return load_robot("planar3")
 
 
 def test_a_link_point_without_an_offset_is_the_links_origin(robot):

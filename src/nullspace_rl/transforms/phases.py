@@ -103,8 +103,8 @@ def points_above(robot: Robot | None, spec: Mapping, path: str) -> Condition:
     try:
         height = float(spec["height"])
     except (TypeError, ValueError):
-        raise PhaseSpecError(f"{path}.height: expected a number, got {spec['height']!r}") from None
-    if not math.isfinite(height):  # NaN would never hold, -inf always
+        height = float("nan")
+    if not math.isfinite(height):  # a NaN height would never hold, -inf always
         raise PhaseSpecError(f"{path}.height: expected a finite number, got {spec['height']!r}")
     axis = _vector(spec, "axis", path, default=[0.0, 0.0, 1.0])
     if not float(axis.norm()) > 0:
