@@ -94,6 +94,13 @@ def test_state_value_network_writes_the_networks_v_alone(input_norm):
         net.heads.value_head.bias.add_(2.0)
     moved = value_net(TensorDict({"observation": obs}, [7]))["state_value"]
     torch.testing.assert_close(moved, full + 2.0)
+    with pytest.raises(ObjectiveConfigError, match="heads must be a NAFHeads module, got Linear"):
+        NAFStateValue(torch.nn.Linear(OBS, 1), "observation", "state_value")
+    with pytest.raises(ValueError, match="observation"):  # the heads' own check of the trailing size
+        value_net(TensorDict({"observation": torch.randn(7, OBS + 1)}, [7]))
+    for module in (net, value_net):
+        with pytest.raises(KeyError, match="reads the observation from 'observation'"):
+            module(TensorDict({"obs": obs}, [7]))
 
 
 def test_loss_target_uses_the_state_value_network_under_the_target_parameters(net):

@@ -188,12 +188,22 @@ class _GreedyAction(nn.Module):
         return self.heads.greedy_action(observation)
 
 
+def _observation(tensordict: TensorDictBase, key: NestedKey) -> torch.Tensor:
+    """The entry ``key`` of ``tensordict``; a KeyError naming it when it is missing."""
+    observation = tensordict.get(key, None)
+    if observation is None:
+        raise KeyError(f"the NAF network reads the observation from {key!r}, which the tensordict does not hold")
+    return observation
+
+
 class NAFStateValue(TensorDictModuleBase):
     """TensorDict module writing ``V(observation)`` of the wrapped heads to ``state_value_key``
     (parameters shared, not copied, under the same names as in :class:`NAFQValueNetwork`, so that
     the loss's target parameters apply to it). Built by :meth:`NAFQValueNetwork.state_value_network`."""
 
     def __init__(self, heads: NAFHeads, observation_key: NestedKey, state_value_key: NestedKey):
+        if not isinstance(heads, NAFHeads):
+            raise ObjectiveConfigError(f"heads must be a NAFHeads module, got {type(heads).__name__}")
         super().__init__()
         self.heads = heads
         self.in_keys = [unravel_key(observation_key)]
@@ -201,7 +211,7 @@ class NAFStateValue(TensorDictModuleBase):
 
     @dispatch(auto_batch_size=False)
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
-        tensordict.set(self.out_keys[0], self.heads.state_value(tensordict.get(self.in_keys[0])))
+        tensordict.set(self.out_keys[0], self.heads.state_value(_observation(tensordict, self.in_keys[0])))
         return tensordict
 
 
@@ -259,7 +269,7 @@ class NAFQValueNetwork(TensorDictModuleBase):
 
     @dispatch(auto_batch_size=False)
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
-        value, loc, tril = self.heads(tensordict.get(self.observation_key))
+        value, loc, tril = self.heads(_observation(tensordict, self.observation_key))
         tensordict.set(self.state_value_key, value)
         tensordict.set(self.loc_key, loc)
         tensordict.set(self.precision_tril_key, tril)
