@@ -186,6 +186,32 @@ def sweep_covers(multirun: dict, task: list[str]) -> bool:
     return True
 
 
+def multirun_files(directory: Path) -> list[Path]:
+    """The ``multirun.yaml`` of ``directory`` and of each directory above it, nearest first: the
+    multiruns whose sweep directory holds it (an experiment may write its runs below another's
+    directory, as ``fig2`` into ``table2`` and ``table3``)."""
+    directory = Path(directory).absolute()
+    return [d / "multirun.yaml" for d in (directory, *directory.parents) if (d / "multirun.yaml").is_file()]
+
+
+def run_commands(dirs: list[Path], runs: list[dict]) -> list[str]:
+    """The commands that made ``runs``, for each of ``dirs``: the command of each multirun saved in
+    or above the directory (its last one there) that covers some of its runs' jobs, then the command
+    of each job no such multirun covers; each command once."""
+    commands = []
+    for d in dirs:
+        jobs = [job_command(r["dir"]) for r in runs if r["dir"].is_relative_to(Path(d))]
+        jobs = [c for c in jobs if c is not None]
+        for mr in multirun_files(d):
+            multirun = saved_hydra(mr)
+            covered = [c for c in jobs if sweep_covers(multirun, c["task"])]
+            if covered or mr.parent == Path(d).absolute():
+                commands.append(hydra_file_command(mr))
+            jobs = [c for c in jobs if c not in covered]
+        commands += [train_command(**c) for c in jobs]
+    return list(dict.fromkeys(commands))
+
+
 def _value(text: str):
     """An override's value as YAML reads it (a job's saved ``False`` is the command line's ``false``)."""
     try:
@@ -481,17 +507,7 @@ def main(argv=None) -> None:
     if left_out:
         lines += [f"Left out, with no `summary.json` (running, stopped or failed): {', '.join(f'`{r}`' for r in left_out)}.", ""]
     lines += ["Commands:", "", "```bash"]
-    commands = []
-    for d in args.dirs:
-        mr = Path(d) / "multirun.yaml"
-        jobs = [job_command(r["dir"]) for r in runs if r["dir"].is_relative_to(Path(d))]
-        jobs = [c for c in jobs if c is not None]
-        if mr.is_file():  # the directory's last multirun; runs another one made there keep their own line
-            commands.append(hydra_file_command(mr))
-            multirun = saved_hydra(mr)
-            jobs = [c for c in jobs if not sweep_covers(multirun, c["task"])]
-        commands += [train_command(**c) for c in jobs]
-    lines += list(dict.fromkeys(commands))
+    lines += run_commands(args.dirs, runs)
     lines += ["python scripts/report.py " + " ".join(shlex.quote(a) for a in argv), "```", ""]
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text("\n".join(lines))

@@ -132,3 +132,34 @@ def test_the_largest_allowed_success_rate_and_one_job_are_accepted(report):
     report.check_report_config(cfg)
     with pytest.raises(SystemExit, match=r"paper.table3.naf.baseline has no entry for the threshold 0.02"):
         report.check_report_config({**cfg, "paper": {"table3": {"naf": {"nullspace": {"0.02": 1.0}}}}})
+
+
+def test_a_multirun_saved_above_the_given_directory_names_the_jobs_it_covers(report, tmp_path):
+    """An experiment that writes its runs below another's directory (``fig2`` into ``table2``) saves
+    its ``multirun.yaml`` above it: the report gives that multirun's command for the runs it covers,
+    each other run its own job's command, and a directory's own multirun always."""
+    from omegaconf import OmegaConf
+
+    def save_multirun(directory, task, params):
+        directory.mkdir(parents=True, exist_ok=True)
+        OmegaConf.save(OmegaConf.create({"hydra": {"mode": "MULTIRUN", "overrides": {"task": task, "hydra": []},
+                                                   "sweeper": {"params": params}}}), directory / "multirun.yaml")
+
+    def job(run_dir, task):
+        run_dir.mkdir(parents=True)
+        command = {"mode": "MULTIRUN", "task": task, "hydra": []}
+        (run_dir / "run_info.json").write_text(json.dumps([{"start_episode": 0, "command": command}]))
+        return {"dir": run_dir}
+
+    sweep = tmp_path / "multirun"
+    save_multirun(sweep, ["+experiment=fig2"], {"+fig2": "a,b", "seed": "0,1"})
+    runs = [job(sweep / "table2" / "a" / "seed0", ["+fig2=a", "seed=0", "+experiment=fig2"]),
+            job(sweep / "table2" / "b" / "seed1", ["+fig2=b", "seed=1", "+experiment=fig2"]),
+            job(sweep / "table2" / "c" / "seed0", ["env=panda_reach", "seed=0"])]
+    assert report.run_commands([sweep / "table2"], runs) == [
+        "python scripts/train.py -m +experiment=fig2", "python scripts/train.py -m env=panda_reach seed=0"]
+    save_multirun(sweep / "table2", ["+experiment=table2"], {"seed": "0,1,2"})  # covers none of them
+    assert report.run_commands([sweep / "table2"], runs) == [
+        "python scripts/train.py -m +experiment=table2", "python scripts/train.py -m +experiment=fig2",
+        "python scripts/train.py -m env=panda_reach seed=0"]
+    assert report.multirun_files(sweep / "table2") == [sweep / "table2" / "multirun.yaml", sweep / "multirun.yaml"]
