@@ -13,6 +13,7 @@ episodes: 20
 seed: 0
 
 hydra:
+  output_subdir: null   # scripts/evaluate.py writes .hydra/ itself, once the directory is its own
   run:
     # <env>/<safety>: the run's own with run=<dir> (scripts/evaluate.py's output_subdir)
     dir: outputs/evaluate/${evaluate_subdir:${run},${hydra:runtime.choices.env},${hydra:runtime.choices.safety}}/${now:%Y-%m-%d_%H-%M-%S}

@@ -19,4 +19,5 @@ out_dir: null           # default: the Hydra run directory
 
 hydra:
   run:
-    dir: outputs/render/${hydra:runtime.choices.env}/${now:%Y-%m-%d_%H-%M-%S}
+    # <env>: the run's own with run=<dir> (scripts/render.py's render_subdir)
+    dir: outputs/render/${render_subdir:${run},${hydra:runtime.choices.env}}/${now:%Y-%m-%d_%H-%M-%S}

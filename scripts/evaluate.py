@@ -11,8 +11,9 @@ and episode settings (as its accepted starts recorded them in ``run_info.json``,
 its ``.hydra/config.yaml``: its phases, its threshold), whatever ``conf/`` says today; ``env``,
 ``safety``, ``episode``, ``policy`` and ``command`` are then not to be given.
 
-Writes ``episodes.jsonl`` (one line per episode) into the Hydra run directory (refusing a directory
-that already holds one) and prints, as its
+Writes ``episodes.jsonl`` (one line per episode) and Hydra's record of the job (``.hydra/``) into
+the Hydra run directory, refusing a directory that already holds an ``episodes.jsonl`` before it
+writes anything there (but Hydra's ``evaluate.log``), and prints, as its
 last line, JSON ``{"env", "safety", "episodes", "violation_rate", "max_error", "success_rate", ...}``.
 ``violation_rate`` is the fraction of episodes in which any constraint's error exceeded the
 threshold (``safety.threshold``), measured at every controller step.
@@ -33,36 +34,24 @@ from nullspace_rl.evaluation import run_episode, summarize
 from nullspace_rl.experiment import make_experiment_env
 from nullspace_rl.policies import load_policy
 from nullspace_rl.settings import integer
-from nullspace_rl.training.critic_fit import load_run_config
-from nullspace_rl.training.loop import TrainingError
-from nullspace_rl.training.provenance import run_setup
+from nullspace_rl.training.provenance import output_subdir, run_setup, save_hydra_record
 
 log = logging.getLogger(__name__)
 
 
 #: What ``run=`` takes from the run: settings that must not be given with it.
 RUN_SETTINGS = ("env", "safety", "episode", "policy", "command")
-_TAKEN = "evaluate: {} already holds an evaluation's episodes; give another hydra.run.dir"
+_TAKEN = "evaluate: {} already exists (another evaluation's or a training run's episodes); give another hydra.run.dir"
 
 
-def output_subdir(run: str | None, env: str, safety: str) -> str:
-    """``<env>/<safety>`` of the output directory (``conf/evaluate.yaml``'s ``hydra.run.dir``): with
-    ``run=``, the run's own (``run`` if the run has no configuration, which :func:`evaluation_setup` reports)."""
-    if run is None:
-        return f"{env}/{safety}"
-    try:
-        cfg = load_run_config(Path(run))
-        return f"{cfg.env.name}/{cfg.safety.mode}"
-    except (TrainingError, OSError, AttributeError):
-        return "run"
-
-
+# <env>/<safety> of the output directory (conf/evaluate.yaml's hydra.run.dir): with run=, the run's own.
 OmegaConf.register_new_resolver("evaluate_subdir", output_subdir)
 
 
 def evaluation_setup(run: Path) -> tuple[DictConfig, str]:
     """The run's own configuration and its ``policy.pt``; ``ValueError`` naming an override of
-    :data:`RUN_SETTINGS` given with ``run=`` or a missing policy file."""
+    :data:`RUN_SETTINGS` given with ``run=``, ``FileNotFoundError`` for a run without a policy file
+    or a configuration."""
     setup, policy = run_setup(run, HydraConfig.get().overrides.task, RUN_SETTINGS)
     return setup, str(policy)
 
@@ -85,6 +74,7 @@ def main(cfg: DictConfig) -> None:
         f = open(results, "x")  # never over another evaluation's file, even one started at the same moment
     except FileExistsError:
         raise SystemExit(_TAKEN.format(results)) from None
+    save_hydra_record(out, cfg)  # only now: the directory is this evaluation's (conf/evaluate.yaml)
     with f:
         for i in range(episodes):
             _, s = run_episode(env, policy, int(setup.episode.max_policy_steps))

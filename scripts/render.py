@@ -22,7 +22,7 @@ import hydra  # noqa: E402
 import matplotlib  # noqa: E402
 import torch  # noqa: E402
 from hydra.core.hydra_config import HydraConfig  # noqa: E402
-from omegaconf import DictConfig  # noqa: E402
+from omegaconf import DictConfig, ListConfig, OmegaConf  # noqa: E402
 
 matplotlib.use("Agg")
 from matplotlib import image as mpimg  # noqa: E402
@@ -30,15 +30,22 @@ from matplotlib import image as mpimg  # noqa: E402
 from nullspace_rl.experiment import make_experiment_env  # noqa: E402
 from nullspace_rl.policies import load_policy  # noqa: E402
 from nullspace_rl.settings import flag, integer, real  # noqa: E402
-from nullspace_rl.training.provenance import run_setup  # noqa: E402
+from nullspace_rl.training.provenance import output_subdir, run_setup  # noqa: E402
 
 #: What ``run=`` takes from the run: settings that must not be given with it.
 RUN_SETTINGS = ("env", "safety", "episode", "policy", "command")
+
+# <env> of the output directory (conf/render.yaml's hydra.run.dir): with run=, the run's own.
+OmegaConf.register_new_resolver("render_subdir", output_subdir)
 
 
 def render_episode(env, policy, max_steps: int, width: int, height: int, camera: str):
     """Frames of one episode: after the reset, then after every policy step."""
     physics = env.base_env.physics
+    # The offscreen framebuffer is sized from the model's visual settings when the first frame is
+    # rendered (MuJoCo's default 640 x 480); the scene is built in code, so set them here.
+    visual = physics.model.vis.global_
+    visual.offwidth, visual.offheight = max(visual.offwidth, width), max(visual.offheight, height)
     frames = []
 
     def grab(*_):
@@ -55,6 +62,8 @@ def render_episode(env, policy, max_steps: int, width: int, height: int, camera:
 
 @hydra.main(config_path="../conf", config_name="render", version_base="1.3")
 def main(cfg: DictConfig) -> None:
+    if not isinstance(cfg.frames, ListConfig):
+        raise ValueError(f"frames: a list of policy steps (0 = after reset), e.g. [0, 25, 100], got {cfg.frames!r}")
     bad = [k for k in cfg.frames if isinstance(k, bool) or not isinstance(k, int) or k < 0]
     if bad:
         raise ValueError(f"frames: policy steps are integers >= 0 (0 = after reset), got {bad}")

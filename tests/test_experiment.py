@@ -172,12 +172,16 @@ def test_evaluate_script_reports_rates(tmp_path):
     lines = (tmp_path / "episodes.jsonl").read_text().splitlines()
     assert len(lines) == 2
     assert out["violation_rate"] == sum(json.loads(ln)["violated"] for ln in lines) / 2
-    # the same directory again (two evaluations started in the same second share the default one): refused
+    # the same directory again (two evaluations started in the same second share the default one):
+    # refused before anything is written there, Hydra's record of the job that made it included
+    assert "- safety=baseline" in (tmp_path / ".hydra" / "overrides.yaml").read_text().splitlines()
+    files = {p: p.read_bytes() for p in [tmp_path / "episodes.jsonl", *(tmp_path / ".hydra").iterdir()]}
+    assert len(files) == 4  # episodes.jsonl and .hydra's config.yaml, hydra.yaml, overrides.yaml
     env = {**os.environ, "MUJOCO_GL": "osmesa"}
-    again = subprocess.run([sys.executable, str(ROOT / "scripts" / "evaluate.py"), "episodes=1", f"hydra.run.dir={tmp_path}"],
-                           cwd=ROOT, env=env, capture_output=True, text=True, timeout=600)
-    assert again.returncode != 0 and "already holds an evaluation's episodes" in again.stderr, again.stderr[-2000:]
-    assert (tmp_path / "episodes.jsonl").read_text().splitlines() == lines
+    again = subprocess.run([sys.executable, str(ROOT / "scripts" / "evaluate.py"), "episodes=1", "env=panda_reach",
+                            f"hydra.run.dir={tmp_path}"], cwd=ROOT, env=env, capture_output=True, text=True, timeout=600)
+    assert again.returncode != 0 and "episodes.jsonl already exists" in again.stderr, again.stderr[-2000:]
+    assert {p: p.read_bytes() for p in files} == files
 
 
 def test_evaluate_script_refuses_a_missing_checkpoint(tmp_path):
@@ -223,7 +227,8 @@ def test_render_script_refuses_misread_settings(tmp_path):
     env = {**os.environ, "MUJOCO_GL": "osmesa"}
     for override, message in (("mp4=no", "mp4 must be true or false, got 'no'"),
                               ("width=0", "width must be an integer >= 1, got 0"),
-                              ("seed=1.5", "seed must be an integer >= 0, got 1.5")):
+                              ("seed=1.5", "seed must be an integer >= 0, got 1.5"),
+                              ("frames=5", "frames: a list of policy steps (0 = after reset), e.g. [0, 25, 100], got 5")):
         proc = subprocess.run([sys.executable, str(ROOT / "scripts" / "render.py"), override, f"hydra.run.dir={tmp_path}"],
                               cwd=ROOT, env=env, capture_output=True, text=True, timeout=600)
         assert proc.returncode != 0 and message in proc.stderr, proc.stderr[-2000:]
@@ -271,14 +276,15 @@ def test_the_book_task_is_solvable_through_the_safe_phase_entry():
 
 
 def test_render_script_writes_pictures(tmp_path):
-    out = _script("render.py", "env=panda_book", "episode.max_policy_steps=3", "frames=[0,3]", "width=160",
+    # 800 wide: more than MuJoCo's default offscreen framebuffer (640 x 480), which the scene leaves unset
+    out = _script("render.py", "env=panda_book", "episode.max_policy_steps=3", "frames=[0,3]", "width=800",
                   "height=120", "mp4=true", f"out_dir={tmp_path}", f"hydra.run.dir={tmp_path / 'run'}")
     files = [Path(f) for f in out["files"]]
     assert [f.name for f in files] == ["panda_book_step000.png", "panda_book_step003.png", "panda_book.mp4"]
     from matplotlib import image
 
     picture = image.imread(files[1])
-    assert picture.shape[:2] == (120, 160)
+    assert picture.shape[:2] == (120, 800)
     assert picture[..., :3].std() > 0.01  # not a blank frame
     assert files[2].stat().st_size > 1000
 

@@ -5,10 +5,13 @@ from __future__ import annotations
 import re
 import shutil
 import subprocess
+from pathlib import Path
 
 import pytest
 
-from nullspace_rl.training.provenance import code_info, override_keys, run_setup
+from nullspace_rl.training.provenance import code_info, output_subdir, override_keys, run_setup
+
+ROOT = Path(__file__).resolve().parents[1]
 
 
 @pytest.mark.parametrize("override", ["env=panda_reach", "env.goal=[0.1,0.2]", "+safety.threshold=0.1",
@@ -50,3 +53,18 @@ def test_code_info_reports_the_commit_and_whether_tracked_files_changed(tmp_path
     outside = tmp_path.parent / (tmp_path.name + "_nogit")
     outside.mkdir()
     assert (code_info(outside)["commit"], code_info(outside)["dirty"]) == (None, None)
+
+
+def test_an_output_directory_is_named_after_the_runs_own_env_and_safety(tmp_path):
+    from hydra import compose, initialize_config_dir
+    from omegaconf import OmegaConf
+
+    with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
+        cfg = compose(config_name="config", overrides=["env=panda_book", "safety=baseline"])
+    (tmp_path / ".hydra").mkdir()
+    OmegaConf.save(cfg, tmp_path / ".hydra" / "config.yaml")
+    assert output_subdir(str(tmp_path), "planar_reach") == "panda_book"
+    assert output_subdir(str(tmp_path), "planar_reach", "nullspace") == "panda_book/baseline"
+    assert output_subdir(None, "planar_reach", "nullspace") == "planar_reach/nullspace"
+    assert output_subdir(None, "planar_reach") == "planar_reach"
+    assert output_subdir(str(tmp_path / "missing"), "planar_reach") == "run"  # the script then says why

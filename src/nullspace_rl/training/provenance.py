@@ -180,6 +180,31 @@ def run_setup(run_dir: Path, overrides, owned) -> tuple[DictConfig, Path]:
     return run_config(run_dir), policy
 
 
+def output_subdir(run: str | None, env: str, safety: str | None = None) -> str:
+    """``<env>/<safety>`` (``<env>`` when ``safety`` is None) naming a script's output directory: the
+    env and safety mode of the run in ``run`` (:func:`run_config`) when it is given, else ``env`` and
+    ``safety``; ``"run"`` when ``run`` has no readable configuration (the script then says why)."""
+    if run is not None:
+        try:
+            cfg = run_config(Path(run))
+            env, safety = cfg.env.name, None if safety is None else cfg.safety.mode
+        except (OSError, AttributeError):
+            return "run"
+    return env if safety is None else f"{env}/{safety}"
+
+
+def save_hydra_record(directory: Path, cfg: DictConfig) -> None:
+    """Hydra's record of the running job, ``directory/.hydra/{config,hydra,overrides}.yaml``, as Hydra
+    writes it itself when ``hydra.output_subdir`` is set: for a script that turns that off so as to
+    write the record only once it knows the directory is its own."""
+    hydra_cfg = HydraConfig.get()
+    target = Path(directory) / ".hydra"
+    target.mkdir(parents=True, exist_ok=True)
+    OmegaConf.save(cfg, target / "config.yaml")
+    OmegaConf.save(OmegaConf.create({"hydra": hydra_cfg}), target / "hydra.yaml")
+    OmegaConf.save(hydra_cfg.overrides.task, target / "overrides.yaml")
+
+
 def run_command(run_dir: Path) -> dict | None:
     """The command (:func:`hydra_command`) of the run's latest start from its first episode: the one
     that made it (a resume repeats it with ``resume=true``; an earlier start from the first episode
