@@ -5,8 +5,9 @@ For the 3-DOF Table I stack and the Panda reaching stack, at batch 1, and per en
 MuJoCo physics step of the 3-DOF arm. States are drawn near the start pose with random velocities
 and commands. Each figure is the mean wall time of one pass over the states (after a warm-up).
 Prints a table and, as the last line, JSON:
-``{"planar_us_per_step", "panda_us_per_step", "panda_batch<batch>_us_per_env", "physics_us_per_step"}``
-for the first backend, and the same keys with ``_<backend>`` appended for the others.
+``{"planar_us_per_step", "panda_us_per_step", "panda_batch<batch>_us_per_env"}`` for the first backend,
+the same keys with ``_<backend>`` appended for the others, and ``"physics_us_per_step"`` once (the
+physics step does not depend on the backend).
 
 With ``compile_kinematics=true`` it also times the kinematics part of a Panda control step (forward
 kinematics of every link, then ``[J | p | ṗ | J̇q̇]`` of every task point), and that part together

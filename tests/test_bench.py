@@ -54,6 +54,7 @@ def test_bench_refuses_a_batch_env_it_does_not_build(tmp_path):
 @pytest.mark.parametrize(("script", "override", "message"), [
     ("bench.py", "train_parallel_episodes=[1]", "train_parallel_episodes entry must be an integer >= 2, got 1"),
     ("bench.py", "repeats=1.5", "repeats must be an integer >= 1, got 1.5"),
+    ("bench.py", "qp_solvers=[piqp,osqp]", "qp_solvers: give one or more of ['piqp', 'daqp'], got ['piqp', 'osqp']"),
     ("bench_controller.py", "physics_repeats=0", "physics_repeats must be an integer >= 1, got 0"),
     ("bench_controller.py", "qp_solvers=[]", "qp_solvers: give one or more of ['piqp', 'daqp'], got []"),
     ("bench_qp_solvers.py", "passes=0", "passes must be an integer >= 1, got 0"),
