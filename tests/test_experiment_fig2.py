@@ -29,7 +29,8 @@ def _sweep(experiment: str) -> list[list[str]]:
     return [[f"+experiment={experiment}", *job] for job in itertools.product(*values)]
 
 
-def test_fig2_runs_the_panels_runs_each_as_its_table_would(report):
+def test_fig2_runs_the_panels_runs_each_as_its_table_would(report, monkeypatch):
+    monkeypatch.setattr(HydraConfig.instance(), "cfg", None)  # _job sets the singleton; restored after the test
     expected = {(env, algo, safety or mode, seed)
                 for env, safety, algos, _ in report.PANELS.values() for algo in algos
                 for mode in (("nullspace", "baseline") if safety is None else (safety,)) for seed in (0, 1, 2)}
