@@ -34,8 +34,8 @@ from omegaconf import OmegaConf
 
 from nullspace_rl.training.agents import IGNORED_SCHEDULE
 from nullspace_rl.training.episode_log import read_episodes
-from nullspace_rl.training.provenance import (code_info, first_difference, read_run_info, run_command, run_config,
-                                              run_settings)
+from nullspace_rl.training.provenance import (code_info, first_difference, read_run_info, run_config,
+                                              run_settings, training_commands)
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
@@ -166,11 +166,13 @@ def hydra_file_command(path: Path) -> str:
     return train_command(**saved_command(path))
 
 
-def job_command(run_dir: Path) -> dict | None:
-    """The command of the job that made the run: as the start that made it recorded it, else its
-    ``.hydra/hydra.yaml`` (runs made before starts recorded their command); ``None`` when neither."""
-    command, saved = run_command(run_dir), run_dir / ".hydra" / "hydra.yaml"
-    return command if command is not None else (saved_command(saved) if saved.is_file() else None)
+def job_commands(run_dir: Path) -> list[dict]:
+    """The commands of the jobs that trained the run, as its starts recorded them
+    (:func:`~nullspace_rl.training.provenance.training_commands`: the one that made it, then any
+    resume that trained it further), else its ``.hydra/hydra.yaml`` (runs made before starts
+    recorded their command); ``[]`` when neither."""
+    commands, saved = training_commands(run_dir), run_dir / ".hydra" / "hydra.yaml"
+    return commands if commands else ([saved_command(saved)] if saved.is_file() else [])
 
 
 def sweep_covers(multirun: dict, task: list[str]) -> bool:
@@ -200,8 +202,7 @@ def run_commands(dirs: list[Path], runs: list[dict]) -> list[str]:
     of each job no such multirun covers; each command once."""
     commands = []
     for d in dirs:
-        jobs = [job_command(r["dir"]) for r in runs if r["dir"].is_relative_to(Path(d))]
-        jobs = [c for c in jobs if c is not None]
+        jobs = [c for r in runs if r["dir"].is_relative_to(Path(d)) for c in job_commands(r["dir"])]
         for mr in multirun_files(d):
             multirun = saved_hydra(mr)
             covered = [c for c in jobs if sweep_covers(multirun, c["task"])]

@@ -102,14 +102,29 @@ def test_override_values_are_compared_as_yaml_reads_them(report):
 def test_a_job_command_is_the_recorded_one_else_hydras_saved_one(report, tmp_path):
     from omegaconf import OmegaConf
 
-    assert report.job_command(tmp_path) is None
+    assert report.job_commands(tmp_path) == []
     (tmp_path / ".hydra").mkdir()
     OmegaConf.save(OmegaConf.create({"hydra": {"mode": "RUN", "overrides": {"task": ["seed=3"], "hydra": []}}}),
                    tmp_path / ".hydra" / "hydra.yaml")
-    assert report.job_command(tmp_path) == {"mode": "RUN", "task": ["seed=3"], "hydra": []}
+    assert report.job_commands(tmp_path) == [{"mode": "RUN", "task": ["seed=3"], "hydra": []}]
     recorded = {"mode": "RUN", "task": ["seed=4"], "hydra": []}
     (tmp_path / "run_info.json").write_text(json.dumps([{"start_episode": 0, "command": recorded}]))
-    assert report.job_command(tmp_path) == recorded
+    assert report.job_commands(tmp_path) == [recorded]
+
+
+def test_a_run_resumed_to_train_longer_lists_that_resume_too(report, tmp_path):
+    """The page's commands must make the episodes its tables count: a resume that raised
+    ``train.episodes`` is listed after the command that made the run; one that found it finished not."""
+    made = {"mode": "RUN", "task": ["seed=4", "train.episodes=2"], "hydra": []}
+    longer = {"mode": "RUN", "task": ["seed=4", "train.episodes=4", "resume=true"], "hydra": []}
+    again = {"mode": "RUN", "task": ["seed=4", "train.episodes=4", "resume=true", "logger=csv"], "hydra": []}
+    records = [{"start_episode": 0, "command": made, "settings": {"train": {"episodes": 2}}},
+               {"start_episode": 2, "command": longer, "settings": {"train": {"episodes": 4}}},
+               {"start_episode": 4, "command": again, "settings": {"train": {"episodes": 4}}}]
+    (tmp_path / "run_info.json").write_text(json.dumps(records))
+    assert report.job_commands(tmp_path) == [made, longer]
+    assert report.run_commands([tmp_path], [{"dir": tmp_path}]) == [
+        "python scripts/train.py seed=4 train.episodes=2", "python scripts/train.py seed=4 train.episodes=4 resume=true"]
 
 
 def test_runs_that_started_and_have_no_summary_are_unfinished(report, tmp_path):

@@ -214,6 +214,21 @@ def run_command(run_dir: Path) -> dict | None:
                  if r.get("command") and r.get("start_episode") == 0), None)
 
 
+def training_commands(run_dir: Path) -> list[dict]:
+    """The commands of the starts that trained the run: :func:`run_command`'s, then that of each
+    later start from a later episode that had episodes left to train (a resume after an interruption,
+    or one that raised ``train.episodes``; a resume that found the run finished trained nothing and is
+    left out); ``[]`` when no start from the first episode recorded its command."""
+    records = read_run_info(run_dir)
+    made = next((i for i in reversed(range(len(records)))
+                 if records[i].get("command") and records[i].get("start_episode") == 0), None)
+    if made is None:
+        return []
+    later = [r for r in records[made + 1:] if r.get("command") and r.get("start_episode", 0) > 0
+             and ((r.get("settings") or {}).get("train") or {}).get("episodes", 0) > r["start_episode"]]
+    return [records[made]["command"], *(r["command"] for r in later)]
+
+
 def run_settings(cfg, keys=RUN_SETTINGS) -> dict:
     """``keys`` of the run's composed config as plain values (default: every part that decides what
     the run trains, not ``resume``, logging or threads)."""
