@@ -285,6 +285,9 @@ def test_command_errors(controller):
         controller.solve(q, qd, torch.zeros(3, dtype=torch.float64))
     with pytest.raises(ValueError, match="q"):
         controller.solve(torch.tensor([float("nan"), 0.0, 0.0], dtype=torch.float64), qd, torch.zeros(2, dtype=torch.float64))
+    empty = torch.zeros(0, 3, dtype=torch.float64)
+    with pytest.raises(ValueError, match=r"q holds no state \(shape \(0, 3\)\): the controller solves a batch of one"):
+        controller.solve(empty, empty, torch.zeros(0, 2, dtype=torch.float64))
 
 
 def test_controller_config_errors(model):
@@ -305,6 +308,11 @@ def test_controller_config_errors(model):
     elsewhere = PlaneConstraint(PointRef("no_such_link", torch.zeros(3, dtype=torch.float64)), [0, 1, 0], 0.0, name="far")
     with pytest.raises(ControllerConfigError, match="level 0, task 'far':.*no_such_link"):
         HierarchicalController(robot, [[elsewhere]], DT)
+    lost = AccelerationCommand(PointRef("no_such_link", torch.zeros(3, dtype=torch.float64)), [[1, 0, 0]], name="rl")
+    with pytest.raises(ControllerConfigError, match="level 1, task 'rl':.*no_such_link"):
+        HierarchicalController(robot, [[plane], [lost]], DT)  # the command task too, before any command
+    with pytest.raises(ControllerConfigError, match="level 0: a level is a list of tasks, got PlaneConstraint"):
+        HierarchicalController(robot, [plane], DT)
     # The stack is fixed once checked: the command task and the unique names stay true.
     fixed = HierarchicalController(robot, [[plane]], DT)
     with pytest.raises(TypeError):

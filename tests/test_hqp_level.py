@@ -95,6 +95,29 @@ def test_rows_whose_squares_overflow_are_refused():
             HierarchicalQP(2, solver=solver).solve([level])
 
 
+@pytest.mark.parametrize("solver", ["piqp", "daqp"])
+def test_inequality_rows_whose_squared_norms_overflow_are_refused(solver):
+    """DAQP returned x0 = 0.99995 marked solved for x0 <= -1 written with entries of 1e155."""
+    s = 1e155
+    top = Level(A_ineq=np.array([[s, 0.0, 0.0]]), b_ineq=np.array([-s]))
+    with pytest.raises(HQPConfigError, match=r"level 0: the squared norm of an A_ineq row overflows float64"):
+        HierarchicalQP(3, solver=solver).solve([top, Level(A_eq=np.eye(3), b_eq=np.ones(3))])
+    if solver == "daqp":  # just inside float64 DAQP solves it, and the row holds (PIQP's iterations fail on such scales)
+        s = 1e150
+        top = Level(A_ineq=np.array([[s, 0.0, 0.0]]), b_ineq=np.array([-s]))
+        result = HierarchicalQP(3, solver=solver).solve([top, Level(A_eq=np.eye(3), b_eq=np.ones(3))])
+        assert result.ok and result.x[0] <= -1.0 + 1e-6
+
+
+@pytest.mark.parametrize("solver", ["piqp", "daqp"])
+def test_rows_too_large_on_a_lower_level_are_refused_before_any_solve(solver):
+    qp = HierarchicalQP(3, solver=solver)
+    top = Level(A_ineq=np.array([[1.0, 0.0, 0.0]]), b_ineq=np.array([-1.0]))
+    with pytest.raises(HQPConfigError, match=r"level 1: A_eqᵀA_eq"):
+        qp.solve([top, Level(A_eq=np.array([[1e200, 0.0, 0.0]]), b_eq=np.array([1.0]))])
+    assert qp._workspaces == [[]]  # no level's solver was set up
+
+
 @pytest.mark.parametrize(
     "kwargs, word",
     [

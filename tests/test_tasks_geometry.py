@@ -548,23 +548,40 @@ def test_a_point_at_a_sphere_centre_gets_the_same_row_moving_or_not():
 def test_settings_assigned_after_construction_are_checked_as_at_construction():
     robot = get_robot("planar3")
     ee = robot.site("ee")
+    state = robot.state(*random_state(robot, 1, 0))
     box = BoxConstraint(ee, [-1.0, -1.0, -1.0], [1.0, 1.0, 1.0])
+    box.rows(state)
+    box.lower = [2.0, 2.0, 2.0]  # moved to a disjoint box one corner after the other: checked at the next rows
     with pytest.raises(TaskConfigError, match=r"lower must be < upper on every axis; not on x, y, z"):
-        box.lower = [2.0, 2.0, 2.0]
-    with pytest.raises(TaskConfigError, match=r"lower must be < upper on every axis; not on z"):
-        box.upper = [1.0, 1.0, -1.0]
-    assert box.lower.tolist() == [-1.0, -1.0, -1.0] and box.upper.tolist() == [1.0, 1.0, 1.0]
+        box.rows(state)
     box.upper = [3.0, 3.0, 3.0]
-    assert box.linear_map()[1].tolist()[-3:] == [-3.0, -3.0, -3.0]
+    assert box.linear_map()[1].tolist() == [2.0, 2.0, 2.0, -3.0, -3.0, -3.0]
+    box.upper = [3.0, 3.0, 2.0]
+    with pytest.raises(TaskConfigError, match=r"lower must be < upper on every axis; not on z"):
+        box.error(state)
+    with pytest.raises(TaskConfigError, match=r"upper"):
+        box.upper = [3.0, 3.0]
+
+    target = PointTarget(ee, [0.5, 0.0, 0.0])
+    target.points.offsets = torch.zeros(2, 3, dtype=F64)
+    target.points.links = [ee.link, ee.link]
+    with pytest.raises(TaskConfigError, match=r"target holds 1 goals for 2 points; assign a target"):
+        target.rows(state)
+    target.target = [0.5, 0.0, 0.0]
+    assert target.rows(state).A.shape == (1, 6, robot.dof)
 
     command = AccelerationCommand(ee, [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
     a = torch.tensor([0.5, 0.0], dtype=F64)
     command.set_command(a)
     a[0] = float("nan")  # the caller's tensor, written after: not the command
-    state = robot.state(*random_state(robot, 1, 0))
     assert torch.isfinite(command.rows(state).b).all()
     command.axes = [[1.0, 0.0, 0.0]]
     with pytest.raises(Exception, match=r"the command has 2 components, the axes 1"):
+        command.rows(state)
+    command.axes = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0]]
+    command.points.offsets = torch.zeros(2, 3, dtype=F64)
+    command.points.links = [ee.link, "link2"]
+    with pytest.raises(TaskConfigError, match=r"the command moves a single point, the task now has 2"):
         command.rows(state)
 
     stack = TaskStack([Posture([0.0, 0.0, 0.0])])

@@ -87,6 +87,10 @@ class HierarchicalController:
             raise ControllerConfigError(f"compile must be True or False, got {compile!r}")
         if not levels:
             raise ControllerConfigError("levels must hold at least one priority level")
+        for p, level in enumerate(levels):
+            if not isinstance(level, (list, tuple)):
+                raise ControllerConfigError(f"level {p}: a level is a list of tasks, got {type(level).__name__} "
+                                            "(levels: a list of such lists, highest priority first)")
         self._levels = tuple(tuple(level) for level in levels)
         for p, level in enumerate(self._levels):
             for task in level:
@@ -121,16 +125,17 @@ class HierarchicalController:
     def _check_tasks_fit_robot(self) -> None:
         """``ControllerConfigError`` naming the level and task whose rows cannot be evaluated on this
         robot (a link it does not have, a joint vector of another size): found here, not at the
-        first :meth:`solve`. The command task's rows need a command and are left to :meth:`solve`."""
+        first :meth:`solve`. The command task's rows need a command: its kinematics are checked."""
         with torch.inference_mode():
             q = torch.zeros(1, self.robot.dof, dtype=torch.float64)
             state = KinematicState(self.robot, q, torch.zeros_like(q), *self.robot.transforms(q))
             for p, level in enumerate(self.levels):
                 for task in level:
-                    if task is self.command_task:
-                        continue
                     try:
-                        task.rows(state)
+                        if task is self.command_task:
+                            task.kinematics(state)
+                        else:
+                            task.rows(state)
                     except Exception as exc:  # noqa: BLE001  (re-raised with the task named)
                         raise ControllerConfigError(f"level {p}, task {task.name!r}: {exc}") from exc
 
@@ -271,10 +276,12 @@ class HierarchicalController:
         with torch.inference_mode():
             if self.compile:
                 q, qd = self.robot.joint_state(q, qd)
+                _check_not_empty(q)
                 rows = self._compiled_level_rows(q, qd)
             else:
                 state = self.state(q, qd)
                 q, qd = state.q, state.qd
+                _check_not_empty(q)
                 rows = self._level_rows(state)
         batch = q.shape[0]
         # Rows checked once for the whole batch (finite, float64 from torch, shapes by construction):
@@ -310,6 +317,11 @@ class HierarchicalController:
         """Each task's signed error ``e`` (``(B, dim)``) at ``(q, q̇)``, keyed by task name."""
         state = self.state(q, qd)
         return {t.name: t.error(state) for t in self.tasks}
+
+
+def _check_not_empty(q: torch.Tensor) -> None:
+    if q.shape[0] == 0:
+        raise ValueError(f"q holds no state (shape {tuple(q.shape)}): the controller solves a batch of one or more")
 
 
 def _failure(result: HQPResult) -> tuple[int, str, int]:

@@ -6,5 +6,6 @@ class HQPConfigError(ValueError):
 
     Raised at construction (:class:`~nullspace_rl.hqp.Level`,
     :class:`~nullspace_rl.hqp.HierarchicalQP`) or at the start of
-    :meth:`~nullspace_rl.hqp.HierarchicalQP.solve`, never after a solver has run.
+    :meth:`~nullspace_rl.hqp.HierarchicalQP.solve` (including rows whose squares overflow float64),
+    never after a solver has run.
     """

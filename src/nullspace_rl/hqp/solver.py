@@ -172,8 +172,8 @@ class HierarchicalQP:
             :class:`HQPResult`; ``x`` is the optimum of the last level solved.
 
         Raises:
-            HQPConfigError: an item is not a :class:`Level`, or a level's ``A`` does not
-                have ``n`` columns.
+            HQPConfigError: an item is not a :class:`Level`, a level's ``A`` does not
+                have ``n`` columns, or a level's rows are too large to square in float64.
         """
         levels = list(levels)  # a generator would be used up by the check
         for p, level in enumerate(levels):
@@ -196,8 +196,10 @@ class HierarchicalQP:
         Raises:
             HQPConfigError: an item is not a :class:`LevelBatch`, a level's ``A`` does not have
                 ``n`` columns, the levels' batch sizes differ (from each other or ``batch_size``),
-                ``batch_size`` or the levels' batch size is not a positive integer, or no level has
-                rows and ``batch_size`` is not given.
+                ``batch_size`` or the levels' batch size is not a positive integer, no level has
+                rows and ``batch_size`` is not given, or a level's rows are too large to square in
+                float64 (``A_eqᵀA_eq``, ``A_eqᵀb_eq``, an ``A_ineq`` row's squared norm). All of it
+                is checked before any level is solved.
         """
         levels = list(levels)
         B = self._check_batch(levels, batch_size)
@@ -216,17 +218,14 @@ class HierarchicalQP:
         k = 0  # frozen rows so far
         key: tuple = ()  # row counts of the levels so far: a level's QP shape
         band_frozen = False
+        normals = _checked_normal_equations(levels, n, lam)  # every level's, before any solver runs
         for p, level in enumerate(levels):
             m_ineq, m_eq = level.m_ineq, level.m_eq
             key += ((m_ineq, m_eq),)
             if m_ineq == 0 and m_eq == 0:
                 slacks.append(np.zeros((B, 0)))
                 continue
-            normal = normal_equations(level, n, lam)
-            if m_eq and not (np.isfinite(normal[0]).all() and np.isfinite(normal[1]).all()):
-                raise HQPConfigError(f"level {p}: A_eqᵀA_eq or A_eqᵀb_eq overflows float64 (A_eq entries up to "
-                                     f"{np.abs(level.A_eq).max():.3g}, b_eq up to {np.abs(level.b_eq).max():.3g}): "
-                                     "scale the level's rows")
+            normal = normals[p]
             # Once a band is frozen, an unconstrained optimum inside it would be a coincidence.
             # With DAQP, a level with equality rows goes straight to the solver: an active-set solve
             # from the last active set costs less than the linear solve and test of the shortcut,
@@ -380,6 +379,32 @@ class HierarchicalQP:
         elif ws.arrays is not arrays:
             ws.bind(arrays, element)
         return ws
+
+
+def _checked_normal_equations(levels: Sequence[LevelBatch], n: int, lam: float) -> list:
+    """Each level's :func:`normal_equations` (``None`` for a level without rows), after checking
+    that no level's rows are too large to square in float64: ``A_eqᵀA_eq`` and ``A_eqᵀb_eq``, and
+    the squared norms of the ``A_ineq`` rows (which the backends form when they scale a problem; an
+    overflow there gave a solution marked solved that violates the rows), must be finite.
+    HQPConfigError naming the level otherwise."""
+    normals = []
+    for p, level in enumerate(levels):
+        if level.m_ineq == 0 and level.m_eq == 0:
+            normals.append(None)
+            continue
+        normal = normal_equations(level, n, lam)
+        if level.m_eq and not (np.isfinite(normal[0]).all() and np.isfinite(normal[1]).all()):
+            raise HQPConfigError(f"level {p}: A_eqᵀA_eq or A_eqᵀb_eq overflows float64 (A_eq entries up to "
+                                 f"{np.abs(level.A_eq).max():.3g}, b_eq up to {np.abs(level.b_eq).max():.3g}): "
+                                 "scale the level's rows")
+        if level.m_ineq:
+            with np.errstate(over="ignore"):
+                squared_norms = np.einsum("bij,bij->bi", level.A_ineq, level.A_ineq)
+            if not np.isfinite(squared_norms).all():
+                raise HQPConfigError(f"level {p}: the squared norm of an A_ineq row overflows float64 (entries up "
+                                     f"to {np.abs(level.A_ineq).max():.3g}): scale the level's rows")
+        normals.append(normal)
+    return normals
 
 
 def _check_columns(p: int, A_ineq: np.ndarray | None, A_eq: np.ndarray | None, n: int) -> None:

@@ -73,6 +73,9 @@ class AccelerationCommand(OnPoints, Task):
         if self.command.shape[-1] != self.dim:  # the axes were assigned anew since
             raise CommandError(f"{self.name}: the command has {self.command.shape[-1]} components, the axes "
                                f"{self.dim}; set a command for the new axes")
+        if len(self.points) != 1:  # links and offsets were assigned anew since
+            raise TaskConfigError(f"{self.name}: the command moves a single point, the task now has "
+                                  f"{len(self.points)}")
         data = self.points.quantity(state).linear(self.axes).data  # (B, 1, d, n + 3): [S J | S p | S ṗ | S J̇q̇]
         bsz = data.shape[0]
         a = self.command.to(data.device)

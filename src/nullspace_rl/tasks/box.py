@@ -32,33 +32,29 @@ class BoxConstraint(LinearPointTask):
     def __init__(self, points, lower, upper, *, kp: float = 1.0, kd: float = 2.0, name: str = "box"):
         super().__init__(name, kp, kd)
         self.points = PointSet(points)
-        self._lower = None
-        self.upper = upper
         self.lower = lower
+        self.upper = upper
+        _check_corners(self.lower, self.upper)
         self._map = None  # (lower, upper, M, c), see linear_map
 
     @property
     def lower(self) -> torch.Tensor:
-        """``(3,)``: the lower corner (assigned: checked below :attr:`upper` on every axis)."""
+        """``(3,)``: the lower corner (assigned later: checked below :attr:`upper` at the next rows,
+        so that the two corners can be assigned one after the other)."""
         return self._lower
 
     @lower.setter
     def lower(self, value) -> None:
-        lower = as_vector("lower", value, 3)
-        _check_corners(lower, self.upper)
-        self._lower = lower
+        self._lower = as_vector("lower", value, 3)
 
     @property
     def upper(self) -> torch.Tensor:
-        """``(3,)``: the upper corner (assigned: checked above :attr:`lower` on every axis)."""
+        """``(3,)``: the upper corner (assigned later: checked above :attr:`lower` at the next rows)."""
         return self._upper
 
     @upper.setter
     def upper(self, value) -> None:
-        upper = as_vector("upper", value, 3)
-        if self._lower is not None:  # (the constructor sets upper first)
-            _check_corners(self._lower, upper)
-        self._upper = upper
+        self._upper = as_vector("upper", value, 3)
 
     @property
     def dim(self) -> int:
@@ -78,6 +74,7 @@ class BoxConstraint(LinearPointTask):
         """``M = [−I; I]`` ``(6, 3)``, ``c = [lower; −upper]``."""
         m = self._map
         if m is None or m[0] is not self.lower or m[1] is not self.upper:
+            _check_corners(self.lower, self.upper)
             with torch.inference_mode(False):  # kept across calls: never an inference tensor
                 eye = torch.eye(3, dtype=torch.float64)
                 m = self._map = (self.lower, self.upper, torch.cat([-eye, eye]), torch.cat([self.lower, -self.upper]))

@@ -110,9 +110,10 @@ class Quantity:
         ``ρ̇ = u·ẋ``, ``J_ρ = uᵀ J``, ``J̇_ρ q̇ = u·(J̇ q̇) + (‖ẋ‖² − (u·ẋ)²)/ρ``.
 
         Where ``ρ < eps`` (``x`` vanishes: a point at a sphere's centre, on a cylinder's axis) the
-        direction is undefined: ``u = 0``, so ``J_ρ = 0`` and ``ρ̇ = 0``, and the curvature term is 0
-        too (divided by ``eps`` it would grow with ``‖ẋ‖²`` and switch the row off for a moving
-        point): a constraint row there asks ``0 ≤ −Kp·e``, met only by the QP's slack.
+        direction is undefined: ``u = x / eps`` (``‖u‖ = ρ / eps < 1``, and ``u = 0`` at ``x = 0``), so
+        ``J_ρ`` and ``ρ̇`` shrink to 0 with ``ρ``, and the curvature term is 0 (divided by ``eps`` it
+        would grow with ``‖ẋ‖²`` and switch the row off for a moving point): at ``x = 0`` a
+        constraint row asks ``0 ≤ −Kp·e``, met only by the QP's slack.
         """
         x, xd = self.data[..., _VALUE], self.data[..., _RATE]
         rho = torch.linalg.vector_norm(x, dim=-1, keepdim=True)  # (B, K, 1)

@@ -56,6 +56,9 @@ class PointTarget(OnPoints, QuantityTask):
         return len(self.points) * self.axes.shape[0]
 
     def quantity(self, state) -> Quantity:
+        if self.target.shape[0] != len(self.points):  # the points were assigned anew since
+            raise TaskConfigError(f"{self.name}: target holds {self.target.shape[0]} goals for {len(self.points)} "
+                                  "points; assign a target for the new points")
         p = self.points.quantity(state)
         offset = -(self.target @ self.axes.T).to(p.data)  # (K, d)
         return p.linear(self.axes, offset)
