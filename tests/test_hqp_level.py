@@ -149,6 +149,7 @@ def test_rows_too_large_on_a_lower_level_are_refused_before_any_solve(solver):
         (dict(n=3, solver_settings={"eps_abs": np.inf}), "eps_abs=inf.*not finite"),
         (dict(n=3, retry_settings={"tau": 2.0}), "retry_settings: tau=2.0"),
         (dict(n=3, log_failures="no"), "log_failures must be True or False"),
+        (dict(n=3, shortcut="no"), "shortcut must be True or False, got 'no'"),
     ],
 )
 def test_bad_solver_parameters_raise(kwargs, word):

@@ -46,6 +46,7 @@ BAD = {
     "kp zero": ("kp", lambda: PlaneConstraint(EE, Z, 0.0, kp=0.0)),
     "kd negative": ("kd", lambda: PlaneConstraint(EE, Z, 0.0, kd=-1.0)),
     "kp infinite": ("kp", lambda: PlaneConstraint(EE, Z, 0.0, kp=float("inf"))),
+    "kp a flag": ("kp must be a positive number, got True", lambda: PlaneConstraint(EE, Z, 0.0, kp=True)),
     "points not PointRef": ("points", lambda: PlaneConstraint("link3", Z, 0.0)),
     "points empty": ("points", lambda: PlaneConstraint([], Z, 0.0)),
     "point offset of dimension 2": ("offset", lambda: PlaneConstraint(PointRef("link3", torch.zeros(2)), Z, 0.0)),

@@ -314,7 +314,8 @@ class HierarchicalController:
         )
 
     def errors(self, q, qd) -> dict[str, torch.Tensor]:
-        """Each task's signed error ``e`` (``(B, dim)``) at ``(q, q̇)``, keyed by task name."""
+        """Each task's signed error ``e`` at ``(q, q̇)``, keyed by task name: ``(B, dim)``, and
+        ``(B, 0)`` for the command task, which has no error of its own."""
         state = self.state(q, qd)
         return {t.name: t.error(state) for t in self.tasks}
 

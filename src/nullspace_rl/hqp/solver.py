@@ -135,10 +135,11 @@ class HierarchicalQP:
         self.regularization = float(regularization)
         self.equality_band = float(equality_band)
         self.inequality_band = float(inequality_band)
+        for name, flag in (("shortcut", shortcut), ("log_failures", log_failures)):
+            if not isinstance(flag, (bool, np.bool_)):
+                raise HQPConfigError(f"HierarchicalQP: {name} must be True or False, got {flag!r}")
         self.shortcut = bool(shortcut)
-        if not isinstance(log_failures, bool):
-            raise HQPConfigError(f"HierarchicalQP: log_failures must be True or False, got {log_failures!r}")
-        self.log_failures = log_failures
+        self.log_failures = bool(log_failures)
         self._solver = solver
         piqp_settings = {
             "eps_abs": eps_abs,

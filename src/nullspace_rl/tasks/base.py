@@ -98,6 +98,8 @@ class Task(ABC):
 def check_positive(name: str, value: float) -> float:
     """Return ``value`` as a float if it is a finite positive number (a gain, time step, radius, ...),
     else raise :class:`TaskConfigError` naming ``name``."""
+    if isinstance(value, bool):  # float(True) is 1.0: a flag where a number belongs
+        raise TaskConfigError(f"{name} must be a positive number, got {value!r}")
     try:
         v = float(value)
     except (TypeError, ValueError):
