@@ -48,7 +48,10 @@ class ControlOutput:
     """Result of one control step for a batch of ``B`` states.
 
     - ``qdd``: joint accelerations, ``(B, n)`` float64.
-    - ``slacks``: one ``(B, m_p)`` tensor per level (inequality rows, then equality rows).
+    - ``slacks``: one ``(B, m_p)`` tensor per level (inequality rows, then equality rows), each
+      evaluated at its own level's optimum (:attr:`~nullspace_rl.hqp.HQPResult.slacks`), which the
+      returned ``qdd`` of a lower level may move within the frozen bands; where a level failed, its
+      rows and those below it are evaluated at the returned ``qdd``.
     - ``failed_level``: ``(B,)`` int64, −1 where every level solved, else the first failed level.
     - ``braked``: ``(B,)`` bool, True where no level with rows solved (level 0 failed, or a level
       below only empty ones) and the braking fallback was used.

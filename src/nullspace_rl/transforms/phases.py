@@ -220,8 +220,10 @@ def target_phase_safe(tasks: Sequence[Task], spec: Mapping, path: str) -> Condit
     command presses against settles slightly outside its bound (by about the frozen-row band of
     :class:`~nullspace_rl.hqp.HierarchicalQP`, 1e-6 for unit-size rows), so with ``tolerance = 0`` a
     constraint of the entered phase that the current phase already enforces, and that the command
-    is pushing against, blocks the switch for good. :func:`unsafe_entry_rows` lists the rows that
-    fail the check at a state.
+    is pushing against, blocks the switch for good. The check is of the continuous-time dynamics;
+    a simulated arm controlled at a finite rate can go further (docs/envs.md, "Entering a constraint
+    phase safely", measures it). :func:`unsafe_entry_rows` lists the rows that fail the check at a
+    state.
     """
     margin, tolerance = _entry_settings(spec, path)
     checked = _checked_tasks(tasks)
