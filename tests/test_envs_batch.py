@@ -95,6 +95,22 @@ def test_envs_that_cannot_be_batched_are_refused_by_index():
     # the batch reports env 0's configuration, and a safety layer is built on it
     with pytest.raises(EnvConfigError, match="env 1's config differs from env 0's at control_timestep"):
         ArmEnvBatch([make_env("planar_reach"), make_env("planar_reach", control_timestep=0.02)])
+    one = make_env("planar_reach")
+    with pytest.raises(EnvConfigError, match=r"envs \[1, 2\] repeat an earlier env object"):
+        ArmEnvBatch([one] * 3)
+
+
+def test_a_batch_refuses_an_action_not_finite_before_any_element_steps():
+    batch = ArmEnvBatch([make_env("planar_reach") for _ in range(3)])
+    td = batch.reset()
+    action = torch.ones(3, 3, dtype=F64)
+    action[2, 1] = float("nan")
+    with pytest.raises(ValueError, match=r"action: the joint velocity command must be finite; elements \[2\]"):
+        batch.step(td.set("action", action))
+    assert [env.physics.data.time for env in batch.envs] == [0.0, 0.0, 0.0]
+    td["_step"] = torch.tensor([True, True, False])  # the element left out of the step is not checked
+    batch.step(td)
+    assert [env.physics.data.time for env in batch.envs] == pytest.approx([0.01, 0.01, 0.0])
 
 
 def test_an_action_of_another_shape_or_not_finite_is_refused_by_name():

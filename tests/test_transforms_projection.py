@@ -48,6 +48,8 @@ def test_specs_and_output_keys(robot):
     assert [obs["nullspace", f"slack_level_{p}"].shape[-1] for p in range(4)] == [32, 7, 2, 3]
     assert obs["nullspace", "qp_failed"].dtype == torch.bool
     assert obs["nullspace", "failed_level"].dtype == torch.int64
+    # Asked directly, the transform maps the base env's action spec as the env's own spec says.
+    assert env.transform.transform_action_spec(env.base_env.full_action_spec.clone()) == env.full_action_spec
     # The base env's specs are left as they were.
     assert env.base_env.full_action_spec["action"].shape == (3,)
     assert "nullspace" not in env.base_env.full_observation_spec.keys()

@@ -37,6 +37,10 @@ class ArmEnvBatch(EnvBase):
         if not envs:
             raise EnvConfigError("ArmEnvBatch needs at least one env")
         first = envs[0]
+        repeated = sorted({i for i, env in enumerate(envs) for other in envs[:i] if other is env})
+        if repeated:  # e.g. [make_env(...)] * B: one physics stepped B times per step
+            raise EnvConfigError(f"ArmEnvBatch: envs {repeated} repeat an earlier env object; a batch needs one env "
+                                 "per element (call make_env once for each)")
         for i, env in enumerate(envs):
             if not isinstance(env, NullspaceDMControlEnv) or env.batch_size != torch.Size([]):
                 raise EnvConfigError(f"ArmEnvBatch: env {i} is {env!r}, not an unbatched NullspaceDMControlEnv")
@@ -105,7 +109,12 @@ class ArmEnvBatch(EnvBase):
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
         action = tensordict.get(self._action_key).detach().cpu().numpy()
-        for i in self._elements(tensordict.get("_step", None)):
+        elements = self._elements(tensordict.get("_step", None))
+        bad = [i for i in elements if not np.isfinite(action[i]).all()]
+        if bad:  # refused before any element steps, as an env alone refuses before its step
+            raise ValueError(f"action: the joint velocity command must be finite; elements {bad} are not "
+                             f"(element {bad[0]}: {action[bad[0]].tolist()})")
+        for i in elements:
             observation, reward, terminated, truncated, physics_error = self.envs[i].step_arrays(action[i])
             self._write_observation(i, observation)
             self._latest[self._reward_key][i] = reward

@@ -215,7 +215,7 @@ def _check_actuators(physics, robot: Robot) -> None:
 
 def _check_start(q, robot: Robot, limits_name: str) -> np.ndarray:
     try:
-        q = np.asarray(q, dtype=np.float64).reshape(-1)
+        q = scene_mod.float_array(q).reshape(-1)
     except (TypeError, ValueError):
         raise EnvConfigError(f"start_q must be {robot.dof} numbers, got {q!r}") from None
     if q.shape != (robot.dof,) or not np.all(np.isfinite(q)):
@@ -287,7 +287,7 @@ def _check_goal(cfg: Mapping, physics, robot: Robot, end_effector: str, rl_task:
     model = physics.model.ptr
     value = require(cfg, "goal")
     try:
-        goal = np.asarray(value, dtype=np.float64).reshape(-1)
+        goal = scene_mod.float_array(value).reshape(-1)
     except (TypeError, ValueError):
         goal = None
     if goal is None or goal.shape[0] != dim or not np.all(np.isfinite(goal)):
@@ -306,8 +306,11 @@ def _check_goal(cfg: Mapping, physics, robot: Robot, end_effector: str, rl_task:
 
 
 def _check_lines(cfg: Mapping, physics, robot: Robot, corners: list[str]) -> None:
-    lines = np.asarray(require(cfg, "target_lines"), dtype=np.float64)
-    if lines.shape != (len(corners), 2) or not np.all(np.isfinite(lines)):
+    try:
+        lines = scene_mod.float_array(require(cfg, "target_lines"))
+    except (TypeError, ValueError):
+        lines = None
+    if lines is None or lines.shape != (len(corners), 2) or not np.all(np.isfinite(lines)):
         raise EnvConfigError(
             f"target_lines must hold one (y, z) pair per book corner ({len(corners)}), got {cfg['target_lines']!r}"
         )

@@ -47,10 +47,19 @@ def yaw_quat(yaw_deg: float) -> np.ndarray:
     return np.array([math.cos(half), 0.0, 0.0, math.sin(half)])
 
 
+def float_array(value) -> np.ndarray:
+    """``value`` (a number, or lists of numbers) as a float64 array; ValueError for anything else,
+    strings included, which numpy would parse (``"0.01"`` would then stay a string in the config)."""
+    arr = np.asarray(value)
+    if arr.dtype.kind not in "iuf":  # "U": strings, "b": flags, "O": ragged or mixed
+        raise ValueError(f"expected numbers, got {value!r}")
+    return arr.astype(np.float64)
+
+
 def _vec(value, n: int, key: str, positive: bool = False) -> np.ndarray:
     """``value`` as ``n`` finite floats (each ``> 0`` if ``positive``), or an error naming ``key``."""
     try:
-        arr = np.asarray(value, dtype=np.float64).reshape(-1)
+        arr = float_array(value).reshape(-1)
     except (TypeError, ValueError):
         raise EnvConfigError(f"{key}: expected {n} numbers, got {value!r}") from None
     if arr.shape != (n,) or not np.all(np.isfinite(arr)):
@@ -161,7 +170,7 @@ def add_goal_marker(model: mjcf.RootElement, goal, radius: float, rgba) -> None:
     """Site ``goal``: a sphere of the success radius at the goal (a 2-D goal is drawn at z = 0)."""
     g = np.zeros(3)
     try:
-        arr = np.asarray(goal, dtype=np.float64).reshape(-1)
+        arr = float_array(goal).reshape(-1)
     except (TypeError, ValueError):
         arr = None
     if arr is None or arr.shape[0] > 3:

@@ -250,9 +250,10 @@ class NullSpaceProjection(EnvStepTransform):
         if not base.dtype.is_floating_point:
             raise ValueError(f"{key_name(self.base_action_key)} must be a floating-point action, got {base.dtype}")
 
-    def transform_input_spec(self, input_spec: Composite) -> Composite:
-        input_spec = input_spec.clone()
-        actions = input_spec["full_action_spec"]
+    def transform_action_spec(self, action_spec: Composite) -> Composite:
+        """The env's full action spec with the base action replaced by the policy's command, bounded
+        by ``command_bound`` (TorchRL's ``transform_input_spec`` calls it on ``full_action_spec``)."""
+        actions = action_spec.clone()
         if self.base_action_key not in actions.keys(True, True):
             raise MissingEntryError(
                 f"base_action_key {key_name(self.base_action_key)} is not an action of the environment; "
@@ -269,7 +270,7 @@ class NullSpaceProjection(EnvStepTransform):
         if self.action_key != self.base_action_key:
             del actions[self.base_action_key]
         set_spec(actions, self.action_key, command)
-        return input_spec
+        return actions
 
     def transform_observation_spec(self, observation_spec: Composite) -> Composite:
         check_joint_spec(observation_spec, self)
