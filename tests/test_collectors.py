@@ -10,10 +10,13 @@ from __future__ import annotations
 import functools
 from pathlib import Path
 
+import pytest
 import torch
 from hydra import compose, initialize_config_dir
 from tensordict.nn import TensorDictModule
 from torchrl.collectors import Collector, MultiSyncCollector
+from torchrl.data import LazyTensorStorage, ReplayBuffer
+from torchrl.envs import Compose
 
 from nullspace_rl.experiment import OBSERVATION_KEY, make_experiment_env
 
@@ -55,6 +58,24 @@ def test_a_collector_returns_the_transitions_a_rollout_plays():
     assert ("next", "nullspace", "failed_level") in keys and ("next", "constraint_errors") in keys
     for key in keys:
         assert torch.equal(collected[key], played[key]), key
+
+
+def test_a_replay_buffer_takes_the_package_transforms_of_an_experiment_env():
+    """docs/transforms.md, "Outside an env they are identities": TorchRL's StepCounter refuses to be
+    called outside its env, so the buffer gets this package's transforms alone."""
+    env = env_factory(experiment_config("env=planar_reach"), max_policy_steps=20)()
+    data = env.rollout(5, policy=linear_policy(env)).reshape(-1)
+    ours = Compose(*[t.clone() for t in env.transform if type(t).__module__.startswith("nullspace_rl")])
+    assert [type(t).__name__ for t in ours] == ["NullSpaceProjection", "ConstraintMonitor", "ConstraintPhases",
+                                                "HoldCommand"]
+    buffer = ReplayBuffer(storage=LazyTensorStorage(10), transform=ours, batch_size=4)
+    buffer.extend(data)
+    assert torch.equal(buffer[:5]["action"], data["action"])
+    assert buffer.sample().batch_size == (4,)
+    with_counter = ReplayBuffer(storage=LazyTensorStorage(10), transform=env.transform[:-1].clone(), batch_size=4)
+    with_counter.extend(data)
+    with pytest.raises(NotImplementedError, match="StepCounter cannot be called independently"):
+        with_counter.sample()
 
 
 def test_a_batch_collector_resets_only_the_elements_that_finished():
