@@ -23,6 +23,7 @@ solves. Prints a table and, as its last line, JSON.
 from __future__ import annotations
 
 import json
+from collections.abc import Mapping
 import time
 
 import hydra
@@ -92,8 +93,10 @@ def qpsolvers_hierarchy(levels: list[Level], qp: HierarchicalQP, solver: str) ->
 
 
 def check_backends(cfg: DictConfig) -> None:
-    """Refuse, before any work, an unknown or missing backend, a reference outside ``backends`` and a
-    number of states or passes that is not a positive integer."""
+    """Refuse, before any work, an unknown or missing backend, a reference outside ``backends``, a
+    number of states or passes that is not a positive integer, and ``solver_settings`` that are not
+    a mapping of the hierarchical QP's backends (PIQP, DAQP) to mappings of settings (the settings
+    themselves are checked by ``HierarchicalQP``)."""
     for key in ("repeats", "passes"):
         integer(key, cfg[key], 1)
     known = [*HQP_BACKENDS, *QPSOLVERS_BACKENDS]
@@ -104,6 +107,14 @@ def check_backends(cfg: DictConfig) -> None:
             raise ValueError(f"backends: {backend!r} is not installed (pip install {backend}, or the 'bench' extra)")
     if cfg.reference not in cfg.backends:
         raise ValueError(f"reference {cfg.reference!r} must be one of backends {list(cfg.backends)}")
+    settings = cfg.solver_settings
+    if not isinstance(settings, Mapping):
+        raise ValueError(f"solver_settings: expected a mapping of backend to settings, got {settings!r}")
+    for backend, given in settings.items():
+        if backend not in HQP_BACKENDS:  # a mistyped name would leave the backend's defaults, silently
+            raise ValueError(f"solver_settings.{backend}: not a backend of the hierarchical QP; known: {list(HQP_BACKENDS)}")
+        if given is not None and not isinstance(given, Mapping):
+            raise ValueError(f"solver_settings.{backend}: expected a mapping of settings, got {given!r}")
 
 
 def solver_for(backend: str, n: int, cfg: DictConfig):

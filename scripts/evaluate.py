@@ -64,7 +64,7 @@ def main(cfg: DictConfig) -> None:
     if results.exists():  # another evaluation wrote here (the same second's directory, or hydra.run.dir given twice)
         raise SystemExit(_TAKEN.format(results))
     torch.manual_seed(seed)
-    setup, policy_spec = (cfg, cfg.policy) if cfg.run is None else evaluation_setup(Path(cfg.run))
+    setup, policy_spec = (cfg, cfg.policy) if cfg.run is None else evaluation_setup(Path(str(cfg.run)))
     env = make_experiment_env(setup.env, setup.safety, policy_rate_hz=setup.episode.policy_rate_hz,
                               max_policy_steps=setup.episode.max_policy_steps)
     env.set_seed(seed)

@@ -3,7 +3,8 @@
     python scripts/inspect_critic.py run=multirun/bn/panda_reach/naf/nullspace/seed0 [greedy_episode=true]
 
 Loads the run's last checkpoint and replay and prints, as its last line, JSON: for the terminal
-transitions (the goal reached, or a violation in a baseline run) and for the others, their count,
+transitions (the goal reached; in a baseline run made with ``algo.store_violating=true`` also a
+violation, which the default leaves out of the replay) and for the others, their count,
 mean reward, mean ``Q(s, a)``, mean TD target ``r + γ (1 - terminated) V_target(s')`` and the
 root-mean-square TD error, and quantiles of ``Q(s, a)`` over all transitions
 (``nullspace_rl.training.critic_fit``). With ``greedy_episode=true`` it also plays one episode of
@@ -14,6 +15,7 @@ against the discounted return ``G_t`` the episode collected (``greedy_episode_va
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import hydra
 from omegaconf import DictConfig
@@ -25,9 +27,10 @@ from nullspace_rl.training.critic_fit import critic_fit, greedy_episode_values
 @hydra.main(config_path="../conf", config_name="inspect_critic", version_base="1.3")
 def main(cfg: DictConfig) -> None:
     greedy = flag("greedy_episode", cfg.greedy_episode)
-    out = {"run": str(cfg.run), **critic_fit(cfg.run, chunk=integer("chunk", cfg.chunk, 1))}
+    run = Path(str(cfg.run))  # str: a directory named 7 is read as an int
+    out = {"run": str(run), **critic_fit(run, chunk=integer("chunk", cfg.chunk, 1))}
     if greedy:
-        out["greedy_episode"] = greedy_episode_values(cfg.run)
+        out["greedy_episode"] = greedy_episode_values(run)
     print(json.dumps(out))
 
 

@@ -50,7 +50,7 @@ def switch_report(monitor: ConstraintMonitor, switch: dict, state, tensordict, m
 
 @hydra.main(config_path="../conf", config_name="inspect_switch", version_base="1.3")
 def main(cfg: DictConfig) -> None:
-    run = Path(cfg.run)
+    run = Path(str(cfg.run))  # str: a directory named 7 is read as an int
     if isinstance(cfg.max_rows, bool) or not isinstance(cfg.max_rows, int) or cfg.max_rows < 1:
         raise ValueError(f"max_rows must be an integer >= 1, got {cfg.max_rows!r}")
     if not (run / "policy.pt").is_file():

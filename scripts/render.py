@@ -71,15 +71,18 @@ def main(cfg: DictConfig) -> None:
     mp4 = flag("mp4", cfg.mp4)
     fps = real("fps", cfg.fps, positive=True) if mp4 else None
     torch.manual_seed(seed)
-    setup, policy_spec = (cfg, cfg.policy) if cfg.run is None else run_setup(cfg.run, HydraConfig.get().overrides.task,
+    setup, policy_spec = (cfg, cfg.policy) if cfg.run is None else run_setup(str(cfg.run), HydraConfig.get().overrides.task,
                                                                             RUN_SETTINGS)
+    out = Path(str(cfg.out_dir)) if cfg.out_dir else Path(HydraConfig.get().runtime.output_dir)
+    out.mkdir(parents=True, exist_ok=True)  # before the episode: an out_dir that cannot be made fails at once
     env = make_experiment_env(setup.env, setup.safety, policy_rate_hz=setup.episode.policy_rate_hz,
                               max_policy_steps=setup.episode.max_policy_steps)
-    env.set_seed(seed)
-    policy = load_policy(str(policy_spec), env, command=cfg.command)
-    frames = render_episode(env, policy, int(setup.episode.max_policy_steps), width, height, cfg.camera)
-    out = Path(cfg.out_dir) if cfg.out_dir else Path(HydraConfig.get().runtime.output_dir)
-    out.mkdir(parents=True, exist_ok=True)
+    try:
+        env.set_seed(seed)
+        policy = load_policy(str(policy_spec), env, command=cfg.command)
+        frames = render_episode(env, policy, int(setup.episode.max_policy_steps), width, height, cfg.camera)
+    finally:
+        env.base_env.physics.free()  # release the GL context now rather than at interpreter exit
     written = []
     for k in dict.fromkeys(min(k, len(frames) - 1) for k in cfg.frames):  # past the episode's end: its last frame, once
         path = out / f"{setup.env.name}_step{k:03d}.png"
@@ -91,7 +94,6 @@ def main(cfg: DictConfig) -> None:
         path = out / f"{setup.env.name}.mp4"
         imageio.mimsave(path, frames, fps=fps)
         written.append(str(path))
-    env.base_env.physics.free()  # release the GL context now rather than at interpreter exit
     print(json.dumps({"env": setup.env.name, "safety": setup.safety.mode, "policy_steps": len(frames) - 1, "files": written}))
 
 

@@ -58,6 +58,10 @@ def test_bench_refuses_a_batch_env_it_does_not_build(tmp_path):
     ("bench_controller.py", "physics_repeats=0", "physics_repeats must be an integer >= 1, got 0"),
     ("bench_controller.py", "qp_solvers=[]", "qp_solvers: give one or more of ['piqp', 'daqp'], got []"),
     ("bench_qp_solvers.py", "passes=0", "passes must be an integer >= 1, got 0"),
+    ("bench_qp_solvers.py", "+solver_settings.pigp.eps_abs=1e-13",
+     "solver_settings.pigp: not a backend of the hierarchical QP; known: ['piqp', 'daqp']"),
+    ("bench_qp_solvers.py", "solver_settings.piqp=3", "solver_settings.piqp: expected a mapping of settings, got 3"),
+    ("bench_qp_solvers.py", "solver_settings=null", "solver_settings: expected a mapping of backend to settings, got None"),
 ])
 def test_benchmarks_refuse_bad_settings_before_any_work(tmp_path, script, override, message):
     done = subprocess.run([sys.executable, str(ROOT / "scripts" / script), override, f"hydra.run.dir={tmp_path}"],

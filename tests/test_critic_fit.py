@@ -107,6 +107,11 @@ def test_greedy_episode_that_reaches_the_goal_at_once_compares_q_with_its_reward
 def test_runs_without_a_critic_or_a_run_directory_are_refused(tmp_path):
     with pytest.raises(TrainingError, match="not a training run directory"):
         critic_fit(tmp_path)
+    evaluation = tmp_path / "evaluation"
+    (evaluation / ".hydra").mkdir(parents=True)
+    (evaluation / ".hydra" / "config.yaml").write_text("policy: random\nepisodes: 1\n")  # an evaluation's
+    with pytest.raises(TrainingError, match=r"not a training run directory \(its .hydra/config.yaml has no algo\)"):
+        critic_fit(evaluation)
     trained(tmp_path, "algo=reinforce")
     with pytest.raises(TrainingError, match="'reinforce' has no critic"):
         critic_fit(tmp_path)

@@ -236,6 +236,12 @@ def test_render_script_refuses_misread_settings(tmp_path):
                            f"hydra.run.dir={tmp_path}"], cwd=ROOT, env=env, capture_output=True, text=True, timeout=600)
     assert proc.returncode != 0 and "fps must be a finite number > 0, got 0" in proc.stderr
     assert not list(tmp_path.glob("*.png"))
+    taken = tmp_path / "a_file"
+    taken.write_text("")
+    proc = subprocess.run([sys.executable, str(ROOT / "scripts" / "render.py"), f"out_dir={taken}",
+                           f"hydra.run.dir={tmp_path / 'h'}"], cwd=ROOT, env=env, capture_output=True, text=True, timeout=600)
+    assert proc.returncode != 0 and f"File exists: '{taken}'" in proc.stderr  # before the episode is played
+    assert "Traceback" not in proc.stderr.split("FileExistsError")[-1]  # no GL context left for the exit
 
 
 def test_the_book_task_is_solvable_through_the_safe_phase_entry():

@@ -68,3 +68,15 @@ def test_an_output_directory_is_named_after_the_runs_own_env_and_safety(tmp_path
     assert output_subdir(None, "planar_reach", "nullspace") == "planar_reach/nullspace"
     assert output_subdir(None, "planar_reach") == "planar_reach"
     assert output_subdir(str(tmp_path / "missing"), "planar_reach") == "run"  # the script then says why
+    (tmp_path / "run_info.json").write_text("{not json")
+    assert output_subdir(str(tmp_path), "planar_reach") == "run"  # ... as for a damaged record of its starts
+    numbered = tmp_path.parent / f"{tmp_path.name}_7" / "7"
+    (numbered / ".hydra").mkdir(parents=True)
+    OmegaConf.save(cfg, numbered / ".hydra" / "config.yaml")
+    import os
+    cwd = os.getcwd()
+    try:
+        os.chdir(numbered.parent)
+        assert output_subdir(7, "planar_reach") == "panda_book"  # run=7 on the command line: an int
+    finally:
+        os.chdir(cwd)

@@ -47,6 +47,8 @@ def load_run_config(run_dir: Path) -> DictConfig:
 def _load_run(run_dir: Path):
     """``(cfg, env, agent)`` of the DDPG or NAF run in ``run_dir``, the agent at its last checkpoint."""
     cfg = load_run_config(run_dir)
+    if "algo" not in cfg:  # e.g. an evaluation's directory, which has a Hydra config too
+        raise TrainingError(f"{run_dir}: not a training run directory (its .hydra/config.yaml has no algo)")
     if cfg.algo.name not in ("ddpg", "naf"):
         raise TrainingError(f"{run_dir}: algo {cfg.algo.name!r} has no critic (only ddpg and naf runs do)")
     if not (run_dir / "checkpoint.pt").is_file():

@@ -186,9 +186,9 @@ def output_subdir(run: str | None, env: str, safety: str | None = None) -> str:
     ``safety``; ``"run"`` when ``run`` has no readable configuration (the script then says why)."""
     if run is not None:
         try:
-            cfg = run_config(Path(run))
+            cfg = run_config(Path(str(run)))  # str: a directory named 7 reaches here as an int
             env, safety = cfg.env.name, None if safety is None else cfg.safety.mode
-        except (OSError, AttributeError):
+        except (OSError, AttributeError, ValueError):  # ValueError: a damaged run_info.json
             return "run"
     return env if safety is None else f"{env}/{safety}"
 
