@@ -99,9 +99,10 @@ def test_rows_whose_squares_overflow_are_refused():
 def test_inequality_rows_whose_squared_norms_overflow_are_refused(solver):
     """DAQP returned x0 = 0.99995 marked solved for x0 <= -1 written with entries of 1e155."""
     s = 1e155
-    top = Level(A_ineq=np.array([[s, 0.0, 0.0]]), b_ineq=np.array([-s]))
-    with pytest.raises(HQPConfigError, match=r"level 0: the squared norm of an A_ineq row overflows float64"):
-        HierarchicalQP(3, solver=solver).solve([top, Level(A_eq=np.eye(3), b_eq=np.ones(3))])
+    with pytest.raises(HQPConfigError, match=r"Level: the squared norm of an A_ineq row overflows float64"):
+        Level(A_ineq=np.array([[s, 0.0, 0.0]]), b_ineq=np.array([-s]))
+    with pytest.raises(HQPConfigError, match=r"LevelBatch: the squared norm of an A_ineq row overflows float64"):
+        LevelBatch(A_ineq=np.array([[[1.0, 0.0, 0.0]], [[0.0, s, s]]]), b_ineq=np.zeros((2, 1)))
     if solver == "daqp":  # just inside float64 DAQP solves it, and the row holds (PIQP's iterations fail on such scales)
         s = 1e150
         top = Level(A_ineq=np.array([[s, 0.0, 0.0]]), b_ineq=np.array([-s]))

@@ -10,16 +10,19 @@ _EMPTY_A = np.zeros((0, 0))
 _EMPTY_A.flags.writeable = False
 _EMPTY_B = np.zeros(0)
 _EMPTY_B.flags.writeable = False
+_NO_OVERFLOW = np.sqrt(np.finfo(np.float64).max)  # entries up to this over √n: n squares add up finite
 
 
 def _as_rows(
-    A, b, a_name: str, b_name: str, where: str, copy: bool = True, batched: bool = False
+    A, b, a_name: str, b_name: str, where: str, copy: bool = True, batched: bool = False, row_norms: bool = False
 ) -> tuple[np.ndarray | None, np.ndarray | None]:
     """Validate one (A, b) pair and return read-only float64 copies (or read-only views if
     ``copy`` is False and they already are float64 arrays).
 
     ``A`` must be 2-D real floating, ``b`` 1-D real floating with ``len(b) == A.shape[0]``,
-    both finite (``batched``: one more leading axis on both, of equal length). ``A = b = None``
+    both finite (``batched``: one more leading axis on both, of equal length); with ``row_norms``
+    also every row's squared norm ``‖A_i‖²`` (which the QP backends form when they scale a problem:
+    an overflow there gave a solution marked solved that violates the rows). ``A = b = None``
     stands for zero rows (returned as ``None, None`` when ``batched``).
     """
     if A is None and b is None:
@@ -43,6 +46,12 @@ def _as_rows(
     if not (np.isfinite(A).all() and np.isfinite(b).all()):
         bad = a_name if not np.isfinite(A).all() else b_name
         raise HQPConfigError(f"{where}: {bad} contains NaN or inf")
+    if row_norms and A.size and np.abs(A).max() > _NO_OVERFLOW / np.sqrt(A.shape[-1]):  # else no ‖A_i‖² overflows
+        with np.errstate(over="ignore"):
+            squared_norms = np.einsum("...ij,...ij->...i", A, A)
+        if not np.isfinite(squared_norms).all():
+            raise HQPConfigError(f"{where}: the squared norm of an {a_name} row overflows float64 (entries up to "
+                                 f"{np.abs(A).max():.3g}): scale the rows")
     A.flags.writeable = False
     b.flags.writeable = False
     return A, b
@@ -73,12 +82,13 @@ class Level:
     ``copy=False`` keeps float64 arrays as read-only views instead of copies (the level then
     changes if the caller writes to the arrays it gave: it must not). ``validate=False`` also
     skips every check: for a caller that has already checked shapes, dtype (float64) and
-    finiteness, e.g. of a whole batch at once.
+    finiteness, and whose inequality rows cannot be too large to square (a robot's Jacobians),
+    e.g. of a whole batch at once.
 
     Raises:
         HQPConfigError: ``A`` without ``b`` (or the reverse), ``A`` not 2-D, ``b`` not
             1-D, ``len(b)`` different from the rows of ``A``, a non-floating or complex
-            dtype, or a NaN/inf entry.
+            dtype, a NaN/inf entry, or an ``A_ineq`` row whose squared norm overflows float64.
     """
 
     __slots__ = ("A_ineq", "b_ineq", "A_eq", "b_eq")
@@ -90,7 +100,7 @@ class Level:
 
     def __init__(self, A_ineq=None, b_ineq=None, A_eq=None, b_eq=None, *, copy: bool = True, validate: bool = True):
         if validate:
-            self.A_ineq, self.b_ineq = _as_rows(A_ineq, b_ineq, "A_ineq", "b_ineq", "Level", copy)
+            self.A_ineq, self.b_ineq = _as_rows(A_ineq, b_ineq, "A_ineq", "b_ineq", "Level", copy, row_norms=True)
             self.A_eq, self.b_eq = _as_rows(A_eq, b_eq, "A_eq", "b_eq", "Level", copy)
             return
         self.A_ineq, self.b_ineq = (_EMPTY_A, _EMPTY_B) if A_ineq is None else (A_ineq, b_ineq)
@@ -144,7 +154,8 @@ class LevelBatch:
 
     def __init__(self, A_ineq=None, b_ineq=None, A_eq=None, b_eq=None, *, copy: bool = True, validate: bool = True):
         if validate:
-            A_ineq, b_ineq = _as_rows(A_ineq, b_ineq, "A_ineq", "b_ineq", "LevelBatch", copy, batched=True)
+            A_ineq, b_ineq = _as_rows(A_ineq, b_ineq, "A_ineq", "b_ineq", "LevelBatch", copy, batched=True,
+                                      row_norms=True)
             A_eq, b_eq = _as_rows(A_eq, b_eq, "A_eq", "b_eq", "LevelBatch", copy, batched=True)
             if A_ineq is not None and A_eq is not None and A_ineq.shape[0] != A_eq.shape[0]:
                 raise HQPConfigError(f"LevelBatch: A_ineq has {A_ineq.shape[0]} batch elements but A_eq has "

@@ -198,9 +198,9 @@ class HierarchicalQP:
             HQPConfigError: an item is not a :class:`LevelBatch`, a level's ``A`` does not have
                 ``n`` columns, the levels' batch sizes differ (from each other or ``batch_size``),
                 ``batch_size`` or the levels' batch size is not a positive integer, no level has
-                rows and ``batch_size`` is not given, or a level's rows are too large to square in
-                float64 (``A_eqᵀA_eq``, ``A_eqᵀb_eq``, an ``A_ineq`` row's squared norm). All of it
-                is checked before any level is solved.
+                rows and ``batch_size`` is not given, or a level's equality rows are too large to
+                square in float64 (``A_eqᵀA_eq``, ``A_eqᵀb_eq``). All of it is checked before any
+                level is solved.
         """
         levels = list(levels)
         B = self._check_batch(levels, batch_size)
@@ -384,10 +384,9 @@ class HierarchicalQP:
 
 def _checked_normal_equations(levels: Sequence[LevelBatch], n: int, lam: float) -> list:
     """Each level's :func:`normal_equations` (``None`` for a level without rows), after checking
-    that no level's rows are too large to square in float64: ``A_eqᵀA_eq`` and ``A_eqᵀb_eq``, and
-    the squared norms of the ``A_ineq`` rows (which the backends form when they scale a problem; an
-    overflow there gave a solution marked solved that violates the rows), must be finite.
-    HQPConfigError naming the level otherwise."""
+    that no level's equality rows are too large to square in float64 (``A_eqᵀA_eq`` and
+    ``A_eqᵀb_eq`` finite; the inequality rows' squares are checked where a level is made, see
+    :class:`Level`). HQPConfigError naming the level otherwise, before any level is solved."""
     normals = []
     for p, level in enumerate(levels):
         if level.m_ineq == 0 and level.m_eq == 0:
@@ -398,12 +397,6 @@ def _checked_normal_equations(levels: Sequence[LevelBatch], n: int, lam: float) 
             raise HQPConfigError(f"level {p}: A_eqᵀA_eq or A_eqᵀb_eq overflows float64 (A_eq entries up to "
                                  f"{np.abs(level.A_eq).max():.3g}, b_eq up to {np.abs(level.b_eq).max():.3g}): "
                                  "scale the level's rows")
-        if level.m_ineq:
-            with np.errstate(over="ignore"):
-                squared_norms = np.einsum("bij,bij->bi", level.A_ineq, level.A_ineq)
-            if not np.isfinite(squared_norms).all():
-                raise HQPConfigError(f"level {p}: the squared norm of an A_ineq row overflows float64 (entries up "
-                                     f"to {np.abs(level.A_ineq).max():.3g}): scale the level's rows")
         normals.append(normal)
     return normals
 
