@@ -110,7 +110,8 @@ class ArmEnvBatch(EnvBase):
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
         action = tensordict.get(self._action_key).detach().cpu().numpy()
         elements = self._elements(tensordict.get("_step", None))
-        bad = [i for i in elements if not np.isfinite(action[i]).all()]
+        finite = np.isfinite(action).reshape(len(self.envs), -1).all(-1)  # one check for the whole batch
+        bad = [i for i in elements if not finite[i]]
         if bad:  # refused before any element steps, as an env alone refuses before its step
             raise ValueError(f"action: the joint velocity command must be finite; elements {bad} are not "
                              f"(element {bad[0]}: {action[bad[0]].tolist()})")

@@ -174,7 +174,7 @@ class HierarchicalQP:
 
         Raises:
             HQPConfigError: an item is not a :class:`Level`, a level's ``A`` does not
-                have ``n`` columns, or a level's rows are too large to square in float64.
+                have ``n`` columns, or a level's equality rows are too large to square in float64.
         """
         levels = list(levels)  # a generator would be used up by the check
         for p, level in enumerate(levels):
