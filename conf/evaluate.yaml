@@ -6,7 +6,8 @@ defaults:
   - _self_
 
 policy: random     # "random" (uniform commands in the action bounds), "constant" (the command below),
-                   # "toward_goal" (the full command towards the goal, reaching tasks) or a checkpoint path (.pt)
+                   # "toward_goal" (the full command towards the goal, reaching tasks) or the path of a run's policy.pt
+                   # (not its checkpoint.pt, which holds the training state)
 command: null      # policy=constant: the command, e.g. [-1.0, -0.5]
 run: null          # a training run's directory: its policy.pt on its own env, safety and episode settings
 episodes: 20

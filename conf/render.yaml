@@ -5,7 +5,7 @@ defaults:
   - episode: default
   - _self_
 
-policy: random          # as scripts/evaluate.py's: "random", "constant" (the command below), "toward_goal" or a checkpoint path (.pt)
+policy: random          # as scripts/evaluate.py's: "random", "constant" (the command below), "toward_goal" or a run's policy.pt
 command: null           # policy=constant: the command, e.g. [-1.0, -0.5]
 run: null               # a training run's directory: its policy.pt on its own env, safety and episode settings
 seed: 0

@@ -54,7 +54,7 @@ from nullspace_rl.envs import load_env_config, make_env
 from nullspace_rl.envs.safety import phases as safety_phases
 from nullspace_rl.experiment import OBSERVATION_KEY, make_experiment_env, policy_steps_per_decision
 from nullspace_rl.hqp.solver import SOLVERS
-from nullspace_rl.settings import integer
+from nullspace_rl.settings import choices, integer
 from nullspace_rl.training.agents import make_agent
 
 TRAIN_SCRIPT = Path(__file__).resolve().parent / "train.py"
@@ -193,9 +193,7 @@ def time_gradient_steps(cfg: DictConfig, algo: str, obs_dim: int, action_spec) -
 
 def check_config(cfg: DictConfig) -> None:
     """Refuse settings the run could only fail on later, naming the key."""
-    unknown = [s for s in cfg.qp_solvers if s not in SOLVERS]
-    if not cfg.qp_solvers or unknown:
-        raise ValueError(f"qp_solvers: give one or more of {list(SOLVERS)}, got {list(cfg.qp_solvers)}")
+    choices("qp_solvers", cfg.qp_solvers, SOLVERS)
     for key in ("repeats", "physics_steps", "controller_states", "env_policy_steps", "batch_policy_steps",
                 "gradient_steps", "gradient_replay", "train_episodes", "torch_threads"):
         integer(key, cfg[key], 1)

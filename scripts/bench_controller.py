@@ -52,7 +52,7 @@ from nullspace_rl.hqp import LevelBatch
 from nullspace_rl.hqp.solver import SOLVERS
 from nullspace_rl.robot import asset_path, load_robot
 from nullspace_rl.robot.kinematics import KinematicState
-from nullspace_rl.settings import flag, integer
+from nullspace_rl.settings import choices, flag, integer
 from nullspace_rl.tasks import TaskStack
 
 
@@ -210,9 +210,7 @@ def check_config(cfg: DictConfig) -> None:
     integer("seed", cfg.seed, 0)
     for key in ("compile_kinematics", "compiled_controller", "breakdown", "qp_only"):
         flag(key, cfg[key])
-    unknown = [s for s in cfg.qp_solvers if s not in SOLVERS]
-    if not cfg.qp_solvers or unknown:
-        raise ValueError(f"qp_solvers: give one or more of {list(SOLVERS)}, got {list(cfg.qp_solvers)}")
+    choices("qp_solvers", cfg.qp_solvers, SOLVERS)
 
 
 @hydra.main(config_path="../conf", config_name="bench_controller", version_base="1.3")

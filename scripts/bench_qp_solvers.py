@@ -34,7 +34,7 @@ from omegaconf import DictConfig
 
 from bench_controller import _controller, _states  # scripts/ is on sys.path when this script runs
 from nullspace_rl.hqp import HierarchicalQP, Level
-from nullspace_rl.settings import integer
+from nullspace_rl.settings import choices, integer
 
 HQP_BACKENDS = ("piqp", "daqp")
 QPSOLVERS_BACKENDS = ("quadprog",)
@@ -99,10 +99,7 @@ def check_backends(cfg: DictConfig) -> None:
     themselves are checked by ``HierarchicalQP``)."""
     for key in ("repeats", "passes"):
         integer(key, cfg[key], 1)
-    known = [*HQP_BACKENDS, *QPSOLVERS_BACKENDS]
-    for backend in cfg.backends:
-        if backend not in known:
-            raise ValueError(f"backends: unknown backend {backend!r}; known: {known}")
+    for backend in choices("backends", cfg.backends, (*HQP_BACKENDS, *QPSOLVERS_BACKENDS)):
         if backend in QPSOLVERS_BACKENDS and backend not in qpsolvers.available_solvers:
             raise ValueError(f"backends: {backend!r} is not installed (pip install {backend}, or the 'bench' extra)")
     if cfg.reference not in cfg.backends:

@@ -54,9 +54,11 @@ def test_bench_refuses_a_batch_env_it_does_not_build(tmp_path):
 @pytest.mark.parametrize(("script", "override", "message"), [
     ("bench.py", "train_parallel_episodes=[1]", "train_parallel_episodes entry must be an integer >= 2, got 1"),
     ("bench.py", "repeats=1.5", "repeats must be an integer >= 1, got 1.5"),
-    ("bench.py", "qp_solvers=[piqp,osqp]", "qp_solvers: give one or more of ['piqp', 'daqp'], got ['piqp', 'osqp']"),
+    ("bench.py", "qp_solvers=[piqp,osqp]",
+     "qp_solvers: give a list of one or more of ['piqp', 'daqp'], e.g. [piqp], got ['piqp', 'osqp']"),
+    ("bench.py", "qp_solvers=piqp", "qp_solvers: give a list of one or more of ['piqp', 'daqp'], e.g. [piqp], got 'piqp'"),
     ("bench_controller.py", "physics_repeats=0", "physics_repeats must be an integer >= 1, got 0"),
-    ("bench_controller.py", "qp_solvers=[]", "qp_solvers: give one or more of ['piqp', 'daqp'], got []"),
+    ("bench_controller.py", "qp_solvers=[]", "qp_solvers: give a list of one or more of ['piqp', 'daqp'], e.g. [piqp], got []"),
     ("bench_qp_solvers.py", "passes=0", "passes must be an integer >= 1, got 0"),
     ("bench_qp_solvers.py", "+solver_settings.pigp.eps_abs=1e-13",
      "solver_settings.pigp: not a backend of the hierarchical QP; known: ['piqp', 'daqp']"),
@@ -116,7 +118,7 @@ def test_bench_qp_solvers_compares_the_backends_on_the_controllers_qps(tmp_path)
 def test_bench_qp_solvers_refuses_an_unknown_backend_before_any_work(tmp_path):
     done = subprocess.run([sys.executable, str(ROOT / "scripts" / "bench_qp_solvers.py"), "backends=[piqp,osqp]",
                            f"hydra.run.dir={tmp_path}"], capture_output=True, text=True, cwd=tmp_path, timeout=300)
-    assert done.returncode != 0 and "unknown backend 'osqp'" in done.stderr
+    assert done.returncode != 0 and "backends: give a list of one or more of ['piqp', 'daqp', 'quadprog']" in done.stderr
     done = subprocess.run([sys.executable, str(ROOT / "scripts" / "bench_qp_solvers.py"), "backends=[piqp]",
                            f"hydra.run.dir={tmp_path}"], capture_output=True, text=True, cwd=tmp_path, timeout=300)
     assert done.returncode != 0 and "reference 'daqp' must be one of backends ['piqp']" in done.stderr

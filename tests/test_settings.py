@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from omegaconf import OmegaConf
 
-from nullspace_rl.settings import flag, integer, real, vector
+from nullspace_rl.settings import choices, flag, integer, real, vector
 
 
 def test_good_values_are_returned_as_python_numbers():
@@ -15,6 +15,7 @@ def test_good_values_are_returned_as_python_numbers():
     assert flag("f", np.bool_(True)) is True
     q = OmegaConf.create({"q": [0.3, -0.8, -1.3]}).q  # a ListConfig, as from a config file
     np.testing.assert_array_equal(vector("q", q, 3), [0.3, -0.8, -1.3])
+    assert choices("qp_solvers", OmegaConf.create({"s": ["daqp", "piqp"]}).s, ("piqp", "daqp")) == ["daqp", "piqp"]
 
 
 @pytest.mark.parametrize(
@@ -36,6 +37,10 @@ def test_good_values_are_returned_as_python_numbers():
         (vector, ("command", [[1.0], [2.0]]), "command must be a list of finite numbers"),
         (vector, ("start_q", [0.0, float("inf")]), "start_q must be a list of finite numbers"),
         (vector, ("start_q", [0.3, -0.8], 3), "start_q must have 3 entries, got 2: [0.3, -0.8]"),
+        (choices, ("qp_solvers", "piqp", ("piqp", "daqp")), "qp_solvers: give a list of one or more of ['piqp', 'daqp'], e.g. [piqp], got 'piqp'"),
+        (choices, ("qp_solvers", [], ("piqp", "daqp")), "qp_solvers: give a list of one or more of"),
+        (choices, ("qp_solvers", ["osqp"], ("piqp", "daqp")), "got ['osqp']"),
+        (choices, ("qp_solvers", 3, ("piqp", "daqp")), "got 3"),
     ],
 )
 def test_bad_values_are_refused_by_name(check, args, message):

@@ -29,6 +29,15 @@ def real(key: str, value, low: float | None = None, positive: bool = False) -> f
     return float(value)
 
 
+def choices(key: str, value, known) -> list:
+    """``value`` as a list if it is a non-empty list of entries of ``known`` (a string is not a list
+    here: ``qp_solvers=piqp`` would be read as its letters)."""
+    entries = None if isinstance(value, (str, bytes)) or not hasattr(value, "__iter__") else list(value)
+    if not entries or any(e not in known for e in entries):
+        raise ValueError(f"{key}: give a list of one or more of {list(known)}, e.g. [{known[0]}], got {value!r}")
+    return entries
+
+
 def flag(key: str, value) -> bool:
     """``value`` if it is ``True`` or ``False``."""
     if not isinstance(value, (bool, np.bool_)):
