@@ -23,8 +23,8 @@ solves. Prints a table and, as its last line, JSON.
 from __future__ import annotations
 
 import json
-from collections.abc import Mapping
 import time
+from collections.abc import Mapping
 
 import hydra
 import numpy as np

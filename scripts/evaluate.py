@@ -34,7 +34,7 @@ from nullspace_rl.evaluation import run_episode, summarize
 from nullspace_rl.experiment import make_experiment_env
 from nullspace_rl.policies import load_policy
 from nullspace_rl.settings import integer
-from nullspace_rl.training.provenance import output_subdir, run_setup, save_hydra_record
+from nullspace_rl.training.provenance import output_subdir, run_path, run_setup, save_hydra_record
 
 log = logging.getLogger(__name__)
 
@@ -64,7 +64,7 @@ def main(cfg: DictConfig) -> None:
     if results.exists():  # another evaluation wrote here (the same second's directory, or hydra.run.dir given twice)
         raise SystemExit(_TAKEN.format(results))
     torch.manual_seed(seed)
-    setup, policy_spec = (cfg, cfg.policy) if cfg.run is None else evaluation_setup(Path(str(cfg.run)))
+    setup, policy_spec = (cfg, cfg.policy) if cfg.run is None else evaluation_setup(run_path(cfg.run))
     env = make_experiment_env(setup.env, setup.safety, policy_rate_hz=setup.episode.policy_rate_hz,
                               max_policy_steps=setup.episode.max_policy_steps)
     env.set_seed(seed)

@@ -15,19 +15,19 @@ against the discounted return ``G_t`` the episode collected (``greedy_episode_va
 from __future__ import annotations
 
 import json
-from pathlib import Path
 
 import hydra
 from omegaconf import DictConfig
 
 from nullspace_rl.settings import flag, integer
 from nullspace_rl.training.critic_fit import critic_fit, greedy_episode_values
+from nullspace_rl.training.provenance import run_path
 
 
 @hydra.main(config_path="../conf", config_name="inspect_critic", version_base="1.3")
 def main(cfg: DictConfig) -> None:
     greedy = flag("greedy_episode", cfg.greedy_episode)
-    run = Path(str(cfg.run))  # str: a directory named 7 is read as an int
+    run = run_path(cfg.run)
     out = {"run": str(run), **critic_fit(run, chunk=integer("chunk", cfg.chunk, 1))}
     if greedy:
         out["greedy_episode"] = greedy_episode_values(run)

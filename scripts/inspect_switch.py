@@ -17,7 +17,6 @@ safe-entry check there
 from __future__ import annotations
 
 import json
-from pathlib import Path
 
 import hydra
 import torch
@@ -27,6 +26,7 @@ from nullspace_rl.evaluation import run_episode
 from nullspace_rl.experiment import make_experiment_env
 from nullspace_rl.policies import load_policy
 from nullspace_rl.training.critic_fit import load_run_config
+from nullspace_rl.training.provenance import run_path
 from nullspace_rl.transforms import ConstraintMonitor, build_condition, unsafe_entry_rows
 
 ENTRY = "target_phase_safe"
@@ -50,7 +50,7 @@ def switch_report(monitor: ConstraintMonitor, switch: dict, state, tensordict, m
 
 @hydra.main(config_path="../conf", config_name="inspect_switch", version_base="1.3")
 def main(cfg: DictConfig) -> None:
-    run = Path(str(cfg.run))  # str: a directory named 7 is read as an int
+    run = run_path(cfg.run)
     if isinstance(cfg.max_rows, bool) or not isinstance(cfg.max_rows, int) or cfg.max_rows < 1:
         raise ValueError(f"max_rows must be an integer >= 1, got {cfg.max_rows!r}")
     if not (run / "policy.pt").is_file():

@@ -30,7 +30,7 @@ from matplotlib import image as mpimg  # noqa: E402
 from nullspace_rl.experiment import make_experiment_env  # noqa: E402
 from nullspace_rl.policies import load_policy  # noqa: E402
 from nullspace_rl.settings import flag, integer, real  # noqa: E402
-from nullspace_rl.training.provenance import output_subdir, run_setup  # noqa: E402
+from nullspace_rl.training.provenance import output_subdir, run_path, run_setup  # noqa: E402
 
 #: What ``run=`` takes from the run: settings that must not be given with it.
 RUN_SETTINGS = ("env", "safety", "episode", "policy", "command")
@@ -71,7 +71,7 @@ def main(cfg: DictConfig) -> None:
     mp4 = flag("mp4", cfg.mp4)
     fps = real("fps", cfg.fps, positive=True) if mp4 else None
     torch.manual_seed(seed)
-    setup, policy_spec = (cfg, cfg.policy) if cfg.run is None else run_setup(str(cfg.run), HydraConfig.get().overrides.task,
+    setup, policy_spec = (cfg, cfg.policy) if cfg.run is None else run_setup(run_path(cfg.run), HydraConfig.get().overrides.task,
                                                                             RUN_SETTINGS)
     out = Path(str(cfg.out_dir)) if cfg.out_dir else Path(HydraConfig.get().runtime.output_dir)
     out.mkdir(parents=True, exist_ok=True)  # before the episode: an out_dir that cannot be made fails at once

@@ -180,13 +180,18 @@ def run_setup(run_dir: Path, overrides, owned) -> tuple[DictConfig, Path]:
     return run_config(run_dir), policy
 
 
+def run_path(run) -> Path:
+    """The run directory a script was given as ``run=``, as a path: Hydra hands ``run=7`` over as an int."""
+    return Path(str(run))
+
+
 def output_subdir(run: str | None, env: str, safety: str | None = None) -> str:
     """``<env>/<safety>`` (``<env>`` when ``safety`` is None) naming a script's output directory: the
     env and safety mode of the run in ``run`` (:func:`run_config`) when it is given, else ``env`` and
     ``safety``; ``"run"`` when ``run`` has no readable configuration (the script then says why)."""
     if run is not None:
         try:
-            cfg = run_config(Path(str(run)))  # str: a directory named 7 reaches here as an int
+            cfg = run_config(run_path(run))
             env, safety = cfg.env.name, None if safety is None else cfg.safety.mode
         except (OSError, AttributeError, ValueError):  # ValueError: a damaged run_info.json
             return "run"
@@ -210,8 +215,15 @@ def run_command(run_dir: Path) -> dict | None:
     that made it (a resume repeats it with ``resume=true``; an earlier start from the first episode
     failed before its first checkpoint, and the run was started afresh); ``None`` when no such start
     recorded one."""
-    return next((r["command"] for r in reversed(read_run_info(run_dir))
-                 if r.get("command") and r.get("start_episode") == 0), None)
+    records = read_run_info(run_dir)
+    made = _making_start(records)
+    return None if made is None else records[made]["command"]
+
+
+def _making_start(records: list[dict]) -> int | None:
+    """The index of :func:`run_command`'s start among the run's start ``records``, or None."""
+    return next((i for i in reversed(range(len(records)))
+                 if records[i].get("command") and records[i].get("start_episode") == 0), None)
 
 
 def training_commands(run_dir: Path) -> list[dict]:
@@ -220,8 +232,7 @@ def training_commands(run_dir: Path) -> list[dict]:
     or one that raised ``train.episodes``; a resume that found the run finished trained nothing and is
     left out); ``[]`` when no start from the first episode recorded its command."""
     records = read_run_info(run_dir)
-    made = next((i for i in reversed(range(len(records)))
-                 if records[i].get("command") and records[i].get("start_episode") == 0), None)
+    made = _making_start(records)
     if made is None:
         return []
     later = [r for r in records[made + 1:] if r.get("command") and r.get("start_episode", 0) > 0
