@@ -110,6 +110,16 @@ def test_inequality_rows_whose_squared_norms_overflow_are_refused(solver):
         assert result.ok and result.x[0] <= -1.0 + 1e-6
 
 
+def test_a_far_bound_written_as_no_bound_fails_with_piqp_and_is_never_returned_as_solved():
+    """docs/controller.md: bounds spanning many orders of magnitude on one level."""
+    top = Level(A_ineq=np.array([[1.0, 0.0, 0.0], [-1.0, 0.0, 0.0]]), b_ineq=np.array([-1.0, 1e8]))
+    levels = [top, Level(A_eq=np.eye(3), b_eq=np.ones(3))]
+    piqp = HierarchicalQP(3, log_failures=False).solve(levels)
+    assert not piqp.ok and piqp.status == ("PIQP_MAX_ITER_REACHED", "skipped") and piqp.x is None
+    daqp = HierarchicalQP(3, solver="daqp").solve(levels)
+    assert daqp.ok and daqp.x[0] <= -1.0 + 1e-4  # met up to the λ trade-off (docs/controller.md)
+
+
 @pytest.mark.parametrize("solver", ["piqp", "daqp"])
 def test_rows_too_large_on_a_lower_level_are_refused_before_any_solve(solver):
     qp = HierarchicalQP(3, solver=solver)
