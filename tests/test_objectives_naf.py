@@ -1,5 +1,7 @@
 """NAF: the quadratic Q-function, its greedy action, positive-definite P, the TD loss, keys, targets, learning."""
 
+import re
+
 import pytest
 import torch
 from tensordict import TensorDict
@@ -9,6 +11,7 @@ from torchrl.modules import OrnsteinUhlenbeckProcessModule
 from nullspace_rl.objectives import (
     NAFLoss,
     NAFStateValue,
+    NonFiniteLossError,
     ObjectiveConfigError,
     check_finite_losses,
     make_naf_network,
@@ -224,10 +227,52 @@ def test_set_keys_renames(net):
         loss.set_keys(state_value="value")
     with pytest.raises(ObjectiveConfigError, match="state-value module"):
         NAFLoss(net).set_keys(state_value="loc")  # written by the network, but not V
-    with pytest.raises(ObjectiveConfigError, match=r"'q' is not written by the NAF network \(out_keys"):
+    with pytest.raises(ObjectiveConfigError, match=r"'q' is not where the NAF network writes Q"):
         NAFLoss(net).set_keys(state_action_value="q")
+    with pytest.raises(ObjectiveConfigError, match=r"'state_value' is not where the NAF network writes Q"):
+        NAFLoss(net).set_keys(state_action_value="state_value")  # written by the network, but V, not Q
     with pytest.raises(ValueError):
         loss.set_keys(not_a_key="x")
+
+
+def test_refused_set_keys_leaves_the_keys_as_they_were(net):
+    loss = NAFLoss(net)
+    loss.make_value_estimator()
+    td = batch(8)
+    expected = loss(td.clone())["loss_value"]
+    with pytest.raises(ObjectiveConfigError, match="state-value module"):
+        loss.set_keys(reward="r", state_value="foo")
+    assert loss.tensor_keys.state_value == "state_value" and loss.tensor_keys.reward == "reward"
+    torch.testing.assert_close(loss(td.clone())["loss_value"], expected)
+
+
+@pytest.mark.parametrize("key", ["observation", ("next", "observation"), "action", ("next", "reward"),
+                                 ("next", "done"), ("next", "terminated")])
+def test_a_missing_entry_is_named(net, key):
+    td = batch(8)
+    del td[key]
+    with pytest.raises(KeyError, match=re.escape(repr(key))):
+        NAFLoss(net)(td)
+
+
+def test_empty_batch_and_prioritized_weights_setting_are_checked(net):
+    with pytest.raises(ObjectiveConfigError, match="empty batch"):
+        NAFLoss(net)(batch(8)[:0])
+    with pytest.raises(ObjectiveConfigError, match="use_prioritized_weights"):
+        NAFLoss(net, use_prioritized_weights="no")
+
+
+def test_non_finite_next_observation_is_refused_before_the_statistics_change():
+    net = make_naf_network(OBS, ACT, -1.0, 1.0, input_norm="batch")
+    loss = NAFLoss(net)
+    td = batch(8)
+    td["next", "observation"][2, 0] = float("nan")
+    before = {k: v.clone() for k, v in loss.state_dict().items() if "running" in k}
+    with pytest.raises(NonFiniteLossError, match=re.escape(repr(("next", "observation")))):
+        loss(td)
+    after = {k: v for k, v in loss.state_dict().items() if "running" in k}
+    assert before.keys() == after.keys() and len(before) > 0
+    assert all(torch.equal(before[k], after[k]) for k in before)
 
 
 def test_gamma_loss_function_and_reduction_options(net):

@@ -1,6 +1,7 @@
 """REINFORCE: discounted returns across episode boundaries, the per-episode loss, the Gaussian policy, learning."""
 
 import math
+import re
 
 import pytest
 import torch
@@ -44,6 +45,13 @@ def test_discounted_returns_stop_at_episode_ends():
     torch.testing.assert_close(discounted_returns(reward.T, done.T, 0.9, time_dim=-1), got.T)
     no_end = discounted_returns(reward, torch.zeros_like(done), 1.0).squeeze(-1)  # gamma = 1: plain sums
     torch.testing.assert_close(no_end, torch.tensor([28.0, 27.0, 25.0, 22.0, 18.0, 13.0, 7.0]))
+
+
+def test_a_non_finite_reward_stays_in_its_episode():
+    reward = torch.tensor([1.0, 1.0, math.inf, 2.0]).unsqueeze(-1)
+    done = torch.tensor([False, True, False, True]).unsqueeze(-1)
+    got = discounted_returns(reward, done, 0.9).squeeze(-1)
+    torch.testing.assert_close(got, torch.tensor([1.9, 1.0, math.inf, 2.0]))
 
 
 def episode_data(policy, lengths, *, obs_dim=3, seed=0):
@@ -240,3 +248,11 @@ def test_empty_episodes_and_integer_rewards_are_refused_by_name(policy):
     assert discounted_returns(torch.zeros(0, 1), torch.zeros(0, 1, dtype=torch.bool), 0.9).shape == (0, 1)
     with pytest.raises(ObjectiveConfigError, match="reward must have a floating dtype, got torch.int64"):
         discounted_returns(torch.ones(3, 1, dtype=torch.int64), torch.tensor([[False], [False], [True]]), 0.5)
+
+
+@pytest.mark.parametrize("key", ["observation", "action", ("next", "reward"), ("next", "done")])
+def test_a_missing_entry_is_named(policy, key):
+    td = episode_data(policy, [3])
+    del td[key]
+    with pytest.raises(KeyError, match=re.escape(repr(key))):
+        EpisodicReinforceLoss(policy)(td)

@@ -109,6 +109,7 @@ def test_check_finite_losses():
 
 
 def test_nan_observation_is_caught_before_backward():
+    """By the loss itself, naming the entry, before its network sees it."""
     loss = NAFLoss(make_naf_network(3, 2))
     td = TensorDict(
         {"observation": torch.randn(4, 3), "action": torch.zeros(4, 2),
@@ -117,5 +118,5 @@ def test_nan_observation_is_caught_before_backward():
         [4],
     )
     td["observation"][0, 0] = math.nan
-    with pytest.raises(NonFiniteLossError, match="loss_value"):
-        check_finite_losses(loss(td))
+    with pytest.raises(NonFiniteLossError, match="non-finite values in 'observation'"):
+        loss(td)

@@ -306,6 +306,7 @@ def test_exploration_noise_is_the_reference_discrete_ou_process(algo):
     ("naf", "algo.noise.theta=-0.5", "algo.noise.theta"),
     ("naf", "algo.noise.theta=2.5", "theta \\* dt must be below 2"),
     ("naf", "algo.noise.theta=0", "algo.noise.theta"),  # a random walk: its spread grows without bound
+    ("ddpg", "+algo.noise.mu=0.5", r"algo.noise has no setting \['mu'\]"),  # the process's mean is 0
     ("ddpg", "train.noise_scale_end=5.0", r"train.noise_scale_end \(5.0\) must not exceed train.noise_scale"),
     ("ddpg", "algo.noise.sigma=-0.2", "algo.noise.sigma"),
     ("naf", "train.exploration_end=-10", "train.exploration_end"),

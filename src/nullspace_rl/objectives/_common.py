@@ -6,10 +6,12 @@ import math
 from collections.abc import Sequence
 
 import torch
+from tensordict import TensorDictBase
+from tensordict.utils import NestedKey, unravel_key
 from torch import nn
 from torchrl.data import Bounded
 
-from .errors import ObjectiveConfigError
+from .errors import NonFiniteLossError, ObjectiveConfigError
 
 Bound = float | Sequence[float] | torch.Tensor
 
@@ -87,6 +89,21 @@ def check_trailing_size(x: torch.Tensor, size: int, what: str) -> None:
     """:class:`ObjectiveConfigError` unless ``x.shape[-1] == size``."""
     if x.ndim == 0 or x.shape[-1] != size:
         raise ObjectiveConfigError(f"{what} must have trailing size {size}, got shape {tuple(x.shape)}")
+
+
+def require_entries(tensordict: TensorDictBase, keys: Sequence[NestedKey], owner: str) -> None:
+    """``KeyError`` naming the first of ``keys`` that ``tensordict`` does not hold."""
+    present = tensordict.keys(include_nested=True)
+    for key in keys:
+        if unravel_key(key) not in present:
+            raise KeyError(f"{owner}: the tensordict has no entry {unravel_key(key)!r} (it reads {list(keys)})")
+
+
+def require_finite(tensordict: TensorDictBase, keys: Sequence[NestedKey], owner: str) -> None:
+    """:class:`NonFiniteLossError` naming the first entry of ``keys`` that holds a NaN or an infinity."""
+    for key in keys:
+        if not torch.isfinite(tensordict.get(key)).all():
+            raise NonFiniteLossError(f"{owner}: non-finite values in {unravel_key(key)!r}")
 
 
 class ScaleToBounds(nn.Module):

@@ -57,6 +57,8 @@ from ._common import (
     check_positive_int,
     check_real,
     check_trailing_size,
+    require_entries,
+    require_finite,
     scale_output_layer_,
 )
 from .errors import ObjectiveConfigError
@@ -356,11 +358,15 @@ class NAFLoss(LazyInKeys, LossModule):
         reduction: ``"mean"`` (default), ``"sum"`` or ``"none"`` over the batch.
         use_prioritized_weights: as in TorchRL losses: weight the per-sample loss with the
             ``priority_weight`` entry when it is present (``"auto"``, default, or ``True``), or
-            ignore it (``False``).
+            ignore it (``False``); anything else is refused.
 
     Input entries (keys settable with :meth:`set_keys`): the network's observation and the
     ``action``; ``("next", reward)``, ``("next", done)``, ``("next", terminated)`` and the next
-    observation. Writes ``td_error`` (squared TD error, for prioritised replay) into the input.
+    observation, all required: a missing one is a ``KeyError`` naming it, a NaN or an infinity in
+    either observation, the action or the reward a
+    :class:`~nullspace_rl.objectives.NonFiniteLossError` naming it, raised before the network runs
+    (so a batch-normalizing network's statistics are left as they were).
+    Writes ``td_error`` (squared TD error, for prioritised replay) into the input.
 
     Output: ``loss_value`` and detached diagnostics ``td_error`` (per sample), ``pred_value``
     (``Q(s, a)`` per sample), ``target_value`` (``y`` per sample), ``pred_value_max``,
@@ -428,6 +434,10 @@ class NAFLoss(LazyInKeys, LossModule):
         self.loss_function = loss_function
         self.reduction = reduction
         self.delay_value = bool(delay_value)
+        if not (isinstance(use_prioritized_weights, bool) or use_prioritized_weights == "auto"):
+            raise ObjectiveConfigError(
+                f"use_prioritized_weights must be True, False or 'auto', got {use_prioritized_weights!r}"
+            )
         self.use_prioritized_weights = use_prioritized_weights
         self.convert_to_functional(value_network, "value_network", create_target_params=self.delay_value)
         # Start from the network's own key names; set_keys may rename within its out_keys.
@@ -436,6 +446,16 @@ class NAFLoss(LazyInKeys, LossModule):
         self.tensor_keys.state_action_value = value_network.state_action_value_key
 
     # -- keys -----------------------------------------------------------------------------
+    def set_keys(self, **kwargs) -> None:
+        """TorchRL's ``set_keys``; a refused key leaves every key as it was."""
+        before = {name: getattr(self.tensor_keys, name) for name in self._AcceptedKeys.__dataclass_fields__}
+        try:
+            super().set_keys(**kwargs)
+        except Exception:
+            for name, value in before.items():
+                setattr(self.tensor_keys, name, value)
+            raise
+
     def _forward_value_estimator_keys(self, **kwargs) -> None:
         value_key = unravel_key(self.tensor_keys.state_value)
         if value_key != self.value_network.state_value_key:  # the target's network writes V alone
@@ -444,10 +464,10 @@ class NAFLoss(LazyInKeys, LossModule):
                 f"module (it writes V to {self.value_network.state_value_key!r})"
             )
         key = unravel_key(self.tensor_keys.state_action_value)
-        if key not in self.value_network.out_keys:
+        if key != self.value_network.state_action_value_key:  # its other outputs are V, μ and L, not Q
             raise ObjectiveConfigError(
-                f"state_action_value key {key!r} is not written by the NAF network "
-                f"(out_keys {self.value_network.out_keys})"
+                f"state_action_value key {key!r} is not where the NAF network writes Q "
+                f"({self.value_network.state_action_value_key!r}); rename it in make_naf_network"
             )
         if self._value_estimator is not None:
             self._value_estimator.set_keys(
@@ -502,10 +522,16 @@ class NAFLoss(LazyInKeys, LossModule):
     def forward(self, tensordict: TensorDictBase) -> TensorDict:
         """Computes ``loss_value`` (and diagnostics) from a batch of transitions."""
         net = self.value_network
+        keys = self.tensor_keys
+        if tensordict.batch_size.numel() == 0:  # (TensorDict.numel() is at least 1)
+            raise ObjectiveConfigError(f"NAFLoss got an empty batch, batch size {tuple(tensordict.batch_size)}")
+        observations = (net.observation_key, ("next", net.observation_key))
+        require_entries(tensordict, (*observations, keys.action, ("next", keys.reward), ("next", keys.done),
+                                     ("next", keys.terminated)), "NAFLoss")
+        # before any forward pass: a batch-normalizing network would already have updated its statistics
+        require_finite(tensordict, (*observations, keys.action, ("next", keys.reward)), "NAFLoss")
         weights = self._maybe_get_priority_weight(tensordict)
-        action = tensordict.get(self.tensor_keys.action, None)
-        if action is None:
-            raise KeyError(f"NAFLoss: the tensordict has no action entry {self.tensor_keys.action!r}")
+        action = tensordict.get(keys.action)
         td_in = tensordict.select(net.observation_key, strict=True).detach()
         td_in.set(net.action_key, action.detach())
         with self.value_network_params.to_module(net, preserve_module_state=False):

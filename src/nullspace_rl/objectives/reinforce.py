@@ -64,6 +64,7 @@ from ._common import (
     check_positive_int,
     check_real,
     check_trailing_size,
+    require_entries,
 )
 from .errors import ObjectiveConfigError
 
@@ -96,13 +97,14 @@ def discounted_returns(
     if not reward.is_floating_point():  # the returns would be truncated to integers
         raise ObjectiveConfigError(f"reward must have a floating dtype, got {reward.dtype}")
     r = reward.movedim(time_dim, 0)
-    keep = (~done.to(torch.bool)).movedim(time_dim, 0).to(reward.dtype)
+    keep = (~done.to(torch.bool)).movedim(time_dim, 0)
     out = torch.empty_like(r)
     if r.shape[0] == 0:  # no step: no return
         return out.movedim(0, time_dim)
     running = torch.zeros_like(r[0])
     for t in range(r.shape[0] - 1, -1, -1):
-        running = r[t] + gamma * keep[t] * running
+        # where, not a product with keep: 0 · inf would carry a non-finite return into the episode before
+        running = r[t] + gamma * torch.where(keep[t], running, 0.0)
         out[t] = running
     return out.movedim(0, time_dim)
 
@@ -301,6 +303,7 @@ class EpisodicReinforceLoss(LazyInKeys, LossModule):
             raise ObjectiveConfigError(f"EpisodicReinforceLoss got an empty tensordict, "
                                        f"batch size {tuple(tensordict.batch_size)}")
         keys = self.tensor_keys
+        require_entries(tensordict, self.in_keys, "EpisodicReinforceLoss")
         reward = tensordict.get(("next", keys.reward))
         done = tensordict.get(("next", keys.done))
         returns = tensordict.get(keys.returns, None)

@@ -105,6 +105,8 @@ def noise_scale(episode: int, start: float, end: float, episodes: int) -> float:
 
 #: ``algo`` settings that a task's schedule (``conf/train/<env>.yaml``) may set in their place.
 SCHEDULED_SETTINGS = ("batch_size", "updates_per_episode")
+#: The settings of ``algo.noise``, the Ornstein-Uhlenbeck process of DDPG and NAF (its mean is 0).
+_NOISE_SETTINGS = ("theta", "sigma", "dt")
 #: ``train`` settings an algorithm does not read (REINFORCE: no replay, no exploration noise).
 IGNORED_SCHEDULE = {"reinforce": ("batch_size", "updates_per_episode", "noise_scale", "noise_scale_end",
                                   "exploration_end")}
@@ -136,9 +138,12 @@ class _OUExploration:
     """
 
     def __init__(self, actor, action_spec, cfg: Mapping, schedule: Mapping):
-        missing = [k for k in ("theta", "sigma", "dt") if k not in cfg]
+        missing = [k for k in _NOISE_SETTINGS if k not in cfg]
         if missing:
             raise AgentConfigError(f"algo.noise: missing {missing} (Ornstein-Uhlenbeck theta, sigma, dt)")
+        unknown = sorted(set(cfg) - set(_NOISE_SETTINGS), key=str)
+        if unknown:  # e.g. a mean `mu`, which this process does not have: it reverts to 0
+            raise AgentConfigError(f"algo.noise has no setting {unknown}; its settings: {list(_NOISE_SETTINGS)}")
         dt = _number("algo.noise.dt", cfg["dt"], low=0.0, low_inclusive=False)
         theta = _number("algo.noise.theta", cfg["theta"], low=0.0, low_inclusive=False)
         if not theta * dt < 2.0:  # x ← (1 − θ dt) x + …: |1 − θ dt| ≥ 1 makes the noise grow

@@ -4,7 +4,8 @@ For every stored transition ``(s, a, r, s')`` of a DDPG or NAF run, the critic's
 ``Q(s, a)`` and its TD target ``r + γ (1 - terminated) V_target(s')`` (NAF: the target network's
 ``V``; DDPG: the target critic at the target actor's action), both computed by the run's own loss
 module from the checkpoint the run saved last. The summary splits the transitions into the
-terminal ones (an episode's last, e.g. the goal reached) and the others, because a critic can fit
+terminal ones (``terminated``, e.g. the goal reached; the last transition of an episode cut by its
+step limit is not terminal and counts among the others) and the others, because a critic can fit
 the many ordinary transitions and still miss the few that carry the success bonus. NAF's network
 is evaluated as it acts (an input normalization uses its running statistics, not the batch's); the
 target network's ``V`` then uses the target copy's own running statistics, which the training's
