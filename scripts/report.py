@@ -73,6 +73,24 @@ def read_json(path: Path):
         raise SystemExit(f"report: {path}: unreadable ({type(exc).__name__}: {exc}); rerun its run or leave it out") from None
 
 
+#: The numbers of a run's ``summary.json`` that the report reads.
+SUMMARY_NUMBERS = ("episodes", "success_rate_last20", "wall_s")
+
+
+def read_summary(path: Path) -> dict:
+    """A run's ``summary.json``; one that is not an object holding :data:`SUMMARY_NUMBERS` as numbers is
+    refused naming the file and the entry."""
+    summary = read_json(path)
+    if not isinstance(summary, dict):
+        raise SystemExit(f"report: {path}: expected a JSON object, got {type(summary).__name__}; "
+                         "rerun its run or leave it out")
+    for key in SUMMARY_NUMBERS:
+        value = summary.get(key)
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise SystemExit(f"report: {path}: {key!r} must be a number, got {value!r}; rerun its run or leave it out")
+    return summary
+
+
 def read_records(path: Path) -> list[dict]:
     """A run's episode records (:func:`~nullspace_rl.training.episode_log.read_episodes`); a missing
     or damaged log is refused naming the file (and line)."""
@@ -103,9 +121,13 @@ def load_runs(dirs: list[Path]) -> list[dict]:
             if run_dir.resolve() in seen:
                 continue
             seen.add(run_dir.resolve())
-            cfg = run_config(run_dir)
+            try:
+                cfg = run_config(run_dir)
+                code = code_label(read_run_info(run_dir))
+            except (OSError, ValueError) as exc:  # a damaged run_info.json, a missing .hydra/config.yaml
+                raise SystemExit(f"report: {exc}; rerun its run or leave it out") from None
             episodes = read_records(run_dir / "episodes.jsonl")
-            finished = read_json(summary)
+            finished = read_summary(summary)
             numbers, planned = [e.get("episode") for e in episodes], int(cfg.train.episodes)
             if finished.get("episodes") != len(episodes) or numbers != list(range(planned)):
                 raise SystemExit(f"report: {run_dir}: summary.json counts {finished.get('episodes')} episodes, "
@@ -119,7 +141,7 @@ def load_runs(dirs: list[Path]) -> list[dict]:
             settings["train"] = {k: v for k, v in settings["train"].items() if k not in ignored}
             runs.append({"dir": run_dir, "summary": finished, "episodes": episodes,
                          "env": cfg.env.name, "algo": cfg.algo.name, "safety": cfg.safety.mode, "seed": int(cfg.seed),
-                         "threshold": float(cfg.safety.threshold), "code": code_label(read_run_info(run_dir)),
+                         "threshold": float(cfg.safety.threshold), "code": code,
                          "settings": settings})
     return runs
 

@@ -244,6 +244,17 @@ def test_damaged_unfinished_and_troubled_runs_are_named(tmp_path):
     log.write_text(whole)
     summary = runs / "seed0" / "summary.json"
     finished = json.loads(summary.read_text())
+    for damaged, match in (("null", "expected a JSON object, got NoneType"),
+                           (json.dumps({k: v for k, v in finished.items() if k != "wall_s"}), "'wall_s' must be a number")):
+        summary.write_text(damaged)
+        with pytest.raises(SystemExit, match=f"seed0/summary.json: {match}"):
+            report.load_runs([runs])
+    summary.write_text(json.dumps(finished))
+    info = runs / "seed1" / "run_info.json"  # none: a run made before starts were recorded
+    info.write_text("[{")
+    with pytest.raises(SystemExit, match=r"seed1/run_info.json: not a run_info file"):
+        report.load_runs([runs])
+    info.unlink()
     summary.write_text('{"env": "planar_reach", "episo')
     proc, _ = _report(tmp_path, runs)
     assert proc.returncode != 0 and "seed0/summary.json: unreadable (JSONDecodeError" in proc.stderr

@@ -227,6 +227,8 @@ def test_unknown_algorithm_is_refused(tmp_path):
 @pytest.mark.parametrize("override, error, match", [
     ("+train.parallel_episode=2", TrainingError, r"train: unknown settings \['parallel_episode'\]"),
     ("+episode.max_steps=5", TrainingError, r"episode: unknown settings \['max_steps'\]"),
+    ("+resum=true", TrainingError, r"unknown settings \['resum'\]"),
+    ("+algo.noise.thetaa=0.3", "AgentConfigError", r"algo.noise has no setting \['thetaa'\]"),
     ("+algo.learning_rate=0.1", "AgentConfigError", r"algo: naf has no setting \['learning_rate'\]"),
     ("+algo.actor_lr=0.1", "AgentConfigError", r"algo: naf has no setting \['actor_lr'\]"),  # DDPG's
 ])
@@ -427,6 +429,21 @@ def test_a_run_resumed_for_longer_is_unfinished_until_its_new_end(tmp_path, monk
     monkeypatch.setattr(loop, "make_agent", real)
     train(config("train.episodes=3", "resume=true"), tmp_path)
     assert json.loads((tmp_path / "summary.json").read_text())["episodes"] == 3
+
+
+@pytest.mark.parametrize("damage", ["lost", "garbled"])
+def test_a_log_without_an_episode_its_checkpoint_covers_is_not_resumed(tmp_path, damage):
+    """E.g. a machine that went down after the checkpoint but before the log reached the disk: the
+    resume is refused, the log and the finished run's summary stay as they were."""
+    train(config("train.episodes=3"), tmp_path)
+    log_path = tmp_path / "episodes.jsonl"
+    lines = log_path.read_text().splitlines(keepends=True)
+    damaged = "".join(lines[:2]) + (lines[2][:40] if damage == "lost" else lines[2].replace('"episode": 2', '"episode": 7'))
+    log_path.write_text(damaged)
+    summary = (tmp_path / "summary.json").read_text()
+    with pytest.raises(TrainingError, match=r"episodes.jsonl: the checkpoint is after 3 episodes.*not episodes 0-2"):
+        train(config("train.episodes=4", "resume=true"), tmp_path)
+    assert log_path.read_text() == damaged and (tmp_path / "summary.json").read_text() == summary
 
 
 def test_resume_checks_the_settings_of_the_latest_start(tmp_path, monkeypatch):

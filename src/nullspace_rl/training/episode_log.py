@@ -1,10 +1,12 @@
 """Per-episode metrics: ``episodes.jsonl`` in the run directory and a TorchRL logger (CSV or TensorBoard).
 
 Each line of ``episodes.jsonl`` is one episode: return, success, violated, largest error per
-constraint, phase switches, steps, wall time and the update's losses. Resuming after ``k`` episodes
+constraint, phase switches, steps, wall time and the update's losses. Each line is on disk
+(``fsync``) before the checkpoint that covers its episode is written. Resuming after ``k`` episodes
 first drops anything logged for episodes ``≥ k`` (from the JSONL file and the CSV scalars, each
 rewritten atomically), and a last JSONL line cut short by a stopped process, so an interrupted run
-never logs an episode twice there. TensorBoard event files are append-only and are
+never logs an episode twice there; a log that does not then hold exactly episodes ``0 … k − 1``
+(lost or damaged after the checkpoint) is refused, as the run's summary would miscount it. TensorBoard event files are append-only and are
 not truncated: with ``logger=tensorboard`` a resumed run's events may repeat the episodes after its
 last checkpoint (``episodes.jsonl`` stays exact).
 """
@@ -12,6 +14,7 @@ last checkpoint (``episodes.jsonl`` stays exact).
 from __future__ import annotations
 
 import json
+import os
 from collections.abc import Mapping
 from pathlib import Path
 
@@ -39,9 +42,19 @@ def _lines(path: Path, cut_short_ok: bool = True) -> list[tuple[str, dict]]:
 
 
 def _truncate_jsonl(path: Path, keep: int) -> None:
-    if not path.is_file():
-        return
-    replace_text(path, "".join(line + "\n" for line, record in _lines(path) if record["episode"] < keep))
+    """Keeps the records of episodes ``0 … keep − 1``; ``ValueError`` naming the file unless it holds
+    exactly those, in order."""
+    later = lambda record: isinstance(record.get("episode"), int) and record["episode"] >= keep  # noqa: E731
+    kept = [(line, record) for line, record in _lines(path) if not later(record)] if path.is_file() else []
+    numbers = [record.get("episode") for _, record in kept]
+    if numbers != list(range(keep)):
+        missing = sorted(set(range(keep)) - set(numbers))
+        what = f"{len(missing)} missing, the first {missing[0]}" if missing else "not in order"
+        raise ValueError(f"{path}: the checkpoint is after {keep} episodes, but the log's records of them are "
+                         f"not episodes 0-{keep - 1} ({what}); resumed, the run's summary would miscount them: "
+                         "start the run afresh in another directory")
+    if path.is_file():
+        replace_text(path, "".join(line + "\n" for line, _ in kept))
 
 
 def _truncate_csv_scalars(folder: Path, keep: int) -> None:
@@ -85,6 +98,8 @@ class EpisodeLog:
         record = {"episode": int(episode), **stats, "losses": dict(losses)}
         with open(self.path, "a") as f:
             f.write(json.dumps(record, allow_nan=False) + "\n")
+            f.flush()
+            os.fsync(f.fileno())  # before the checkpoint that covers this episode
         for key in ("episode_return", "steps", "success", "violated", "max_error", "phase_switches", "wall_s"):
             if stats[key] is not None:  # max_error: None when no constraint was active
                 self.logger.log_scalar(key, float(stats[key]), step=episode)

@@ -86,15 +86,21 @@ def _resumable(settings: dict) -> dict:
 TRAIN_SETTINGS = ("episodes", "noise_scale", "noise_scale_end", "exploration_end", "parallel_episodes",
                   *SCHEDULED_SETTINGS)
 EPISODE_SETTINGS = ("policy_rate_hz", "max_policy_steps")
+#: The top-level settings of ``conf/config.yaml`` with its groups.
+RUN_TOP_SETTINGS = ("env", "algo", "safety", "episode", "train", "seed", "resume", "logger", "progress_bar",
+                    "torch_threads")
 
 
 def check_run_settings(cfg: DictConfig) -> None:
-    """``TrainingError`` naming settings of ``train`` or ``episode`` that are not theirs
-    (:data:`TRAIN_SETTINGS`, :data:`EPISODE_SETTINGS`), or the first top-level setting of the wrong kind (``train.episodes`` and
-    ``torch_threads`` integers >= 1, ``seed`` an integer in [0, 2**32), ``train.parallel_episodes`` an
+    """``TrainingError`` naming top-level settings, or settings of ``train`` or ``episode``, that are not
+    theirs (:data:`RUN_TOP_SETTINGS`, :data:`TRAIN_SETTINGS`, :data:`EPISODE_SETTINGS`), or the first
+    top-level setting of the wrong kind (``train.episodes`` and ``torch_threads`` integers >= 1, ``seed`` an integer in [0, 2**32), ``train.parallel_episodes`` an
     integer >= 1 that divides ``train.episodes``, ``resume`` and ``progress_bar`` True or False, and not
     ``algo.store_violating=false`` with ``safety.terminate=false``), or ``ValueError`` for a ``logger``
     that is not one of ``LOGGERS`` or cannot be imported; checked before the run directory is touched."""
+    unknown = sorted(set(cfg) - set(RUN_TOP_SETTINGS), key=str)
+    if unknown:  # e.g. +resum=true
+        raise TrainingError(f"unknown settings {unknown}; known: {list(RUN_TOP_SETTINGS)}")
     for group, known in (("train", TRAIN_SETTINGS), ("episode", EPISODE_SETTINGS)):
         unknown = sorted(set(cfg[group]) - set(known), key=str)
         if unknown:
@@ -168,7 +174,10 @@ def _train(cfg: DictConfig, run_dir: Path) -> dict:
     if episodes < start_episode:
         raise TrainingError(f"train.episodes={episodes}: {run_dir} has already trained {start_episode} episodes; "
                             f"a run is resumed to train as long or longer")
-    records = EpisodeLog(run_dir, cfg.logger, resume_from=start_episode)
+    try:
+        records = EpisodeLog(run_dir, cfg.logger, resume_from=start_episode)
+    except ValueError as exc:  # a log that lost or garbled episodes the checkpoint covers; nothing changed yet
+        raise TrainingError(str(exc)) from None
     # summary.json marks a finished run (scripts/report.py reads only those): a run resumed to train
     # for longer is unfinished again until it writes its new one.
     (run_dir / "summary.json").unlink(missing_ok=True)
