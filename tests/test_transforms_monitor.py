@@ -153,6 +153,20 @@ def test_missing_joint_state_names_the_key(robot):
         env.transform.measure(env.reset().exclude("joint_velocity"))
 
 
+
+@pytest.mark.parametrize("kwargs, match", [
+    (dict(joint_position_key="qpos"), "joint_position_key 'qpos' is not among the environment's observations"),
+    (dict(joint_indices=[0, 1, 5]), r"joint_indices \[0, 1, 5\] are out of range"),
+])
+@pytest.mark.parametrize("composed", [False, True])
+def test_joint_keys_are_checked_at_the_first_reset_too(robot, kwargs, match, composed):
+    """Not only when a spec is read first: the first reset reads the joints before TorchRL checks the specs."""
+    monitor = ConstraintMonitor.from_controllers(table1(robot), **kwargs)
+    env = TransformedEnv(Planar3Env(), Compose(StepCounter(), monitor) if composed else monitor)
+    with pytest.raises(TransformConfigError, match=match):
+        env.reset()
+
+
 VIOLATING_START = (3.0, -0.8, -1.3)  # joint 1 beyond its position limit
 
 

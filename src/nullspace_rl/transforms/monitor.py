@@ -185,6 +185,7 @@ class ConstraintMonitor(EnvStepTransform):
         self._active = active
         self._stacks = [TaskStack(tasks) for tasks in phase_tasks]
         self._reductions: list = [None] * len(phase_tasks)  # per phase: (counts, row -> column, has rows)
+        self._joint_keys_checked = False
         super().__init__(in_keys=[self.joint_position_key, self.joint_velocity_key],
                          out_keys=check_distinct_outputs(self._outputs()))
 
@@ -357,6 +358,11 @@ class ConstraintMonitor(EnvStepTransform):
         return next_tensordict
 
     def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase) -> TensorDictBase:
+        if not self._joint_keys_checked:  # TorchRL checks the specs after the first reset, which reads the joints
+            parent = self.parent
+            if parent is not None:
+                check_joint_spec(parent.observation_spec, self)
+            self._joint_keys_checked = True
         # Episodes start in phase 0 (ConstraintPhases writes it after this transform, or before).
         if self.phase_key is None:
             phase = torch.zeros(tensordict_reset.batch_size.numel(), dtype=torch.int64)
