@@ -16,7 +16,6 @@ from torchrl.envs.utils import RandomPolicy, check_env_specs
 from nullspace_rl.evaluation import constraint_names, run_episode, split_episodes, summarize
 from nullspace_rl.experiment import ExperimentConfigError, make_experiment_env, policy_steps_per_decision
 from nullspace_rl.policies import load_policy
-from nullspace_rl.transforms import TransformConfigError
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -152,7 +151,7 @@ def test_bad_experiment_settings_are_refused_by_name():
 def test_unknown_safety_mode_is_refused():
     c = cfg("planar_reach", "nullspace")
     c.safety.mode = "shielded"
-    with pytest.raises(TransformConfigError, match="shielded"):
+    with pytest.raises(ValueError, match=r"safety.mode must be one of \['nullspace', 'baseline'\], got 'shielded'"):
         make_experiment_env(c.env, c.safety, policy_rate_hz=10, max_policy_steps=10)
 
 
@@ -323,7 +322,7 @@ def test_the_qp_solver_is_chosen_in_the_safety_config():
     projection = next(t for t in baseline.transform if type(t).__name__ == "NullSpaceProjection")
     assert {ctrl.qp.solver for ctrl in projection.controllers} == {"daqp"}  # the baseline's RL-task QP too
     c.safety.qp_solver = "gurobi"
-    with pytest.raises(ValueError, match="gurobi"):
+    with pytest.raises(ValueError, match=r"safety.qp_solver must be one of \['piqp', 'daqp'\], got 'gurobi'"):
         make_experiment_env(c.env, c.safety, policy_rate_hz=10, max_policy_steps=20)
 
 

@@ -441,7 +441,7 @@ def test_a_log_without_an_episode_its_checkpoint_covers_is_not_resumed(tmp_path,
     damaged = "".join(lines[:2]) + (lines[2][:40] if damage == "lost" else lines[2].replace('"episode": 2', '"episode": 7'))
     log_path.write_text(damaged)
     summary = (tmp_path / "summary.json").read_text()
-    with pytest.raises(TrainingError, match=r"episodes.jsonl: the checkpoint is after 3 episodes.*not episodes 0-2"):
+    with pytest.raises(ValueError, match=r"episodes.jsonl: the checkpoint is after 3 episodes.*not episodes 0-2"):
         train(config("train.episodes=4", "resume=true"), tmp_path)
     assert log_path.read_text() == damaged and (tmp_path / "summary.json").read_text() == summary
 

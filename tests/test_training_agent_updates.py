@@ -169,6 +169,20 @@ def test_reinforce_returns_its_two_losses_and_minimizes_their_sum(monkeypatch):
         torch.testing.assert_close(a, b)
 
 
+def test_reinforce_leaves_out_a_transition_that_ended_in_a_physics_error():
+    """As the replay learners do: the update is the one on the episode without it."""
+    cfg = dict(gamma=0.99, lr=1e-3, hidden=8, entropy_coeff=0.5, grad_clip=0.0)
+    episode = _episode(5, physics_error=torch.tensor([[False]] * 4 + [[True]]))
+    episode["next", "done"][-1] = episode["next", "terminated"][-1] = True
+    torch.manual_seed(0)
+    agent = ReinforceAgent(3, SPEC, cfg, SCHEDULE)
+    torch.manual_seed(0)
+    without = ReinforceAgent(3, SPEC, cfg, SCHEDULE)
+    assert agent.update(episode) == without.update(episode[:4].exclude(("next", "physics_error")))
+    only = _episode(1, physics_error=torch.tensor([[True]]))
+    assert agent.update(only) == {}
+
+
 def _clip_calls(monkeypatch):
     calls = []
     real = torch.nn.utils.clip_grad_norm_

@@ -7,15 +7,22 @@ import json
 
 import pytest
 
+from nullspace_rl.evaluation import EpisodeStats
 from nullspace_rl.training.episode_log import EpisodeLog, read_episodes
-
-SCALARS = ("episode_return", "steps", "success", "violated", "max_error", "phase_switches", "wall_s")
 
 
 def _stats(episode):
-    return {"episode_return": -10.0 - episode, "steps": 7 + episode, "success": episode % 2 == 1, "violated": True,
-            "max_error": 0.05 * (episode + 1), "phase_switches": 1, "wall_s": 0.5,
-            "constraint_max_error": {"c1_top": 0.01 * (episode + 1), "left_plane": -0.2}}
+    return EpisodeStats(
+        episode_return=-10.0 - episode, steps=7 + episode, success=episode % 2 == 1, violated=True,
+        max_error=0.05 * (episode + 1), physics_error=episode == 1, phase_switches=1, wall_s=0.5,
+        qp_failed_steps=2 * episode, braked_steps=episode, final_action=[0.1, -0.2],
+        constraint_max_error={"c1_top": 0.01 * (episode + 1), "left_plane": -0.2},
+        final_constraint_error={"c1_top": 0.0},
+    ).as_dict()
+
+
+#: Every number of an episode's record (its mappings and lists aside).
+SCALARS = [key for key, value in _stats(0).items() if isinstance(value, (bool, int, float))]
 
 
 def _rows(path):

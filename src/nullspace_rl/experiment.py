@@ -27,7 +27,8 @@ import numpy as np
 from torchrl.envs import CatTensors, DoubleToFloat, StepCounter, TransformedEnv
 
 from nullspace_rl.envs import ArmEnvBatch, make_env
-from nullspace_rl.transforms import make_safe_env
+from nullspace_rl.hqp import SOLVERS
+from nullspace_rl.transforms import SAFETY_MODES, make_safe_env
 
 #: The observation the policies read.
 OBSERVATION_KEY = "observation"
@@ -43,7 +44,8 @@ SAFETY_KEYS = ("mode", "threshold", "penalty_weight", "terminate", "regularizati
 
 def check_safety_keys(safety_cfg: Mapping) -> None:
     """``ExperimentConfigError`` naming the ``safety`` settings missing from ``safety_cfg`` or unknown
-    to it (a mistyped key would otherwise be ignored)."""
+    to it (a mistyped key would otherwise be ignored), or a ``mode`` or ``qp_solver`` that is not one
+    of its choices (the other settings are checked under their own names where they are used)."""
     keys = set(safety_cfg)
     missing = [k for k in SAFETY_KEYS if k not in keys]
     unknown = sorted(keys - set(SAFETY_KEYS))
@@ -52,6 +54,9 @@ def check_safety_keys(safety_cfg: Mapping) -> None:
             "safety: " + "; ".join(([f"missing {missing}"] if missing else []) + ([f"unknown {unknown}"] if unknown else []))
             + f" (its settings are {list(SAFETY_KEYS)})"
         )
+    for key, choices in (("mode", SAFETY_MODES), ("qp_solver", SOLVERS)):
+        if safety_cfg[key] not in choices:
+            raise ExperimentConfigError(f"safety.{key} must be one of {list(choices)}, got {safety_cfg[key]!r}")
 
 
 def _positive_int(name: str, value) -> int:

@@ -19,6 +19,6 @@ Only numpy, PIQP and DAQP are used; nothing here knows about robots.
 from .errors import HQPConfigError
 from .level import Level, LevelBatch
 from .result import HQPBatchResult, HQPResult
-from .solver import HierarchicalQP
+from .solver import SOLVERS, HierarchicalQP
 
-__all__ = ["HierarchicalQP", "HQPBatchResult", "HQPConfigError", "HQPResult", "Level", "LevelBatch"]
+__all__ = ["SOLVERS", "HierarchicalQP", "HQPBatchResult", "HQPConfigError", "HQPResult", "Level", "LevelBatch"]

@@ -333,6 +333,14 @@ class ReinforceAgent:
         pass
 
     def update(self, episode_data: TensorDictBase) -> dict:
+        """One gradient step on the episode's returns; a transition that ended in a physics error is
+        left out, as the replay learners never store one (its next state and termination are not the
+        task's), and an episode with no other transition makes no step."""
+        physics_error = episode_data.get(_ReplayAgent.physics_error_key, None)
+        if physics_error is not None and bool(physics_error.any()):
+            episode_data = episode_data[~_per_transition(physics_error)]
+            if episode_data.shape[0] == 0:
+                return {}
         losses = check_finite_losses(self.loss(episode_data.detach()))
         total = losses["loss_actor"] + losses["loss_entropy"]
         self.optimizer.zero_grad(set_to_none=True)

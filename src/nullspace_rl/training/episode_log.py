@@ -23,6 +23,9 @@ from torchrl.record.loggers import CSVLogger
 from nullspace_rl.training.files import replace_text
 
 LOGGERS = ("csv", "tensorboard")
+#: The per-episode numbers logged as scalars (with each constraint's ``max_error/<name>`` and the losses).
+SCALARS = ("episode_return", "steps", "success", "violated", "max_error", "phase_switches", "physics_error",
+           "qp_failed_steps", "braked_steps", "wall_s")
 
 
 def _lines(path: Path, cut_short_ok: bool = True) -> list[tuple[str, dict]]:
@@ -100,7 +103,7 @@ class EpisodeLog:
             f.write(json.dumps(record, allow_nan=False) + "\n")
             f.flush()
             os.fsync(f.fileno())  # before the checkpoint that covers this episode
-        for key in ("episode_return", "steps", "success", "violated", "max_error", "phase_switches", "wall_s"):
+        for key in SCALARS:
             if stats[key] is not None:  # max_error: None when no constraint was active
                 self.logger.log_scalar(key, float(stats[key]), step=episode)
         for name, value in stats["constraint_max_error"].items():

@@ -174,10 +174,7 @@ def _train(cfg: DictConfig, run_dir: Path) -> dict:
     if episodes < start_episode:
         raise TrainingError(f"train.episodes={episodes}: {run_dir} has already trained {start_episode} episodes; "
                             f"a run is resumed to train as long or longer")
-    try:
-        records = EpisodeLog(run_dir, cfg.logger, resume_from=start_episode)
-    except ValueError as exc:  # a log that lost or garbled episodes the checkpoint covers; nothing changed yet
-        raise TrainingError(str(exc)) from None
+    records = EpisodeLog(run_dir, cfg.logger, resume_from=start_episode)  # refuses a log the checkpoint is ahead of
     # summary.json marks a finished run (scripts/report.py reads only those): a run resumed to train
     # for longer is unfinished again until it writes its new one.
     (run_dir / "summary.json").unlink(missing_ok=True)
