@@ -6,9 +6,10 @@ constraint, phase switches, steps, wall time and the update's losses. Each line 
 first drops anything logged for episodes ``≥ k`` (from the JSONL file and the CSV scalars, each
 rewritten atomically), and a last JSONL line cut short by a stopped process, so an interrupted run
 never logs an episode twice there; a log that does not then hold exactly episodes ``0 … k − 1``
-(lost or damaged after the checkpoint) is refused, as the run's summary would miscount it. TensorBoard event files are append-only and are
-not truncated: with ``logger=tensorboard`` a resumed run's events may repeat the episodes after its
-last checkpoint (``episodes.jsonl`` stays exact).
+(lost or damaged after the checkpoint) is refused, as the run's summary would miscount it.
+TensorBoard event files are append-only and are not truncated: with ``logger=tensorboard`` a
+resumed run's events may repeat the episodes after its last checkpoint (``episodes.jsonl`` stays
+exact).
 """
 
 from __future__ import annotations
@@ -86,9 +87,10 @@ class EpisodeLog:
         check_logger(logger)
         self.path = run_dir / "episodes.jsonl"
         log_dir = run_dir / "logs"
-        _truncate_jsonl(self.path, resume_from)
-        if resume_from == 0 and self.path.exists():
-            self.path.unlink()
+        if resume_from == 0:  # a start afresh: nothing logged before is covered by a checkpoint
+            self.path.unlink(missing_ok=True)
+        else:
+            _truncate_jsonl(self.path, resume_from)
         if logger == "csv":
             _truncate_csv_scalars(log_dir, resume_from)
             self.logger = CSVLogger(exp_name=exp_name, log_dir=str(log_dir))

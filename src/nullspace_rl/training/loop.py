@@ -94,8 +94,9 @@ RUN_TOP_SETTINGS = ("env", "algo", "safety", "episode", "train", "seed", "resume
 def check_run_settings(cfg: DictConfig) -> None:
     """``TrainingError`` naming top-level settings, or settings of ``train`` or ``episode``, that are not
     theirs (:data:`RUN_TOP_SETTINGS`, :data:`TRAIN_SETTINGS`, :data:`EPISODE_SETTINGS`), or the first
-    top-level setting of the wrong kind (``train.episodes`` and ``torch_threads`` integers >= 1, ``seed`` an integer in [0, 2**32), ``train.parallel_episodes`` an
-    integer >= 1 that divides ``train.episodes``, ``resume`` and ``progress_bar`` True or False, and not
+    setting of the wrong kind (``train.episodes`` and ``torch_threads`` integers >= 1, ``seed`` an
+    integer in [0, 2**32), ``train.parallel_episodes`` an integer >= 1 that divides
+    ``train.episodes``, ``resume`` and ``progress_bar`` True or False, and not
     ``algo.store_violating=false`` with ``safety.terminate=false``), or ``ValueError`` for a ``logger``
     that is not one of ``LOGGERS`` or cannot be imported; checked before the run directory is touched."""
     unknown = sorted(set(cfg) - set(RUN_TOP_SETTINGS), key=str)
@@ -174,7 +175,8 @@ def _train(cfg: DictConfig, run_dir: Path) -> dict:
     if episodes < start_episode:
         raise TrainingError(f"train.episodes={episodes}: {run_dir} has already trained {start_episode} episodes; "
                             f"a run is resumed to train as long or longer")
-    records = EpisodeLog(run_dir, cfg.logger, resume_from=start_episode)  # refuses a log the checkpoint is ahead of
+    # refuses (ValueError) a log that lost an episode the checkpoint covers, before anything changes here
+    records = EpisodeLog(run_dir, cfg.logger, resume_from=start_episode)
     # summary.json marks a finished run (scripts/report.py reads only those): a run resumed to train
     # for longer is unfinished again until it writes its new one.
     (run_dir / "summary.json").unlink(missing_ok=True)
