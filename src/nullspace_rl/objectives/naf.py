@@ -93,7 +93,8 @@ class NAFHeads(nn.Module):
             layers (reference: 0.1), which starts μ near the box centre and ``P`` near ``I``.
         diag_offset: :math:`\lambda` added to the exponentiated diagonal of ``L``, keeping ``P``
             positive definite when :math:`\exp(\ell_{ii})` underflows. The reference adds "a small
-            λI" without recording the value; 1e-3 is our default.
+            λI" without recording the value; 1e-3 is our default. 0 is accepted and gives the plain
+            exponential, with which an underflowing diagonal leaves ``P`` singular.
         input_norm: ``"none"`` (default: the plain network) or ``"batch"``: an
             :class:`~nullspace_rl.objectives.normalization.ObservationBatchNorm` on the observation
             before the torso, as in the NAF network of the implementation linked from the paper
