@@ -2,7 +2,7 @@
 name: ddpg
 gamma: 0.99
 tau: 0.001
-actor_lr: 1.0e-4
+actor_lr: 1.0e-4           # the reference's; the paper states one learning rate, 1e-3, for all methods
 critic_lr: 1.0e-3
 hidden: 128
 batch_size: 512
