@@ -47,6 +47,13 @@ def test_discounted_returns_stop_at_episode_ends():
     torch.testing.assert_close(no_end, torch.tensor([28.0, 27.0, 25.0, 22.0, 18.0, 13.0, 7.0]))
 
 
+def test_a_time_dim_the_reward_does_not_have_is_refused():
+    with pytest.raises(ObjectiveConfigError, match=r"time_dim -2 is not a dimension of reward, shape \(3,\)"):
+        discounted_returns(torch.ones(3), torch.zeros(3, dtype=torch.bool), 0.9)
+    torch.testing.assert_close(discounted_returns(torch.ones(2), torch.zeros(2, dtype=torch.bool), 0.5, time_dim=-1),
+                               torch.tensor([1.5, 1.0]))
+
+
 def test_a_non_finite_reward_stays_in_its_episode():
     reward = torch.tensor([1.0, 1.0, math.inf, 2.0]).unsqueeze(-1)
     done = torch.tensor([False, True, False, True]).unsqueeze(-1)

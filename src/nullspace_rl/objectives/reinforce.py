@@ -94,6 +94,9 @@ def discounted_returns(
         )
     if reward.ndim == 0:
         raise ObjectiveConfigError("reward must have a time dimension")
+    if not -reward.ndim <= time_dim < reward.ndim:  # e.g. the default -2 on rewards of shape [T]
+        raise ObjectiveConfigError(f"time_dim {time_dim} is not a dimension of reward, shape {tuple(reward.shape)}; "
+                                   "rewards are [..., T, 1] by default, pass time_dim=-1 for [..., T]")
     if not reward.is_floating_point():  # the returns would be truncated to integers
         raise ObjectiveConfigError(f"reward must have a floating dtype, got {reward.dtype}")
     r = reward.movedim(time_dim, 0)
