@@ -7,12 +7,13 @@ import json
 
 import pytest
 
+from nullspace_rl.evaluation import EpisodeStats
 from nullspace_rl.training.episode_log import EpisodeLog, check_logger, read_episodes
 
 
 def _stats(episode):
-    return {"episode_return": -1.0 * episode, "steps": 3, "success": False, "violated": False, "max_error": 0.1,
-            "phase_switches": 0, "wall_s": 0.1, "constraint_max_error": {"c": 0.1}}
+    return EpisodeStats(episode_return=-1.0 * episode, steps=3, success=False, violated=False, max_error=0.1,
+                        physics_error=False, phase_switches=0, wall_s=0.1, constraint_max_error={"c": 0.1}).as_dict()
 
 
 def _log(tmp_path, episodes):
