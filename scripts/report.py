@@ -125,7 +125,7 @@ def load_runs(dirs: list[Path]) -> list[dict]:
                 cfg = run_config(run_dir)
                 code = code_label(read_run_info(run_dir))
             except (OSError, ValueError) as exc:  # a damaged run_info.json, a missing .hydra/config.yaml
-                raise SystemExit(f"report: {exc}; rerun its run or leave it out") from None
+                raise SystemExit(f"report: {exc}") from None
             episodes = read_records(run_dir / "episodes.jsonl")
             finished = read_summary(summary)
             numbers, planned = [e.get("episode") for e in episodes], int(cfg.train.episodes)
@@ -250,7 +250,7 @@ def code_label(starts: list[dict]) -> str:
         return "not recorded"
     labels = []
     for r in starts:
-        label = (r["commit"] or "unknown")[:7] + ("+" if r["dirty"] else "")
+        label = (r.get("commit") or "unknown")[:7] + ("+" if r.get("dirty") else "")
         if label not in labels:
             labels.append(label)
     return ", ".join(labels)

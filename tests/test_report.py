@@ -251,9 +251,12 @@ def test_damaged_unfinished_and_troubled_runs_are_named(tmp_path):
             report.load_runs([runs])
     summary.write_text(json.dumps(finished))
     info = runs / "seed1" / "run_info.json"  # none: a run made before starts were recorded
-    info.write_text("[{")
-    with pytest.raises(SystemExit, match=r"seed1/run_info.json: not a run_info file"):
-        report.load_runs([runs])
+    for damaged, match in (("[{", "not a run_info file"), ("[1]", "start record 0 is a int, not an object")):
+        info.write_text(damaged)
+        with pytest.raises(SystemExit, match=f"seed1/run_info.json: {match}"):
+            report.load_runs([runs])
+    info.write_text('[{"start_episode": 0}]')  # a record without its commit
+    assert report.load_runs([runs])[1]["code"] == "unknown"
     info.unlink()
     summary.write_text('{"env": "planar_reach", "episo')
     proc, _ = _report(tmp_path, runs)

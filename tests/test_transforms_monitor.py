@@ -4,7 +4,7 @@
 import pytest
 import torch
 from tensordict import TensorDict
-from torchrl.envs import Compose, SerialEnv, StepCounter, TransformedEnv
+from torchrl.envs import Compose, RenameTransform, SerialEnv, StepCounter, TransformedEnv
 from torchrl.envs.utils import check_env_specs
 
 from test_transforms_env import DT, GOAL, KinematicEnv, Planar3Env, STACK, table1
@@ -153,7 +153,6 @@ def test_missing_joint_state_names_the_key(robot):
         env.transform.measure(env.reset().exclude("joint_velocity"))
 
 
-
 @pytest.mark.parametrize("kwargs, match", [
     (dict(joint_position_key="qpos"), "joint_position_key 'qpos' is not among the environment's observations"),
     (dict(joint_indices=[0, 1, 5]), r"joint_indices \[0, 1, 5\] are out of range"),
@@ -165,6 +164,14 @@ def test_joint_keys_are_checked_at_the_first_reset_too(robot, kwargs, match, com
     env = TransformedEnv(Planar3Env(), Compose(StepCounter(), monitor) if composed else monitor)
     with pytest.raises(TransformConfigError, match=match):
         env.reset()
+
+
+def test_a_clone_checks_its_joint_keys_in_its_own_env(robot):
+    monitor = ConstraintMonitor.from_controllers(table1(robot))
+    TransformedEnv(Planar3Env(), monitor).reset()  # checked there
+    renamed = TransformedEnv(Planar3Env(), Compose(RenameTransform(["joint_position"], ["qpos"]), monitor.clone()))
+    with pytest.raises(TransformConfigError, match="joint_position_key 'joint_position' is not among"):
+        renamed.reset()
 
 
 VIOLATING_START = (3.0, -0.8, -1.3)  # joint 1 beyond its position limit

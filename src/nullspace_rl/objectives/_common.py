@@ -34,7 +34,7 @@ def check_real(value, name: str, *, low: float | None = None, high: float | None
     too_low = low is not None and (value < low if low_inclusive else value <= low)
     too_high = high is not None and (value > high if high_inclusive else value >= high)
     if too_low or too_high:
-        left = "[" if low_inclusive else "("
+        left = "[" if low_inclusive and low is not None else "("
         right = "]" if high_inclusive and high is not None else ")"
         interval = f"{left}{'-inf' if low is None else low}, {'inf' if high is None else high}{right}"
         raise ObjectiveConfigError(f"{name} must lie in {interval}, got {value}")

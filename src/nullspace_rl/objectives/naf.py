@@ -382,8 +382,9 @@ class NAFLoss(LazyInKeys, LossModule):
             action: the action ``a`` scored by ``Q(s, a)``. Defaults to the network's action key.
             state_value: ``V`` written by the network, read on the next state for the target.
                 Must be the network's own ``state_value_key`` (the default).
-            state_action_value: ``Q`` written by the network. Defaults to the network's key; a new
-                name must be one of the network's out_keys.
+            state_action_value: ``Q`` written by the network. Must be the network's own
+                ``state_action_value_key`` (the default); to rename it, build the
+                :class:`NAFQValueNetwork` with another one.
             priority: where the squared TD error is written. Defaults to ``"td_error"``.
             reward, done, terminated: read under ``"next"``. Default to their own names.
             priority_weight: per-sample weights of prioritised replay. Defaults to ``"priority_weight"``.
@@ -441,7 +442,7 @@ class NAFLoss(LazyInKeys, LossModule):
             )
         self.use_prioritized_weights = use_prioritized_weights
         self.convert_to_functional(value_network, "value_network", create_target_params=self.delay_value)
-        # Start from the network's own key names; set_keys may rename within its out_keys.
+        # Start from the network's own key names (set_keys may rename the action and the next-state entries).
         self.tensor_keys.action = value_network.action_key
         self.tensor_keys.state_value = value_network.state_value_key
         self.tensor_keys.state_action_value = value_network.state_action_value_key
@@ -468,7 +469,8 @@ class NAFLoss(LazyInKeys, LossModule):
         if key != self.value_network.state_action_value_key:  # its other outputs are V, μ and L, not Q
             raise ObjectiveConfigError(
                 f"state_action_value key {key!r} is not where the NAF network writes Q "
-                f"({self.value_network.state_action_value_key!r}); rename it in make_naf_network"
+                f"({self.value_network.state_action_value_key!r}); to rename it, build the NAFQValueNetwork "
+                "with another state_action_value_key"
             )
         if self._value_estimator is not None:
             self._value_estimator.set_keys(

@@ -107,6 +107,8 @@ def noise_scale(episode: int, start: float, end: float, episodes: int) -> float:
 SCHEDULED_SETTINGS = ("batch_size", "updates_per_episode")
 #: The settings of ``algo.noise``, the Ornstein-Uhlenbeck process of DDPG and NAF (its mean is 0).
 _NOISE_SETTINGS = ("theta", "sigma", "dt")
+#: The env's flag: the physics became unstable during the step (envs without it have none).
+PHYSICS_ERROR_KEY = ("next", "physics_error")
 #: ``train`` settings an algorithm does not read (REINFORCE: no replay, no exploration noise).
 IGNORED_SCHEDULE = {"reinforce": ("batch_size", "updates_per_episode", "noise_scale", "noise_scale_end",
                                   "exploration_end")}
@@ -196,8 +198,6 @@ class _ReplayAgent:
                    ("next", "terminated"))
     #: The constraint monitor's flag: a constraint's error exceeded its threshold during the step.
     violation_key = ("next", "violation")
-    #: The env's flag: the physics became unstable during the step (envs without it have none).
-    physics_error_key = ("next", "physics_error")
 
     def store(self, episode_data: TensorDictBase) -> None:
         """Put the episode's transitions into the replay; unless ``algo.store_violating``, not those
@@ -215,7 +215,7 @@ class _ReplayAgent:
                 raise KeyError(f"algo.store_violating=false: the episode has no {self.violation_key} entry "
                                "(the constraint monitor's flag); set algo.store_violating=true to store every transition")
             dropped |= _per_transition(violated)
-        physics_error = transitions.get(self.physics_error_key, None)
+        physics_error = transitions.get(PHYSICS_ERROR_KEY, None)
         if physics_error is not None:
             dropped |= _per_transition(physics_error)
         kept = transitions.select(*self.replay_keys)[~dropped].detach()
@@ -336,7 +336,7 @@ class ReinforceAgent:
         """One gradient step on the episode's returns; a transition that ended in a physics error is
         left out, as the replay learners never store one (its next state and termination are not the
         task's), and an episode with no other transition makes no step."""
-        physics_error = episode_data.get(_ReplayAgent.physics_error_key, None)
+        physics_error = episode_data.get(PHYSICS_ERROR_KEY, None)
         if physics_error is not None and bool(physics_error.any()):
             episode_data = episode_data[~_per_transition(physics_error)]
             if episode_data.shape[0] == 0:

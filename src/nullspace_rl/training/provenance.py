@@ -141,6 +141,10 @@ def read_run_info(run_dir: Path) -> list[dict]:
         raise ValueError(f"{path}: not a run_info file ({exc}); move it aside to go on") from None
     if not isinstance(records, list):
         raise ValueError(f"{path}: expected a list of start records, got {type(records).__name__}")
+    for i, record in enumerate(records):
+        if not isinstance(record, dict):
+            raise ValueError(f"{path}: start record {i} is a {type(record).__name__}, not an object; "
+                             "move it aside to go on")
     return records
 
 

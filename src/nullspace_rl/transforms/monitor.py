@@ -185,7 +185,7 @@ class ConstraintMonitor(EnvStepTransform):
         self._active = active
         self._stacks = [TaskStack(tasks) for tasks in phase_tasks]
         self._reductions: list = [None] * len(phase_tasks)  # per phase: (counts, row -> column, has rows)
-        self._joint_keys_checked = False
+        self._joint_keys_checked = False  # against the parent env's specs, at the first reset
         super().__init__(in_keys=[self.joint_position_key, self.joint_velocity_key],
                          out_keys=check_distinct_outputs(self._outputs()))
 
@@ -357,12 +357,18 @@ class ConstraintMonitor(EnvStepTransform):
         next_tensordict.update(out)
         return next_tensordict
 
+    def clone(self) -> ConstraintMonitor:
+        """TorchRL's clone; the clone checks its joint keys again in the env it is put in."""
+        copy = super().clone()
+        copy._joint_keys_checked = False
+        return copy
+
     def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase) -> TensorDictBase:
         if not self._joint_keys_checked:  # TorchRL checks the specs after the first reset, which reads the joints
             parent = self.parent
             if parent is not None:
                 check_joint_spec(parent.observation_spec, self)
-            self._joint_keys_checked = True
+                self._joint_keys_checked = True
         # Episodes start in phase 0 (ConstraintPhases writes it after this transform, or before).
         if self.phase_key is None:
             phase = torch.zeros(tensordict_reset.batch_size.numel(), dtype=torch.int64)
