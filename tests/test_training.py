@@ -137,6 +137,23 @@ def test_a_write_that_fails_names_the_file_and_leaves_the_old_one(tmp_path):
     assert path.read_text() == "old\n" and sorted(p.name for p in tmp_path.iterdir()) == ["summary.json"]
 
 
+def test_an_append_that_fails_names_the_file(tmp_path, monkeypatch):
+    import os
+
+    from nullspace_rl.training.files import append_line
+
+    path = tmp_path / "episodes.jsonl"
+    append_line(path, '{"episode": 0}')
+    assert path.read_text() == '{"episode": 0}\n'
+
+    def full_disk(fd):
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(os, "fsync", full_disk)
+    with pytest.raises(OSError, match=r"could not append to .*episodes.jsonl \(OSError: .*No space left.*MiB free"):
+        append_line(path, '{"episode": 1}')
+
+
 def test_same_seed_same_metrics(tmp_path):
     runs = []
     for name in ("a", "b"):

@@ -15,13 +15,12 @@ exact).
 from __future__ import annotations
 
 import json
-import os
 from collections.abc import Mapping
 from pathlib import Path
 
 from torchrl.record.loggers import CSVLogger
 
-from nullspace_rl.training.files import replace_text
+from nullspace_rl.training.files import append_line, replace_text
 
 LOGGERS = ("csv", "tensorboard")
 #: The per-episode numbers logged as scalars (with each constraint's ``max_error/<name>`` and the losses).
@@ -101,10 +100,7 @@ class EpisodeLog:
 
     def write(self, episode: int, stats: Mapping, losses: Mapping[str, float]) -> None:
         record = {"episode": int(episode), **stats, "losses": dict(losses)}
-        with open(self.path, "a") as f:
-            f.write(json.dumps(record, allow_nan=False) + "\n")
-            f.flush()
-            os.fsync(f.fileno())  # before the checkpoint that covers this episode
+        append_line(self.path, json.dumps(record, allow_nan=False))  # on disk before the checkpoint that covers it
         for key in SCALARS:
             if stats[key] is not None:  # max_error: None when no constraint was active
                 self.logger.log_scalar(key, float(stats[key]), step=episode)

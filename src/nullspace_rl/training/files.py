@@ -32,6 +32,21 @@ def replace_with(path: Path, write: Callable[[Path], object]) -> None:
     fsync(path.parent)
 
 
+def append_line(path: Path, line: str) -> None:
+    """Append ``line`` and a newline to ``path``, flushed to disk before this returns; an ``OSError``
+    naming the file and the space left on its file system if that fails (a line cut short by it is
+    what a stopped process leaves too)."""
+    try:
+        with open(path, "a") as f:
+            f.write(line + "\n")
+            f.flush()
+            os.fsync(f.fileno())
+    except OSError as exc:
+        free = _free_bytes(path.parent)
+        raise OSError(f"could not append to {path} ({type(exc).__name__}: {str(exc)[:200]}); "
+                      f"{free / 2**20:.1f} MiB free on its file system") from exc
+
+
 def _free_bytes(directory: Path) -> int:
     """Bytes free to this user on the file system of ``directory``."""
     stat = os.statvfs(directory)
