@@ -448,6 +448,17 @@ def test_a_run_resumed_for_longer_is_unfinished_until_its_new_end(tmp_path, monk
     assert json.loads((tmp_path / "summary.json").read_text())["episodes"] == 3
 
 
+def test_a_log_that_holds_an_episode_twice_is_not_resumed(tmp_path):
+    from nullspace_rl.training.episode_log import EpisodeLog
+
+    train(config("train.episodes=2"), tmp_path)
+    log_path = tmp_path / "episodes.jsonl"
+    lines = log_path.read_text().splitlines(keepends=True)
+    log_path.write_text(lines[0] + lines[0] + lines[1])
+    with pytest.raises(ValueError, match=r"not episodes 0-1 \(logged twice: \[0\]\)"):
+        EpisodeLog(tmp_path, "csv", resume_from=2)
+
+
 @pytest.mark.parametrize("damage", ["lost", "garbled"])
 def test_a_log_without_an_episode_its_checkpoint_covers_is_not_resumed(tmp_path, damage):
     """E.g. a machine that went down after the checkpoint but before the log reached the disk: the

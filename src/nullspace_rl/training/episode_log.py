@@ -52,7 +52,9 @@ def _truncate_jsonl(path: Path, keep: int) -> None:
     numbers = [record.get("episode") for _, record in kept]
     if numbers != list(range(keep)):
         missing = sorted(set(range(keep)) - set(numbers))
-        what = f"{len(missing)} missing, the first {missing[0]}" if missing else "not in order"
+        twice = sorted({n for n in numbers if numbers.count(n) > 1}, key=str)
+        what = (f"{len(missing)} missing, the first {missing[0]}" if missing
+                else f"logged twice: {twice}" if twice else "not in order")
         raise ValueError(f"{path}: the checkpoint is after {keep} episodes, but the log's records of them are "
                          f"not episodes 0-{keep - 1} ({what}); resumed, the run's summary would miscount them: "
                          "start the run afresh in another directory")
