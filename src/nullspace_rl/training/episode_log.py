@@ -23,9 +23,6 @@ from torchrl.record.loggers import CSVLogger
 from nullspace_rl.training.files import append_line, replace_text
 
 LOGGERS = ("csv", "tensorboard")
-#: The per-episode numbers logged as scalars (with each constraint's ``max_error/<name>`` and the losses).
-SCALARS = ("episode_return", "steps", "success", "violated", "max_error", "phase_switches", "physics_error",
-           "qp_failed_steps", "braked_steps", "wall_s")
 
 
 def _lines(path: Path, cut_short_ok: bool = True) -> list[tuple[str, dict]]:
@@ -103,9 +100,9 @@ class EpisodeLog:
     def write(self, episode: int, stats: Mapping, losses: Mapping[str, float]) -> None:
         record = {"episode": int(episode), **stats, "losses": dict(losses)}
         append_line(self.path, json.dumps(record, allow_nan=False))  # on disk before the checkpoint that covers it
-        for key in SCALARS:
-            if stats[key] is not None:  # max_error: None when no constraint was active
-                self.logger.log_scalar(key, float(stats[key]), step=episode)
+        for key, value in stats.items():  # every number of the record (max_error: None when no constraint was active)
+            if isinstance(value, (bool, int, float)):
+                self.logger.log_scalar(key, float(value), step=episode)
         for name, value in stats["constraint_max_error"].items():
             self.logger.log_scalar(f"max_error/{name}", value, step=episode)
         for name, value in losses.items():
