@@ -21,15 +21,20 @@ import argparse
 import json
 import math
 import shlex
+import shutil
 import statistics
 import subprocess
 import sys
+import tempfile
 from collections import defaultdict
 from pathlib import Path
 
 import matplotlib
 import numpy as np
 import yaml
+from hydra._internal.core_plugins.basic_sweeper import BasicSweeper
+from hydra.core.override_parser.overrides_parser import OverridesParser
+from hydra.errors import HydraException
 from omegaconf import OmegaConf
 
 from nullspace_rl.training.agents import IGNORED_SCHEDULE
@@ -108,6 +113,17 @@ def unfinished_runs(dirs: list[Path]) -> list[Path]:
     return sorted(r for r in started if not (r / "summary.json").is_file())
 
 
+def single_threshold(run_dir: Path, cfg) -> float:
+    """The run's ``safety.threshold``, refused unless one number: the tables count an episode's
+    violations at one threshold for every constraint (a run may give one per constraint)."""
+    threshold = cfg.safety.threshold
+    if OmegaConf.is_config(threshold) or isinstance(threshold, bool) or not isinstance(threshold, (int, float)):
+        given = OmegaConf.to_container(threshold) if OmegaConf.is_config(threshold) else threshold
+        raise SystemExit(f"report: {run_dir}: safety.threshold is {given!r}, not one number; the tables count "
+                         "violations at one threshold for every constraint; leave the run out")
+    return float(threshold)
+
+
 def load_runs(dirs: list[Path]) -> list[dict]:
     """Every finished run under ``dirs`` (a directory with ``summary.json``), each once however
     many of ``dirs`` hold it; a summary that does not count the run's logged episodes is refused."""
@@ -141,7 +157,7 @@ def load_runs(dirs: list[Path]) -> list[dict]:
             settings["train"] = {k: v for k, v in settings["train"].items() if k not in ignored}
             runs.append({"dir": run_dir, "summary": finished, "episodes": episodes,
                          "env": cfg.env.name, "algo": cfg.algo.name, "safety": cfg.safety.mode, "seed": int(cfg.seed),
-                         "threshold": float(cfg.safety.threshold), "code": code,
+                         "threshold": single_threshold(run_dir, cfg), "code": code,
                          "settings": settings})
     return runs
 
@@ -197,17 +213,42 @@ def job_commands(run_dir: Path) -> list[dict]:
     return commands if commands else ([saved_command(saved)] if saved.is_file() else [])
 
 
-def sweep_covers(multirun: dict, task: list[str]) -> bool:
-    """Whether a job's task overrides are one combination of a multirun's (``multirun``: its saved
-    ``hydra`` node): each ``k=v`` is one of the multirun's, or ``v`` is one of the values it swept
-    ``k`` over on its command line (``k=a,b,c``) or in its sweeper's params (an experiment file's)."""
-    swept = dict(o.split("=", 1) for o in multirun["overrides"]["task"] if "=" in o)
-    swept.update({k: str(v) for k, v in ((multirun.get("sweeper") or {}).get("params") or {}).items()})
-    for o in task:
-        key, _, value = o.partition("=")
-        if key not in swept or _value(value) not in [_value(swept[key]), *map(_value, swept[key].split(","))]:
-            return False
-    return True
+def sweep_jobs(multirun: dict) -> list[dict] | None:
+    """The task overrides of each job a multirun (``multirun``: its saved ``hydra`` node) launches,
+    each as ``{key: value}`` (values as YAML reads them), expanded as Hydra's basic sweeper does:
+    its sweeper's params (an experiment file's) first, then the command line's overrides, a key
+    given in both taking the command line's value; ``None`` when Hydra cannot expand them (another
+    sweeper, overrides it does not parse)."""
+    sweeper = multirun.get("sweeper") or {}
+    if not str(sweeper.get("_target_", "BasicSweeper")).endswith("BasicSweeper"):
+        return None
+    params = [f"{k}={v}" for k, v in (sweeper.get("params") or {}).items()]
+    try:
+        overrides = OverridesParser.create().parse_overrides([*params, *multirun["overrides"]["task"]])
+        combinations = BasicSweeper.split_arguments(overrides, None)[0]
+    except HydraException:
+        return None
+    return [_as_settings(job) for job in combinations]
+
+
+def _as_settings(task: list[str]) -> dict:
+    return {key: _value(value) for key, _, value in (o.partition("=") for o in task)}
+
+
+def _own_hydra_overrides(overrides) -> list[str]:
+    return [o for o in overrides or [] if not o.startswith("hydra.mode=")]
+
+
+def sweep_covers(multirun: dict, command: dict) -> bool:
+    """Whether a job's recorded ``command`` (``{"mode", "task", "hydra"}``) is one the multirun
+    launched: the same Hydra overrides (output directory, launcher, ...) and task overrides that
+    are exactly one of :func:`sweep_jobs`. A job of a later multirun into the same directory, or
+    of one with more or fewer settings, is not covered (Hydra keeps the last ``multirun.yaml``
+    there, even of a multirun that trained nothing)."""
+    if _own_hydra_overrides(command.get("hydra")) != _own_hydra_overrides(multirun["overrides"].get("hydra")):
+        return False
+    jobs = sweep_jobs(multirun)
+    return jobs is not None and _as_settings(command["task"]) in jobs
 
 
 def multirun_files(directory: Path) -> list[Path]:
@@ -220,15 +261,15 @@ def multirun_files(directory: Path) -> list[Path]:
 
 def run_commands(dirs: list[Path], runs: list[dict]) -> list[str]:
     """The commands that made ``runs``, for each of ``dirs``: the command of each multirun saved in
-    or above the directory (its last one there) that covers some of its runs' jobs, then the command
-    of each job no such multirun covers; each command once."""
+    or above the directory (its last one there) that covers some of its runs' jobs
+    (:func:`sweep_covers`), then the command of each job no such multirun covers; each command once."""
     commands = []
     for d in dirs:
         jobs = [c for r in runs if r["dir"].is_relative_to(Path(d)) for c in job_commands(r["dir"])]
         for mr in multirun_files(d):
             multirun = saved_hydra(mr)
-            covered = [c for c in jobs if sweep_covers(multirun, c["task"])]
-            if covered or mr.parent == Path(d).absolute():
+            covered = [c for c in jobs if sweep_covers(multirun, c)]
+            if covered:
                 commands.append(hydra_file_command(mr))
             jobs = [c for c in jobs if c not in covered]
         commands += [train_command(**c) for c in jobs]
@@ -394,30 +435,17 @@ def check_report_config(cfg: dict) -> None:
                                  f"(thresholds); give the paper's number, or leave the threshold out")
 
 
-def main(argv=None) -> None:
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("dirs", nargs="+", type=Path, help="multirun directories")
-    ap.add_argument("--out", type=Path, default=ROOT / "docs" / "results.md")
-    ap.add_argument("--figures", type=Path, default=None, help="default: <out dir>/figures")
-    ap.add_argument("--no-render", action="store_true", help="skip the rendered pictures of the tasks")
-    ap.add_argument("--notes", type=Path, default=None,
-                    help="hand-written reading of the numbers, put on the page as it is (default: "
-                         "docs/results_notes.md on docs/results.md, none on another page)")
-    argv = sys.argv[1:] if argv is None else list(argv)
-    args = ap.parse_args(argv)
-    code = code_info(ROOT)  # before this report writes its own outputs (tracked files themselves)
-    cfg = OmegaConf.to_container(OmegaConf.load(ROOT / "conf" / "report.yaml"))
-    check_report_config(cfg)
+def install_figures(staged: Path, figures: Path) -> None:
+    """Move the files made in ``staged`` into ``figures`` (made if missing), replacing those of the
+    same name: a report that fails before this leaves the figures of the last page as they were."""
+    figures.mkdir(parents=True, exist_ok=True)
+    for f in sorted(p for p in staged.iterdir() if p.is_file()):
+        shutil.move(f, figures / f.name)
+
+
+def write_report(args, argv, cfg: dict, code: dict, runs: list[dict], figures: Path, staged: Path, notes) -> None:
+    """Write the page, its figures (made in ``staged`` first) and ``results.json`` from ``runs``."""
     jobs = cfg["parallel_jobs"]
-    args.out = args.out.resolve()
-    notes = args.notes
-    if notes is None and args.out == (ROOT / "docs" / "results.md").resolve():
-        notes = ROOT / "docs" / "results_notes.md"
-    if notes is not None and not notes.is_file():
-        raise SystemExit(f"report: --notes {notes}: no such file")
-    figures = (args.figures or args.out.parent / "figures").resolve()
-    runs = load_runs(args.dirs)
-    figures.mkdir(parents=True, exist_ok=True)  # once the runs are read: a refused report writes nothing
     left_out = unfinished_runs(args.dirs)
     if left_out:
         print(f"report: {len(left_out)} runs have no summary.json (running, stopped or failed) and are left out: "
@@ -474,7 +502,7 @@ def main(argv=None) -> None:
         if plot_panel(ax, groups, env, safety, algos, f"({key}) {title}"):
             path = figures / f"fig2{key}.png"
             fig.tight_layout()
-            fig.savefig(path, dpi=100)
+            fig.savefig(staged / path.name, dpi=100)
             lines.append(f"![Fig. 2({key})]({path.relative_to(args.out.parent) if path.is_relative_to(args.out.parent) else path})")
             lines.append("")
         plt.close(fig)
@@ -513,8 +541,9 @@ def main(argv=None) -> None:
 
     if not args.no_render:
         lines += ["", "## The tasks (as Fig. 1, 3, 4)", ""]
-        for caption, path in render_pictures(runs, figures):
-            lines += [f"![{caption}]({Path(path).relative_to(args.out.parent) if Path(path).is_relative_to(args.out.parent) else path})", ""]
+        for caption, made in render_pictures(runs, staged):
+            path = figures / Path(made).name
+            lines += [f"![{caption}]({path.relative_to(args.out.parent) if path.is_relative_to(args.out.parent) else path})", ""]
 
     if notes is not None:
         lines += ["", notes.read_text().strip(), ""]
@@ -532,10 +561,40 @@ def main(argv=None) -> None:
     lines += ["Commands:", "", "```bash"]
     lines += run_commands(args.dirs, runs)
     lines += ["python scripts/report.py " + " ".join(shlex.quote(a) for a in argv), "```", ""]
+    install_figures(staged, figures)
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text("\n".join(lines))
     (args.out.parent / "results.json").write_text(json.dumps(numbers, indent=1))
     print(json.dumps({"out": str(args.out), "runs": len(runs)}))
+
+
+def main(argv=None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("dirs", nargs="+", type=Path, help="multirun directories")
+    ap.add_argument("--out", type=Path, default=ROOT / "docs" / "results.md")
+    ap.add_argument("--figures", type=Path, default=None, help="default: <out dir>/figures")
+    ap.add_argument("--no-render", action="store_true", help="skip the rendered pictures of the tasks")
+    ap.add_argument("--notes", type=Path, default=None,
+                    help="hand-written reading of the numbers, put on the page as it is (default: "
+                         "docs/results_notes.md on docs/results.md, none on another page)")
+    argv = sys.argv[1:] if argv is None else list(argv)
+    args = ap.parse_args(argv)
+    code = code_info(ROOT)  # before this report writes its own outputs (tracked files themselves)
+    cfg = OmegaConf.to_container(OmegaConf.load(ROOT / "conf" / "report.yaml"))
+    check_report_config(cfg)
+    args.out = args.out.resolve()
+    notes = args.notes
+    if notes is None and args.out == (ROOT / "docs" / "results.md").resolve():
+        notes = ROOT / "docs" / "results_notes.md"
+    if notes is not None and not notes.is_file():
+        raise SystemExit(f"report: --notes {notes}: no such file")
+    figures = (args.figures or args.out.parent / "figures").resolve()
+    runs = load_runs(args.dirs)
+    staged = Path(tempfile.mkdtemp(prefix="report-figures-"))  # moved into `figures` once the page is made
+    try:
+        write_report(args, argv, cfg, code, runs, figures, staged, notes)
+    finally:
+        shutil.rmtree(staged, ignore_errors=True)
 
 
 if __name__ == "__main__":

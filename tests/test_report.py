@@ -212,11 +212,14 @@ def test_a_multirun_names_the_jobs_it_made_and_its_saved_interpolations_are_kept
     spec.loader.exec_module(report)
     multirun = {"overrides": {"task": ["env=panda_reach", "algo=naf,ddpg", "seed=0,1,2", "progress_bar=false"],
                               "hydra": []}, "sweeper": {"params": None}}
-    assert report.sweep_covers(multirun, ["env=panda_reach", "algo=ddpg", "seed=2", "progress_bar=False"])
-    assert not report.sweep_covers(multirun, ["env=planar_reach", "algo=ddpg", "seed=2", "progress_bar=False"])
-    assert not report.sweep_covers(multirun, ["env=panda_reach", "algo=naf", "seed=0", "safety=baseline"])
+    def job(*task):
+        return {"mode": "MULTIRUN", "task": list(task), "hydra": []}
+
+    assert report.sweep_covers(multirun, job("env=panda_reach", "algo=ddpg", "seed=2", "progress_bar=False"))
+    assert not report.sweep_covers(multirun, job("env=planar_reach", "algo=ddpg", "seed=2", "progress_bar=False"))
+    assert not report.sweep_covers(multirun, job("env=panda_reach", "algo=naf", "seed=0", "safety=baseline"))
     experiment = {"overrides": {"task": ["+experiment=quick"], "hydra": []}, "sweeper": {"params": {"algo": "naf,ddpg"}}}
-    assert report.sweep_covers(experiment, ["+experiment=quick", "algo=naf"])
+    assert report.sweep_covers(experiment, job("algo=naf", "+experiment=quick"))
     saved = tmp_path / "multirun.yaml"
     subdir = "hydra.sweep.subdir=${hydra:runtime.choices.env}/seed${seed}"
     saved.write_text(OmegaConf.to_yaml({"hydra": {"mode": "MULTIRUN", "overrides": {
@@ -224,7 +227,7 @@ def test_a_multirun_names_the_jobs_it_made_and_its_saved_interpolations_are_kept
     assert report.hydra_file_command(saved) == f"python scripts/train.py -m seed=0,1 '{subdir}'"
 
 
-def test_damaged_unfinished_and_troubled_runs_are_named(tmp_path):
+def test_damaged_unfinished_and_troubled_runs_are_named(tmp_path, monkeypatch):
     """A damaged summary.json or episodes.jsonl is refused naming the file (and line), before the
     report writes anything; a run without summary.json is left out and listed; runs with physics
     errors or failed QP levels are listed with their counts."""
@@ -275,6 +278,32 @@ def test_damaged_unfinished_and_troubled_runs_are_named(tmp_path):
     page = (tmp_path / "docs" / "results.md").read_text()
     assert f"Left out, with no `summary.json` (running, stopped or failed): `{stopped}`." in page
     assert f"| `{runs / 'seed0'}` | 1 | 3 |" in page
+
+    # A report that fails after drawing leaves the last page's figures as they were, and adds none.
+    figures = tmp_path / "docs" / "figures"
+    drawn = {p.name: p.stat().st_mtime_ns for p in figures.iterdir()}
+    assert "fig2a.png" in drawn
+    staged = []
+
+    def render_fails(runs, where):
+        staged.append(where)
+        (where / "planar_reach_step000.png").write_bytes(b"made, then the rendering failed")
+        raise SystemExit("report: rendering planar_reach failed")
+
+    monkeypatch.setattr(report, "render_pictures", render_fails)
+    with pytest.raises(SystemExit, match="rendering planar_reach failed"):
+        report.main([str(runs), "--out", str(tmp_path / "docs" / "results.md")])
+    assert {p.name: p.stat().st_mtime_ns for p in figures.iterdir()} == drawn
+    assert (tmp_path / "docs" / "results.md").read_text() == page and not staged[0].exists()
+
+    def render(runs, where):
+        (where / "planar_reach_step000.png").write_bytes(b"a picture")
+        return [("planar_reach, random commands, step000", str(where / "planar_reach_step000.png"))]
+
+    monkeypatch.setattr(report, "render_pictures", render)
+    report.main([str(runs), "--out", str(tmp_path / "docs" / "results.md")])
+    assert (figures / "planar_reach_step000.png").read_bytes() == b"a picture"
+    assert "![planar_reach, random commands, step000](figures/planar_reach_step000.png)" in (tmp_path / "docs" / "results.md").read_text()
 
 
 # ------------------------------------------------------------------ the report's arithmetic, by hand

@@ -85,13 +85,50 @@ def test_a_train_command_marks_a_multirun_and_leaves_out_hydras_own_mode(report)
     assert report.train_command(None, ["env.goal=[0.1, 0.2]"], []) == "python scripts/train.py 'env.goal=[0.1, 0.2]'"
 
 
-def test_a_job_outside_its_multiruns_values_is_not_covered(report):
-    multirun = {"overrides": {"task": ["seed=0,1", "algo=naf"]}, "sweeper": None}
-    assert report.sweep_covers(multirun, ["seed=1", "algo=naf"])
-    assert report.sweep_covers(multirun, ["seed=0,1"])  # the sweep's own value, whole
-    assert not report.sweep_covers(multirun, ["seed=2"])
-    assert not report.sweep_covers(multirun, ["env=panda_reach"])  # a key the multirun does not set
-    assert report.sweep_covers({"overrides": {"task": ["+experiment=quick"]}}, ["+experiment=quick"])
+def _job(*task, hydra=()):
+    """A job's command as its start records it."""
+    return {"mode": "MULTIRUN", "task": list(task), "hydra": list(hydra)}
+
+
+BASIC_SWEEPER = "hydra._internal.core_plugins.basic_sweeper.BasicSweeper"
+
+
+def test_a_job_is_covered_only_by_a_multirun_that_launches_exactly_its_overrides(report):
+    multirun = {"overrides": {"task": ["seed=0,1", "algo=naf"], "hydra": []}, "sweeper": None}
+    assert report.sweep_covers(multirun, _job("seed=1", "algo=naf"))
+    assert report.sweep_covers(multirun, _job("algo=naf", "seed=1", hydra=["hydra.mode=MULTIRUN"]))  # any order
+    assert not report.sweep_covers(multirun, _job("seed=2", "algo=naf"))
+    assert not report.sweep_covers(multirun, _job("seed=1"))  # a job without a setting the multirun gives
+    assert not report.sweep_covers(multirun, _job("seed=1", "algo=naf", "env=panda_reach"))  # one it does not give
+    assert not report.sweep_covers(multirun, _job("seed=0,1", "algo=naf"))  # the sweep itself is no job
+    assert not report.sweep_covers(multirun, _job("seed=1", "algo=naf", hydra=["hydra/launcher=slurm"]))  # launched otherwise
+    assert report.sweep_covers({"overrides": {"task": ["+experiment=quick"], "hydra": []}}, _job("+experiment=quick"))
+
+
+def test_the_command_line_wins_over_an_experiments_sweep_as_in_hydra(report):
+    """``+experiment=quick seed=1`` into a directory of ``+experiment=quick`` runs launches seed 1
+    only: the seed-0 jobs are not that multirun's, whatever the experiment file sweeps."""
+    multirun = {"overrides": {"task": ["+experiment=quick", "seed=1"], "hydra": []},
+                "sweeper": {"_target_": BASIC_SWEEPER, "params": {"algo": "naf,ddpg", "seed": "0"}}}
+    assert report.sweep_covers(multirun, _job("algo=ddpg", "seed=1", "+experiment=quick"))
+    assert not report.sweep_covers(multirun, _job("algo=ddpg", "seed=0", "+experiment=quick"))
+    assert len(report.sweep_jobs(multirun)) == 2
+
+
+def test_a_multirun_hydra_cannot_expand_covers_nothing(report):
+    other = {"overrides": {"task": ["seed=0"], "hydra": []}, "sweeper": {"_target_": "some.OptunaSweeper", "params": {}}}
+    assert report.sweep_jobs(other) is None and not report.sweep_covers(other, _job("seed=0"))
+    unparsed = {"overrides": {"task": ["seed=[0"], "hydra": []}, "sweeper": None}
+    assert report.sweep_jobs(unparsed) is None and not report.sweep_covers(unparsed, _job("seed=[0"))
+
+
+def test_a_run_at_a_threshold_per_constraint_is_refused_naming_the_setting(report):
+    from omegaconf import OmegaConf
+
+    assert report.single_threshold(Path("/r"), OmegaConf.create({"safety": {"threshold": 0.05}})) == 0.05
+    for bad in ({"obstacle_1": 0.05}, True, "0.02"):
+        with pytest.raises(SystemExit, match=r"/r: safety.threshold is .*, not one number"):
+            report.single_threshold(Path("/r"), OmegaConf.create({"safety": {"threshold": bad}}))
 
 
 def test_override_values_are_compared_as_yaml_reads_them(report):
@@ -151,8 +188,9 @@ def test_the_largest_allowed_success_rate_and_one_job_are_accepted(report):
 
 def test_a_multirun_saved_above_the_given_directory_names_the_jobs_it_covers(report, tmp_path):
     """An experiment that writes its runs below another's directory (``fig2`` into ``table2``) saves
-    its ``multirun.yaml`` above it: the report gives that multirun's command for the runs it covers,
-    each other run its own job's command, and a directory's own multirun always."""
+    its ``multirun.yaml`` above it: the report gives that multirun's command for the runs it covers
+    and each other run its own job's command; a directory's own multirun that made none of them is
+    not listed (Hydra keeps the last one there, even of a multirun that trained nothing)."""
     from omegaconf import OmegaConf
 
     def save_multirun(directory, task, params):
@@ -175,6 +213,5 @@ def test_a_multirun_saved_above_the_given_directory_names_the_jobs_it_covers(rep
         "python scripts/train.py -m +experiment=fig2", "python scripts/train.py -m env=panda_reach seed=0"]
     save_multirun(sweep / "table2", ["+experiment=table2"], {"seed": "0,1,2"})  # covers none of them
     assert report.run_commands([sweep / "table2"], runs) == [
-        "python scripts/train.py -m +experiment=table2", "python scripts/train.py -m +experiment=fig2",
-        "python scripts/train.py -m env=panda_reach seed=0"]
+        "python scripts/train.py -m +experiment=fig2", "python scripts/train.py -m env=panda_reach seed=0"]
     assert report.multirun_files(sweep / "table2") == [sweep / "table2" / "multirun.yaml", sweep / "multirun.yaml"]
