@@ -9,10 +9,14 @@
 ``run=<training run directory>`` evaluates that run's ``policy.pt`` on the run's own env, safety
 and episode settings (as its accepted starts recorded them in ``run_info.json``, for older runs
 its ``.hydra/config.yaml``: its phases, its threshold), whatever ``conf/`` says today; ``env``,
-``safety``, ``episode``, ``policy`` and ``command`` are then not to be given.
+``safety``, ``episode``, ``policy`` and ``command`` are then not to be given. A run that has not
+finished (no ``summary.json``: stopped, or resumed and not yet done) is refused: its ``policy.pt``
+is of an earlier finish. A setting that neither ``conf/evaluate.yaml`` nor its groups have
+(``+episdoes=5``) is refused by name.
 
-Writes ``episodes.jsonl`` (one line per episode) and Hydra's record of the job (``.hydra/``) into
-the Hydra run directory, refusing a directory that already holds an ``episodes.jsonl`` before it
+Writes ``episodes.jsonl`` (one line per episode) and Hydra's record of the job (``.hydra/``, its
+``config.yaml`` with the run's settings and policy file when ``run=`` gives them) into the Hydra
+run directory, refusing a directory that already holds an ``episodes.jsonl`` before it
 writes anything there (but Hydra's ``evaluate.log``), and prints, as its
 last line, JSON ``{"env", "safety", "episodes", "violation_rate", "max_error", "success_rate", ...}``.
 ``violation_rate`` is the fraction of episodes in which any constraint's error exceeded the
@@ -33,7 +37,8 @@ from omegaconf import DictConfig, OmegaConf
 from nullspace_rl.evaluation import run_episode, summarize
 from nullspace_rl.experiment import make_experiment_env
 from nullspace_rl.policies import load_policy
-from nullspace_rl.settings import integer
+from nullspace_rl.settings import file_settings, integer, known, rng_seed
+from nullspace_rl.training.loop import EPISODE_SETTINGS
 from nullspace_rl.training.provenance import output_subdir, run_path, run_setup, save_hydra_record
 
 log = logging.getLogger(__name__)
@@ -41,6 +46,8 @@ log = logging.getLogger(__name__)
 
 #: What ``run=`` takes from the run: settings that must not be given with it.
 RUN_SETTINGS = ("env", "safety", "episode", "policy", "command")
+#: The settings of conf/evaluate.yaml and its groups; a misspelt ``+key=...`` is refused, not ignored.
+SETTINGS = file_settings(Path(__file__).resolve().parents[1] / "conf" / "evaluate.yaml")
 _TAKEN = "evaluate: {} already exists (another evaluation's or a training run's episodes); give another hydra.run.dir"
 
 
@@ -56,25 +63,44 @@ def evaluation_setup(run: Path) -> tuple[DictConfig, str]:
     return setup, str(policy)
 
 
+def check_settings(cfg: DictConfig) -> tuple[int, int]:
+    """``(episodes, seed)``; a setting that is not one of :data:`SETTINGS` or of ``episode``'s is
+    refused by name, as are episodes and seeds of the wrong kind."""
+    known("", cfg, SETTINGS)
+    known("episode", cfg.episode, EPISODE_SETTINGS)
+    return integer("episodes", cfg.episodes, 1), rng_seed("seed", cfg.seed)
+
+
+def evaluated_config(cfg: DictConfig, setup: DictConfig, policy: str) -> DictConfig:
+    """``cfg`` with the settings ``run=`` takes from the run (its env, safety and episode settings,
+    its policy file) in place of the ones Hydra composed from ``conf/``, which did not run."""
+    evaluated = cfg.copy()
+    for key in ("env", "safety", "episode"):
+        evaluated[key] = setup[key]
+    evaluated.policy = policy
+    return evaluated
+
+
 @hydra.main(config_path="../conf", config_name="evaluate", version_base="1.3")
 def main(cfg: DictConfig) -> None:
-    episodes, seed = integer("episodes", cfg.episodes, 1), integer("seed", cfg.seed, 0)
+    episodes, env_seed = check_settings(cfg)
     out = Path(HydraConfig.get().runtime.output_dir)
     results = out / "episodes.jsonl"
     if results.exists():  # another evaluation wrote here (the same second's directory, or hydra.run.dir given twice)
         raise SystemExit(_TAKEN.format(results))
-    torch.manual_seed(seed)
+    torch.manual_seed(env_seed)
     setup, policy_spec = (cfg, cfg.policy) if cfg.run is None else evaluation_setup(run_path(cfg.run))
     env = make_experiment_env(setup.env, setup.safety, policy_rate_hz=setup.episode.policy_rate_hz,
                               max_policy_steps=setup.episode.max_policy_steps)
-    env.set_seed(seed)
+    env.set_seed(env_seed)
     policy = load_policy(policy_spec, env, command=cfg.command)
     stats = []
     try:
         f = open(results, "x")  # never over another evaluation's file, even one started at the same moment
     except FileExistsError:
         raise SystemExit(_TAKEN.format(results)) from None
-    save_hydra_record(out, cfg)  # only now: the directory is this evaluation's (conf/evaluate.yaml)
+    # only now: the directory is this evaluation's (conf/evaluate.yaml); with run=, the run's settings
+    save_hydra_record(out, cfg if cfg.run is None else evaluated_config(cfg, setup, policy_spec))
     with f:
         for i in range(episodes):
             _, s = run_episode(env, policy, int(setup.episode.max_policy_steps))

@@ -29,11 +29,14 @@ from matplotlib import image as mpimg  # noqa: E402
 
 from nullspace_rl.experiment import make_experiment_env  # noqa: E402
 from nullspace_rl.policies import load_policy  # noqa: E402
-from nullspace_rl.settings import flag, integer, real  # noqa: E402
+from nullspace_rl.settings import file_settings, flag, integer, known, real, rng_seed  # noqa: E402
+from nullspace_rl.training.loop import EPISODE_SETTINGS  # noqa: E402
 from nullspace_rl.training.provenance import output_subdir, run_path, run_setup  # noqa: E402
 
 #: What ``run=`` takes from the run: settings that must not be given with it.
 RUN_SETTINGS = ("env", "safety", "episode", "policy", "command")
+#: The settings of conf/render.yaml and its groups; a misspelt ``+key=...`` is refused, not ignored.
+SETTINGS = file_settings(Path(__file__).resolve().parents[1] / "conf" / "render.yaml")
 
 # <env> of the output directory (conf/render.yaml's hydra.run.dir): with run=, the run's own.
 OmegaConf.register_new_resolver("render_subdir", output_subdir)
@@ -60,16 +63,24 @@ def render_episode(env, policy, max_steps: int, width: int, height: int, camera:
     return frames
 
 
-@hydra.main(config_path="../conf", config_name="render", version_base="1.3")
-def main(cfg: DictConfig) -> None:
+def check_settings(cfg: DictConfig) -> tuple[int, int, int, bool, float | None]:
+    """The settings refused by name before anything is built or rendered (a misspelt one, ``mp4=no``,
+    which would be a true string, ``fps=0``, a bad video): ``(seed, width, height, mp4, fps)``."""
+    known("", cfg, SETTINGS)
+    known("episode", cfg.episode, EPISODE_SETTINGS)
     if not isinstance(cfg.frames, ListConfig):
         raise ValueError(f"frames: a list of policy steps (0 = after reset), e.g. [0, 25, 100], got {cfg.frames!r}")
     bad = [k for k in cfg.frames if isinstance(k, bool) or not isinstance(k, int) or k < 0]
     if bad:
         raise ValueError(f"frames: policy steps are integers >= 0 (0 = after reset), got {bad}")
-    seed, width, height = integer("seed", cfg.seed, 0), integer("width", cfg.width, 1), integer("height", cfg.height, 1)
     mp4 = flag("mp4", cfg.mp4)
-    fps = real("fps", cfg.fps, positive=True) if mp4 else None
+    return (rng_seed("seed", cfg.seed), integer("width", cfg.width, 1), integer("height", cfg.height, 1), mp4,
+            real("fps", cfg.fps, positive=True) if mp4 else None)
+
+
+@hydra.main(config_path="../conf", config_name="render", version_base="1.3")
+def main(cfg: DictConfig) -> None:
+    seed, width, height, mp4, fps = check_settings(cfg)
     torch.manual_seed(seed)
     setup, policy_spec = (cfg, cfg.policy) if cfg.run is None else run_setup(run_path(cfg.run), HydraConfig.get().overrides.task,
                                                                             RUN_SETTINGS)

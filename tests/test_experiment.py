@@ -188,11 +188,10 @@ def test_evaluate_script_refuses_a_missing_checkpoint(tmp_path):
     proc = subprocess.run([sys.executable, str(ROOT / "scripts" / "evaluate.py"), f"policy={tmp_path / 'none.pt'}",
                            f"hydra.run.dir={tmp_path}"], cwd=ROOT, env=env, capture_output=True, text=True, timeout=600)
     assert proc.returncode != 0 and "none.pt" in proc.stderr
-    for override, message in (("episodes=2.5", "episodes must be an integer >= 1, got 2.5"),
-                              ("seed=-1", "seed must be an integer >= 0, got -1")):
-        proc = subprocess.run([sys.executable, str(ROOT / "scripts" / "evaluate.py"), "policy=toward_goal", override,
-                               f"hydra.run.dir={tmp_path}"], cwd=ROOT, env=env, capture_output=True, text=True, timeout=600)
-        assert proc.returncode != 0 and message in proc.stderr, proc.stderr[-2000:]
+    # the settings' own checks are tests/test_script_settings.py's; here, that the script makes them
+    proc = subprocess.run([sys.executable, str(ROOT / "scripts" / "evaluate.py"), "policy=toward_goal", "episodes=2.5",
+                           f"hydra.run.dir={tmp_path}"], cwd=ROOT, env=env, capture_output=True, text=True, timeout=600)
+    assert proc.returncode != 0 and "episodes must be an integer >= 1, got 2.5" in proc.stderr, proc.stderr[-2000:]
 
 
 def test_scripted_policies():
@@ -222,15 +221,8 @@ def test_scripted_policies():
 
 
 def test_render_script_refuses_misread_settings(tmp_path):
-    """Checked before anything is built or rendered: ``mp4=no`` would be a true string, ``fps=0`` a bad video."""
+    """Checked before anything is built or rendered (the checks themselves: tests/test_script_settings.py)."""
     env = {**os.environ, "MUJOCO_GL": "osmesa"}
-    for override, message in (("mp4=no", "mp4 must be true or false, got 'no'"),
-                              ("width=0", "width must be an integer >= 1, got 0"),
-                              ("seed=1.5", "seed must be an integer >= 0, got 1.5"),
-                              ("frames=5", "frames: a list of policy steps (0 = after reset), e.g. [0, 25, 100], got 5")):
-        proc = subprocess.run([sys.executable, str(ROOT / "scripts" / "render.py"), override, f"hydra.run.dir={tmp_path}"],
-                              cwd=ROOT, env=env, capture_output=True, text=True, timeout=600)
-        assert proc.returncode != 0 and message in proc.stderr, proc.stderr[-2000:]
     proc = subprocess.run([sys.executable, str(ROOT / "scripts" / "render.py"), "mp4=true", "fps=0",
                            f"hydra.run.dir={tmp_path}"], cwd=ROOT, env=env, capture_output=True, text=True, timeout=600)
     assert proc.returncode != 0 and "fps must be a finite number > 0, got 0" in proc.stderr

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from omegaconf import OmegaConf
 
-from nullspace_rl.settings import choices, flag, integer, real, vector
+from nullspace_rl.settings import choices, file_settings, flag, integer, known, real, rng_seed, vector
 
 
 def test_good_values_are_returned_as_python_numbers():
@@ -41,6 +41,11 @@ def test_good_values_are_returned_as_python_numbers():
         (choices, ("qp_solvers", [], ("piqp", "daqp")), "qp_solvers: give a list of one or more of"),
         (choices, ("qp_solvers", ["osqp"], ("piqp", "daqp")), "got ['osqp']"),
         (choices, ("qp_solvers", 3, ("piqp", "daqp")), "got 3"),
+        (rng_seed, ("seed", 2**32), "seed must be an integer in [0, 2**32), got 4294967296"),
+        (rng_seed, ("seed", -1), "seed must be an integer in [0, 2**32), got -1"),
+        (rng_seed, ("seed", 1.5), "seed must be an integer in [0, 2**32), got 1.5"),
+        (known, ("", {"episodes": 5, "episdoes": 5}, ("episodes", "seed")), "unknown settings ['episdoes']; known: ['episodes', 'seed']"),
+        (known, ("episode", {"max_steps": 3}, ("max_policy_steps",)), "episode: unknown settings ['max_steps']"),
     ],
 )
 def test_bad_values_are_refused_by_name(check, args, message):
@@ -58,3 +63,15 @@ def test_real_accepts_its_lower_bound():
     assert real("chunk", 0.0, low=0.0) == 0.0
     with pytest.raises(ValueError, match=r"chunk must be a finite number >= 0.0"):
         real("chunk", -1e-12, low=0.0)
+
+
+def test_a_seed_may_be_any_of_numpys_and_known_settings_pass():
+    assert rng_seed("seed", 0) == 0 and rng_seed("seed", np.int64(2**32 - 1)) == 2**32 - 1
+    known("episode", {"max_policy_steps": 3}, ("max_policy_steps", "policy_rate_hz"))
+
+
+def test_a_scripts_settings_are_its_config_files_keys_and_groups(tmp_path):
+    path = tmp_path / "script.yaml"
+    path.write_text("defaults:\n  - env: planar_reach\n  - safety: nullspace\n  - _self_\n"
+                    "policy: random\nseed: 0\nhydra:\n  run:\n    dir: x\n")
+    assert file_settings(path) == ("env", "safety", "policy", "seed")

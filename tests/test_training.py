@@ -775,6 +775,9 @@ def test_evaluate_a_run_on_its_own_settings(tmp_path):
     (out,) = (tmp_path / "outputs" / "evaluate" / "planar_reach" / "baseline").iterdir()
     (episode,) = read_episodes(out / "episodes.jsonl")
     assert episode["steps"] <= 4  # the run's own episode length, not conf/episode's 300
+    saved = OmegaConf.load(out / ".hydra" / "config.yaml")  # the record says what ran
+    assert (saved.safety.mode, saved.safety.threshold, saved.episode.max_policy_steps, saved.policy) == \
+        ("baseline", 0.05, 4, str(run / "policy.pt"))
     refused = subprocess.run([*evaluate, "env=panda_reach", f"hydra.run.dir={tmp_path / 'eval2'}"], cwd=ROOT,
                              capture_output=True, text=True, timeout=600, env=env)
     assert refused.returncode != 0 and "drop ['env=panda_reach']" in refused.stderr

@@ -27,9 +27,9 @@ ALGOS = {
 }
 
 
-def _env(obs=OBS, act=ACT):
+def _env(obs=OBS, act=ACT, bound=1.0):
     return SimpleNamespace(observation_spec=Composite(observation=Unbounded(shape=(obs,))),
-                           action_spec=Bounded(-torch.ones(act), torch.ones(act), shape=(act,)))
+                           action_spec=Bounded(-bound * torch.ones(act), bound * torch.ones(act), shape=(act,)))
 
 
 def _act(policy, obs):
@@ -58,6 +58,17 @@ def test_a_policy_for_other_sizes_is_refused_naming_both(tmp_path, obs, act):
     save_policy(tmp_path / "policy.pt", "naf", agent, OBS, SPEC, hidden=8)
     with pytest.raises(CheckpointError, match=rf"sizes {OBS}/{ACT}, the env has {obs}/{act}"):
         load_actor(tmp_path / "policy.pt", _env(obs, act))
+
+
+def test_a_policy_for_other_action_bounds_is_refused_naming_both(tmp_path):
+    """Trained with ``safety.command_bound=2``: on an env bounded at 1 its commands would be clipped."""
+    wide = Bounded(-2 * torch.ones(ACT), 2 * torch.ones(ACT), shape=(ACT,))
+    agent = make_agent(ALGOS["ddpg"], OBS, wide, SCHEDULE)
+    save_policy(tmp_path / "policy.pt", "ddpg", agent, OBS, wide, hidden=8)
+    with pytest.raises(CheckpointError, match=r"action bounds \[-2.0, -2.0\] .. \[2.0, 2.0\], the env's are "
+                                              r"\[-1.0, -1.0\] .. \[1.0, 1.0\] \(safety.command_bound\)"):
+        load_actor(tmp_path / "policy.pt", _env())
+    assert load_actor(tmp_path / "policy.pt", _env(bound=2.0)) is not None
 
 
 def test_a_file_that_is_not_a_policy_is_refused(tmp_path):

@@ -96,8 +96,27 @@ def test_run_config_of_a_directory_without_hydra_config_is_refused(tmp_path):
 def test_run_setup_returns_the_runs_config_and_policy(tmp_path):
     _hydra_run(tmp_path, {"seed": 2, "env": {"name": "planar_reach"}})
     (tmp_path / "policy.pt").write_bytes(b"")
+    (tmp_path / "summary.json").write_text("{}")
     cfg, policy = run_setup(tmp_path, ["episodes=3"], ("env",))
     assert cfg.seed == 2 and policy == tmp_path / "policy.pt"
+
+
+def test_run_setup_refuses_a_run_that_has_not_finished(tmp_path):
+    """Resumed and stopped: its policy.pt is of the earlier finish, its settings of the later start."""
+    _hydra_run(tmp_path, {"seed": 2, "env": {"name": "planar_reach"}})
+    (tmp_path / "policy.pt").write_bytes(b"")
+    with pytest.raises(FileNotFoundError, match=r"not finished \(no summary.json.*give policy=<run>/policy.pt"):
+        run_setup(tmp_path, [], ("env",))
+
+
+@pytest.mark.parametrize("settings", [5, [1], {"safety": None}, {"env": "planar_reach"}])
+def test_a_start_record_whose_settings_are_not_groups_is_refused(tmp_path, settings):
+    _hydra_run(tmp_path, {"seed": 2}, records=[{"start_episode": 0, "settings": settings}])
+    with pytest.raises(ValueError, match=r"run_info.json: start record 0's settings are not an object of the run's "
+                                         r"settings groups"):
+        run_config(tmp_path)
+    (tmp_path / "run_info.json").write_text(json.dumps([{"start_episode": 0, "settings": {"seed": 3, "env": {}}}]))
+    assert run_config(tmp_path).seed == 3
 
 
 def test_run_settings_are_plain_values_of_the_named_keys():

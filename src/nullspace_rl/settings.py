@@ -19,6 +19,31 @@ def integer(key: str, value, low: int | None = None) -> int:
     return int(value)
 
 
+def rng_seed(key: str, value) -> int:
+    """``value`` if it is an integer in ``[0, 2**32)``: numpy's seeds, which an env's is."""
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or not 0 <= value < 2**32:
+        raise ValueError(f"{key} must be an integer in [0, 2**32), got {value!r}")
+    return int(value)
+
+
+def known(group: str, settings, names) -> None:
+    """Refuse a setting of ``settings`` (a mapping; ``group`` its name, ``""`` for the top level) that
+    is not one of ``names``: Hydra's ``+key=value`` adds any key, and a misspelt one would be ignored."""
+    unknown = sorted(set(settings) - set(names), key=str)
+    if unknown:
+        raise ValueError(f"{group + ': ' if group else ''}unknown settings {unknown}; known: {list(names)}")
+
+
+def file_settings(path) -> tuple[str, ...]:
+    """The top-level settings a script's own Hydra config file declares: its keys but ``defaults``
+    and ``hydra``, and the config groups its defaults list names."""
+    from omegaconf import OmegaConf
+
+    cfg = OmegaConf.to_container(OmegaConf.load(path))
+    groups = [key for entry in cfg.get("defaults", []) if isinstance(entry, dict) for key in entry]
+    return tuple(groups + [key for key in cfg if key not in ("defaults", "hydra")])
+
+
 def real(key: str, value, low: float | None = None, positive: bool = False) -> float:
     """``value`` as a float if it is a finite number (not a bool), ``>= low``, or ``> 0`` with ``positive``."""
     ok = not isinstance(value, bool) and isinstance(value, (int, float, np.integer, np.floating))

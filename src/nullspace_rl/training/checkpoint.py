@@ -154,7 +154,8 @@ def _unwrapped(policy):
 
 
 def load_actor(path: Path, env):
-    """The greedy policy saved in ``path``, checked against ``env``'s observation and action sizes."""
+    """The greedy policy saved in ``path``, checked against ``env``'s observation and action sizes
+    and its action bounds."""
     from nullspace_rl.experiment import OBSERVATION_KEY
 
     try:
@@ -170,7 +171,14 @@ def load_actor(path: Path, env):
             f"{path}: policy for observation/action sizes {state['obs_dim']}/{state['action_dim']}, "
             f"the env has {obs_dim}/{action_dim}"
         )
-    args = (obs_dim, action_dim, state["action_low"], state["action_high"], state["hidden"])
+    low, high = env.action_spec.space.low, env.action_spec.space.high
+    saved_low, saved_high = state["action_low"], state["action_high"]
+    if not (torch.allclose(saved_low.to(low), low) and torch.allclose(saved_high.to(high), high)):
+        raise CheckpointError(  # e.g. trained with another safety.command_bound: its commands would be clipped
+            f"{path}: policy for the action bounds {saved_low.tolist()} .. {saved_high.tolist()}, the env's are "
+            f"{low.tolist()} .. {high.tolist()} (safety.command_bound)"
+        )
+    args = (obs_dim, action_dim, saved_low, saved_high, state["hidden"])
     if state["algo"] == "naf":
         actor = make_naf_network(*args, input_norm=state.get("input_norm", "none")).greedy_actor()
     elif state["algo"] == "ddpg":

@@ -145,6 +145,12 @@ def read_run_info(run_dir: Path) -> list[dict]:
         if not isinstance(record, dict):
             raise ValueError(f"{path}: start record {i} is a {type(record).__name__}, not an object; "
                              "move it aside to go on")
+        settings = record.get("settings")
+        groups = settings if isinstance(settings, dict) else {}
+        if settings is not None and (not isinstance(settings, dict)
+                                     or any(not isinstance(v, dict) for k, v in groups.items() if k != "seed")):
+            raise ValueError(f"{path}: start record {i}'s settings are not an object of the run's settings groups "
+                             f"({', '.join(RUN_SETTINGS)}), got {json.dumps(settings)[:200]}; move it aside to go on")
     return records
 
 
@@ -173,7 +179,8 @@ def run_setup(run_dir: Path, overrides, owned) -> tuple[DictConfig, Path]:
     """The configuration of the finished run in ``run_dir`` (:func:`run_config`) and its
     ``policy.pt``, for a script that evaluates or renders it on the run's own settings: ``ValueError``
     naming the command-line ``overrides`` of the settings ``owned`` (top-level keys such as ``env``,
-    ``safety``) that the run decides; ``FileNotFoundError`` for a run without a policy or a config."""
+    ``safety``) that the run decides; ``FileNotFoundError`` for a run without a policy or a config,
+    or one that has not finished (no ``summary.json``)."""
     run_dir = Path(run_dir)
     given = [o for o, key in zip(overrides, override_keys(overrides)) if key.split(".")[0] in owned]
     if given:
@@ -181,6 +188,10 @@ def run_setup(run_dir: Path, overrides, owned) -> tuple[DictConfig, Path]:
     policy = run_dir / "policy.pt"
     if not policy.is_file():
         raise FileNotFoundError(f"run={run_dir}: no policy.pt (a run writes it when it finishes)")
+    if not (run_dir / "summary.json").is_file():  # a resume removes it until the run finishes again
+        raise FileNotFoundError(f"run={run_dir}: not finished (no summary.json: stopped, or resumed and not yet done); "
+                                "its policy.pt is of an earlier finish and its settings of the latest start; "
+                                "finish it with resume=true, or give policy=<run>/policy.pt with the settings to use")
     return run_config(run_dir), policy
 
 
