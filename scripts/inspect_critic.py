@@ -15,17 +15,23 @@ against the discounted return ``G_t`` the episode collected (``greedy_episode_va
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import hydra
 from omegaconf import DictConfig
 
-from nullspace_rl.settings import flag, integer
+from nullspace_rl.settings import file_settings, flag, integer, known
 from nullspace_rl.training.critic_fit import critic_fit, greedy_episode_values
 from nullspace_rl.training.provenance import run_path
 
 
+#: The settings of conf/inspect_critic.yaml; a misspelt ``+key=...`` is refused, not ignored.
+SETTINGS = file_settings(Path(__file__).resolve().parents[1] / "conf" / "inspect_critic.yaml")
+
+
 @hydra.main(config_path="../conf", config_name="inspect_critic", version_base="1.3")
 def main(cfg: DictConfig) -> None:
+    known("", cfg, SETTINGS)
     greedy = flag("greedy_episode", cfg.greedy_episode)
     run = run_path(cfg.run)
     out = {"run": str(run), **critic_fit(run, chunk=integer("chunk", cfg.chunk, 1))}

@@ -17,6 +17,7 @@ safe-entry check there
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import hydra
 import torch
@@ -25,8 +26,8 @@ from omegaconf import DictConfig, OmegaConf
 from nullspace_rl.evaluation import run_episode
 from nullspace_rl.experiment import make_experiment_env
 from nullspace_rl.policies import load_policy
-from nullspace_rl.training.critic_fit import load_run_config
-from nullspace_rl.training.provenance import run_path
+from nullspace_rl.settings import file_settings, known
+from nullspace_rl.training.provenance import run_path, run_setup
 from nullspace_rl.transforms import ConstraintMonitor, build_condition, unsafe_entry_rows
 
 ENTRY = "target_phase_safe"
@@ -48,14 +49,17 @@ def switch_report(monitor: ConstraintMonitor, switch: dict, state, tensordict, m
     }
 
 
+#: The settings of conf/inspect_switch.yaml; a misspelt ``+key=...`` is refused, not ignored.
+SETTINGS = file_settings(Path(__file__).resolve().parents[1] / "conf" / "inspect_switch.yaml")
+
+
 @hydra.main(config_path="../conf", config_name="inspect_switch", version_base="1.3")
 def main(cfg: DictConfig) -> None:
+    known("", cfg, SETTINGS)
     run = run_path(cfg.run)
     if isinstance(cfg.max_rows, bool) or not isinstance(cfg.max_rows, int) or cfg.max_rows < 1:
         raise ValueError(f"max_rows must be an integer >= 1, got {cfg.max_rows!r}")
-    if not (run / "policy.pt").is_file():
-        raise FileNotFoundError(f"{run}: no policy.pt (a run writes it when it finishes)")
-    run_cfg = load_run_config(run)
+    run_cfg, policy = run_setup(run, [], ())  # a finished run's policy and settings
     safety = OmegaConf.to_container(run_cfg.env.safety, resolve=True)
     if not safety.get("switches"):
         raise ValueError(f"{run}: the env {run_cfg.env.name!r} has no phase switches")
@@ -63,7 +67,7 @@ def main(cfg: DictConfig) -> None:
     env = make_experiment_env(run_cfg.env, run_cfg.safety, policy_rate_hz=run_cfg.episode.policy_rate_hz,
                               max_policy_steps=run_cfg.episode.max_policy_steps)
     env.set_seed(int(run_cfg.seed))
-    rollout, stats = run_episode(env, load_policy(str(run / "policy.pt"), env), int(run_cfg.episode.max_policy_steps))
+    rollout, stats = run_episode(env, load_policy(str(policy), env), int(run_cfg.episode.max_policy_steps))
     last = rollout[-1]["next"]
     monitor = next(t for t in env.transform if isinstance(t, ConstraintMonitor))
     state = monitor.robot.state(last["joint_position"].reshape(1, -1).double(),

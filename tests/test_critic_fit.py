@@ -135,6 +135,10 @@ def test_script_prints_the_fit_as_json(tmp_path):
                            "greedy_episode=maybe"], cwd=tmp_path, env={**os.environ, "MUJOCO_GL": "osmesa"},
                           capture_output=True, text=True, timeout=300)
     assert proc.returncode != 0 and "greedy_episode must be true or false, got 'maybe'" in proc.stderr
+    proc = subprocess.run([sys.executable, str(ROOT / "scripts" / "inspect_critic.py"), f"run={tmp_path}",
+                           "+greedy_episodes=true"], cwd=tmp_path, env={**os.environ, "MUJOCO_GL": "osmesa"},
+                          capture_output=True, text=True, timeout=300)
+    assert proc.returncode != 0 and "unknown settings ['greedy_episodes']" in proc.stderr  # not ignored
     with pytest.raises(TrainingError, match="chunk must be >= 1, got 0"):
         critic_fit(tmp_path, chunk=0)
     (tmp_path / "checkpoint.pt").unlink()

@@ -72,6 +72,7 @@ def test_a_seed_may_be_any_of_numpys_and_known_settings_pass():
 
 def test_a_scripts_settings_are_its_config_files_keys_and_groups(tmp_path):
     path = tmp_path / "script.yaml"
-    path.write_text("defaults:\n  - env: planar_reach\n  - safety: nullspace\n  - _self_\n"
+    path.write_text("defaults:\n  - env: planar_reach\n  - safety: nullspace\n  - override hydra/job_logging: stdout\n"
+                    "  - _self_\n"
                     "policy: random\nseed: 0\nhydra:\n  run:\n    dir: x\n")
     assert file_settings(path) == ("env", "safety", "policy", "seed")

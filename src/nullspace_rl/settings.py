@@ -36,11 +36,12 @@ def known(group: str, settings, names) -> None:
 
 def file_settings(path) -> tuple[str, ...]:
     """The top-level settings a script's own Hydra config file declares: its keys but ``defaults``
-    and ``hydra``, and the config groups its defaults list names."""
+    and ``hydra``, and the config groups its defaults list names (not Hydra's own, ``override hydra/...``)."""
     from omegaconf import OmegaConf
 
     cfg = OmegaConf.to_container(OmegaConf.load(path))
-    groups = [key for entry in cfg.get("defaults", []) if isinstance(entry, dict) for key in entry]
+    groups = [key for entry in cfg.get("defaults", []) if isinstance(entry, dict) for key in entry
+              if not key.split()[-1].startswith("hydra/")]
     return tuple(groups + [key for key in cfg if key not in ("defaults", "hydra")])
 
 
