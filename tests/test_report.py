@@ -2,12 +2,17 @@
 
 from __future__ import annotations
 
+import contextlib
+import functools
+import importlib.util
+import io
 import json
 import os
 import re
 import subprocess
 import sys
 from pathlib import Path
+from types import SimpleNamespace
 
 import pytest
 from omegaconf import OmegaConf
@@ -132,11 +137,29 @@ def _finished_run(run_dir: Path, *overrides: str, episodes: int = 2) -> Path:
     return run_dir
 
 
+@functools.cache
+def _report_script():
+    spec = importlib.util.spec_from_file_location("report_script_in_process", ROOT / "scripts" / "report.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
 def _report(tmp_path, *dirs):
+    """scripts/report.py on ``dirs`` (``--no-render``), run in this process as its command line would
+    run it (a ``SystemExit`` message is what the process prints on stderr before exiting with 1):
+    the outcome, with ``returncode`` and ``stderr``, and the numbers it wrote when it succeeded."""
     out = tmp_path / "docs" / "results.md"
-    proc = subprocess.run([sys.executable, "scripts/report.py", *map(str, dirs), "--out", str(out), "--no-render"],
-                          cwd=ROOT, capture_output=True, text=True, timeout=900)
-    return proc, (json.loads((out.parent / "results.json").read_text()) if proc.returncode == 0 else None)
+    stderr, returncode = io.StringIO(), 0
+    with contextlib.redirect_stderr(stderr), contextlib.redirect_stdout(io.StringIO()):
+        try:
+            _report_script().main([*map(str, dirs), "--out", str(out), "--no-render"])
+        except SystemExit as exc:
+            if exc.code not in (None, 0):
+                print(exc.code, file=sys.stderr)
+                returncode = 1
+    done = SimpleNamespace(returncode=returncode, stderr=stderr.getvalue())
+    return done, (json.loads((out.parent / "results.json").read_text()) if returncode == 0 else None)
 
 
 def test_report_reads_each_run_once_and_refuses_mixed_or_unfinished_cells(tmp_path):
