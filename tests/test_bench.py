@@ -2,6 +2,7 @@
 
 import json
 import os
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -44,28 +45,57 @@ def test_bench_reports_every_figure(tmp_path):
                / figures["batch64_ms_per_env_control_step"]) < 0.02 * figures["batch64_speedup_per_env"] + 0.01
 
 
-def test_bench_refuses_a_batch_env_it_does_not_build(tmp_path):
-    done = subprocess.run([sys.executable, str(ROOT / "scripts" / "bench.py"), "envs=[planar_reach]",
-                           "batch_env=panda_reach", f"hydra.run.dir={tmp_path}"],
-                          capture_output=True, text=True, cwd=tmp_path, timeout=300)
-    assert done.returncode != 0 and "batch_env 'panda_reach'" in done.stderr
+def _script(name: str):
+    """scripts/<name>.py as a module, importing its sibling scripts as running it does."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location(f"{name}_script", ROOT / "scripts" / f"{name}.py")
+    module = importlib.util.module_from_spec(spec)
+    sys.path.insert(0, str(ROOT / "scripts"))
+    try:
+        spec.loader.exec_module(module)
+    finally:
+        sys.path.remove(str(ROOT / "scripts"))
+    return module
+
+
+def _composed(config_name: str, *overrides: str):
+    from hydra import compose, initialize_config_dir
+
+    with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
+        return compose(config_name=config_name, overrides=list(overrides))
+
+
+#: Each benchmark script's check of its settings, run before any work.
+CHECKS = {"bench": "check_config", "bench_controller": "check_config", "bench_qp_solvers": "check_backends"}
 
 
 @pytest.mark.parametrize(("script", "override", "message"), [
-    ("bench.py", "train_parallel_episodes=[1]", "train_parallel_episodes entry must be an integer >= 2, got 1"),
-    ("bench.py", "repeats=1.5", "repeats must be an integer >= 1, got 1.5"),
-    ("bench.py", "qp_solvers=[piqp,osqp]",
+    ("bench", "envs=[planar_reach] batch_env=panda_reach", "batch_env 'panda_reach' must be one of envs ['planar_reach']"),
+    ("bench", "train_parallel_episodes=[1]", "train_parallel_episodes entry must be an integer >= 2, got 1"),
+    ("bench", "repeats=1.5", "repeats must be an integer >= 1, got 1.5"),
+    ("bench", "qp_solvers=[piqp,osqp]",
      "qp_solvers: give a list of one or more of ['piqp', 'daqp'], e.g. [piqp], got ['piqp', 'osqp']"),
-    ("bench.py", "qp_solvers=piqp", "qp_solvers: give a list of one or more of ['piqp', 'daqp'], e.g. [piqp], got 'piqp'"),
-    ("bench_controller.py", "physics_repeats=0", "physics_repeats must be an integer >= 1, got 0"),
-    ("bench_controller.py", "qp_solvers=[]", "qp_solvers: give a list of one or more of ['piqp', 'daqp'], e.g. [piqp], got []"),
-    ("bench_qp_solvers.py", "passes=0", "passes must be an integer >= 1, got 0"),
-    ("bench_qp_solvers.py", "+solver_settings.pigp.eps_abs=1e-13",
+    ("bench", "qp_solvers=piqp", "qp_solvers: give a list of one or more of ['piqp', 'daqp'], e.g. [piqp], got 'piqp'"),
+    ("bench_controller", "physics_repeats=0", "physics_repeats must be an integer >= 1, got 0"),
+    ("bench_controller", "qp_solvers=[]", "qp_solvers: give a list of one or more of ['piqp', 'daqp'], e.g. [piqp], got []"),
+    ("bench_qp_solvers", "passes=0", "passes must be an integer >= 1, got 0"),
+    ("bench_qp_solvers", "+solver_settings.pigp.eps_abs=1e-13",
      "solver_settings.pigp: not a backend of the hierarchical QP; known: ['piqp', 'daqp']"),
-    ("bench_qp_solvers.py", "solver_settings.piqp=3", "solver_settings.piqp: expected a mapping of settings, got 3"),
-    ("bench_qp_solvers.py", "solver_settings=null", "solver_settings: expected a mapping of backend to settings, got None"),
+    ("bench_qp_solvers", "solver_settings.piqp=3", "solver_settings.piqp: expected a mapping of settings, got 3"),
+    ("bench_qp_solvers", "solver_settings=null", "solver_settings: expected a mapping of backend to settings, got None"),
 ])
-def test_benchmarks_refuse_bad_settings_before_any_work(tmp_path, script, override, message):
+def test_benchmarks_refuse_bad_settings(script, override, message):
+    with pytest.raises(ValueError, match=re.escape(message)):
+        getattr(_script(script), CHECKS[script])(_composed(script, *override.split()))
+
+
+@pytest.mark.parametrize(("script", "override", "message"), [
+    ("bench.py", "repeats=1.5", "repeats must be an integer >= 1, got 1.5"),
+    ("bench_controller.py", "physics_repeats=0", "physics_repeats must be an integer >= 1, got 0"),
+    ("bench_qp_solvers.py", "passes=0", "passes must be an integer >= 1, got 0"),
+])
+def test_benchmarks_check_their_settings_before_any_work(tmp_path, script, override, message):
     done = subprocess.run([sys.executable, str(ROOT / "scripts" / script), override, f"hydra.run.dir={tmp_path}"],
                           capture_output=True, text=True, cwd=tmp_path, timeout=300)
     assert done.returncode != 0 and message in done.stderr, done.stderr[-2000:]
