@@ -227,6 +227,40 @@ def test_level0_failure_brakes_within_acceleration_limits(controller, monkeypatc
     assert all(torch.isfinite(w).all() for w in out.slacks)
 
 
+def test_braking_keeps_within_a_joint_limit_tasks_tighter_acceleration_limits(model, monkeypatch):
+    """The stack's JointLimits task may give tighter acceleration limits than the robot's (whose are
+    infinite for a model without limit numerics): the brake keeps to the tighter of the two."""
+    from nullspace_rl.robot import JointLimits as LimitRecord
+    from nullspace_rl.tasks import JointLimits
+
+    robot = Robot.from_model(model)
+    hw = robot.limits
+    tight = LimitRecord(hw.position_lower, hw.position_upper, hw.velocity, torch.tensor([2.0, 1e9, 2.0], dtype=torch.float64))
+    controller = HierarchicalController(robot, [[JointLimits(tight, DT)], [Posture(START)]], DT)
+
+    def failed(levels, batch_size):
+        return HQPBatchResult(x=np.full((1, 3), np.nan), has_x=np.zeros(1, dtype=bool),
+                              slacks=[np.full((1, lv.m_ineq + lv.m_eq), np.nan) for lv in levels],
+                              failed_level=np.zeros(1, dtype=np.int64), status=(("x",) * 2,),
+                              iterations=np.zeros((1, 2), dtype=np.int64))
+
+    monkeypatch.setattr(controller.qp, "solve_batch", failed)
+    qd = torch.tensor([1.5, -1.5, 0.05], dtype=torch.float64)
+    out = controller.solve(torch.as_tensor(START), qd)
+    limit = torch.minimum(tight.acceleration, hw.acceleration)
+    assert limit[1] == hw.acceleration[1] < 1e9  # the robot's, where it is the tighter one
+    torch.testing.assert_close(out.qdd[0], torch.clamp(-qd / DT, -limit, limit))
+    assert out.qdd[0].tolist() == [-2.0, 10.0, -2.0] and out.braked.item()
+
+
+def test_levels_may_be_any_iterable_of_lists(model):
+    """A generator of levels: checked and kept, not used up by the checks."""
+    robot = Robot.from_model(model)
+    levels = build_levels(robot, STACK, DT)
+    controller = HierarchicalController(robot, (level for level in levels), DT)
+    assert [list(level) for level in controller.levels] == levels
+
+
 def test_lower_level_failure_keeps_the_higher_levels_solution(controller, monkeypatch):
     real_solve_batch = controller.qp.solve_batch
     q, qd = torch.as_tensor(START), torch.zeros(3, dtype=torch.float64)

@@ -40,6 +40,14 @@ def test_the_brakes_of_a_run_are_counted_from_its_own_start(monkeypatch):
     assert controller.brake_count == 2
 
 
+def test_a_model_other_than_the_robots_is_refused():
+    """Even the same arm compiled again: the joints' indices and world frame are those of the robot's model."""
+    model, data, controller = _setup()
+    other = mujoco.MjModel.from_xml_path(asset_path("planar3"))
+    with pytest.raises(ValueError, match="not the model the controller's robot was built from"):
+        run_closed_loop(other, mujoco.MjData(other), controller, 1, DT)
+
+
 def test_a_period_that_differs_from_the_controllers_by_more_than_1e_12_is_refused():
     """control_dt must be the controller's dt to 1e-12 s: 1.5e-12 off is refused, 0.5e-12 off is accepted."""
     model, data, controller = _setup()

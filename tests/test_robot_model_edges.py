@@ -62,6 +62,30 @@ def test_the_world_body_is_not_an_end_effector():
         Robot.from_model(model, end_effector="world")
 
 
+def test_a_site_of_the_world_body_is_not_an_end_effector():
+    model = mujoco.MjModel.from_xml_string(XML.replace("<worldbody>", '<worldbody><site name="fixed"/>'))
+    with pytest.raises(RobotModelError, match="end effector 'fixed' is a site of the world body, which no joint moves"):
+        Robot.from_model(model, end_effector="fixed")
+
+
+def test_a_state_made_in_inference_mode_is_not_shared_outside_it():
+    """The last state is kept for a call at the same q, but its tensors made in inference mode could
+    not take part in autograd: outside inference mode the call computes a state of its own."""
+    robot = load_robot("planar3")
+    q = torch.tensor([0.3, -0.8, -1.3], dtype=torch.float64)
+    with torch.inference_mode():
+        inside = robot.state(q)
+        assert robot.state(q) is inside
+    outside = robot.state(q)
+    assert outside is not inside and not outside.link_transforms.is_inference()
+    offset = torch.zeros(1, 3, dtype=torch.float64, requires_grad=True)
+    (g,) = torch.autograd.grad(outside.points(["link3"], offset).position.sum(), offset)
+    rotation = outside.link_transforms[0, robot.link_names.index("link3"), :3, :3]  # p = R·offset + t
+    torch.testing.assert_close(g[0], rotation.T @ torch.ones(3, dtype=torch.float64))
+    with torch.inference_mode():
+        assert robot.state(q) is outside  # a state made outside serves inside too
+
+
 def test_a_site_on_a_jointed_body_below_a_link_is_refused():
     """The finger moves on its own slide joint, which is not a joint of the chain to 'ee': its site is
     not a fixed point of link l2."""

@@ -87,10 +87,14 @@ def run_closed_loop(
     """Simulate ``steps`` control steps; ``command(step)`` gives the RL task's command at each step.
 
     The errors recorded are those of the inequality tasks (``constraints_only``) or of all tasks.
-    ``control_dt`` must be the controller's ``dt`` and a whole multiple of the model's timestep
+    ``model`` must be the one the controller's robot was built from (:meth:`Robot.from_model`), and
+    ``control_dt`` the controller's ``dt`` and a whole multiple of the model's timestep
     (``ValueError`` otherwise).
     """
     robot = controller.robot
+    if model is not robot.model:  # its qpos/qvel indices and the tasks' frames are that model's
+        raise ValueError("model is not the model the controller's robot was built from: its joint indices and "
+                         "world frame would be another model's; build the robot with Robot.from_model(model)")
     if abs(control_dt - controller.dt) > 1e-12:  # the rows' one-step velocity bounds assume the controller's dt
         raise ValueError(f"control_dt={control_dt} differs from the controller's dt={controller.dt}: the joint "
                          "velocity rows bound q̇ + q̈·dt for the controller's dt, and the command integrates q̈ over control_dt")

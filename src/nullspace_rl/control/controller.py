@@ -19,7 +19,7 @@ just measured) the eager step reuses them and compiling saves little. Off by def
 When the QP fails on some level ``p > 0``, the solution of the levels above it is used: it is still
 optimal for every level above ``p``, so the safety levels are kept. When no level with rows has
 solved (level 0 failed, or every level above the failed one is empty), the controller brakes: ``q̈ = clip(−q̇ / dt, −q̈_max, q̈_max)``, the largest deceleration the acceleration
-limits allow. Both cases are counted and logged; neither produces NaN.
+limits allow (``q̈_max``: the robot's, or a stack's :class:`~nullspace_rl.tasks.JointLimits` where tighter). Both cases are counted and logged; neither produces NaN.
 """
 
 from __future__ import annotations
@@ -34,7 +34,7 @@ import torch
 
 from nullspace_rl.hqp import HierarchicalQP, HQPResult, LevelBatch
 from nullspace_rl.robot import KinematicState, Robot
-from nullspace_rl.tasks import AccelerationCommand, Task, TaskStack
+from nullspace_rl.tasks import AccelerationCommand, JointLimits, Task, TaskStack
 
 log = logging.getLogger(__name__)
 
@@ -88,6 +88,7 @@ class HierarchicalController:
     ):
         if not isinstance(compile, bool):
             raise ControllerConfigError(f"compile must be True or False, got {compile!r}")
+        levels = list(levels)  # a generator would be used up by the checks below
         if not levels:
             raise ControllerConfigError("levels must hold at least one priority level")
         for p, level in enumerate(levels):
@@ -263,6 +264,16 @@ class HierarchicalController:
         return (f"the rows of task {task.name!r} (level {level}, its row {r - int(ends[t] - counts[t])}) are not finite "
                 f"at batch element {i}, q = {_numpy(q[i]).tolist()}, q̇ = {_numpy(qd[i]).tolist()}")
 
+    def brake_acceleration_limit(self) -> np.ndarray:
+        """``q̈_max`` of the braking fallback, ``(n,)``: the robot's acceleration limits, or those of a
+        :class:`~nullspace_rl.tasks.JointLimits` task of the stack where tighter (a model without limit
+        numerics has infinite ones, and the task then gives the only finite limits)."""
+        limit = _numpy(self.robot.limits.acceleration)
+        for task in self._stack.tasks:
+            if isinstance(task, JointLimits):
+                limit = np.minimum(limit, _numpy(task.limits.acceleration))
+        return limit
+
     def solve(self, q, qd, command: torch.Tensor | None = None) -> ControlOutput:
         """Joint accelerations for joint states ``q``, ``qd`` (``(B, n)`` or ``(n,)``).
 
@@ -296,7 +307,7 @@ class HierarchicalController:
         for i in failed:
             one = result.element(i)
             if one.x is None:
-                acc_limit = _numpy(self.robot.limits.acceleration)
+                acc_limit = self.brake_acceleration_limit()
                 qdd[i] = np.clip(-_numpy(qd[i]) / self.dt, -acc_limit, acc_limit)
                 self.brake_count += 1
                 log.warning("hierarchical QP failed at level %d (%s after %d iterations) before any level with rows "

@@ -146,7 +146,7 @@ class Robot:
         self._serial_fk = SerialFK(self.chain, list(self.link_names)) if fk == "fast" else None
         self.end_effector = PointRef(body_name(model, ee_body), torch.as_tensor(ee_offset, dtype=_DTYPE))
         self.limits = self._read_limits(limits)
-        self._last_state = None  # (q copy, qd copy, KinematicState) of the last state() call
+        self._last_state = None  # (q copy, qd copy, KinematicState, made in inference mode) of the last state() call
 
     # ----------------------------------------------------------------------------------------- building
     @classmethod
@@ -183,6 +183,8 @@ class Robot:
     def _resolve_end_effector(model: mujoco.MjModel, name: str) -> tuple[int, np.ndarray]:
         sid = name_to_id(model, mujoco.mjtObj.mjOBJ_SITE, name, "end effector")
         if sid >= 0:
+            if int(model.site_bodyid[sid]) == 0:
+                raise RobotModelError(f"end effector {name!r} is a site of the world body, which no joint moves")
             return int(model.site_bodyid[sid]), np.array(model.site_pos[sid], dtype=np.float64)
         bid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, name)
         if bid > 0:
@@ -444,7 +446,8 @@ class Robot:
             A :class:`KinematicState`; one batched forward-kinematics call for all links.
 
         The last state is kept: a call at equal ``q`` and ``q̇`` (same shape and values, no autograd)
-        returns that same object with the kinematics it has computed so far. In an environment step
+        returns that same object with the kinematics it has computed so far, but for one made in
+        ``torch.inference_mode`` when called outside it. In an environment step
         the constraint monitor measures the new state and the next control step starts from it; they
         share one evaluation this way.
         """
@@ -452,12 +455,13 @@ class Robot:
         if q.requires_grad or qd.requires_grad:  # a graph to differentiate: never shared
             self._last_state = None
             return KinematicState(self, q, qd, *self.transforms(q))
-        last = self._last_state
-        if last is not None and last[0].shape == q.shape and torch.equal(last[0], q) and torch.equal(last[1], qd):
+        last, inference = self._last_state, torch.is_inference_mode_enabled()
+        if (last is not None and last[0].shape == q.shape and torch.equal(last[0], q) and torch.equal(last[1], qd)
+                and (inference or not last[3])):  # inference tensors are of no use to autograd outside it
             return last[2]
         q, qd = q.clone(), qd.clone()  # the kept state owns its joint state: the caller may write to theirs
         state = KinematicState(self, q, qd, *self.transforms(q))
-        self._last_state = (q, qd, state)
+        self._last_state = (q, qd, state, inference)
         return state
 
     def joint_state(self, q, qd=None) -> tuple[torch.Tensor, torch.Tensor]:
