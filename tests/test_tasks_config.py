@@ -138,3 +138,16 @@ def test_valid_parameters_are_normalised():
     cyl = CylinderConstraint(EE, ORIGIN, [0.0, 3.0, 0.0], 0.1, height=0.2)
     torch.testing.assert_close(cyl.axis, torch.tensor([0.0, 1.0, 0.0], dtype=F64))
     assert JointLimits(_limits(), 0.05).velocity_gain == pytest.approx(20.0)
+
+
+def test_a_name_and_a_link_assigned_later_are_checked_as_at_construction():
+    task = AxisAlignment("link3", [1, 0, 0], [1, 0, 0])
+    for attribute, value, message in (("name", "", "task name must be a non-empty string, got ''"),
+                                      ("name", 3, "task name must be a non-empty string, got 3"),
+                                      ("link", 5, "link must be a non-empty link name, got 5")):
+        with pytest.raises(TaskConfigError, match=re.escape(message)):
+            setattr(task, attribute, value)
+    task.name, task.link = "held_axis", "link2"
+    assert (task.name, task.link) == ("held_axis", "link2")
+    with pytest.raises(TaskConfigError, match="task name must be a non-empty string"):
+        PlaneConstraint(EE, [0, 1, 0], 0.0, name="")

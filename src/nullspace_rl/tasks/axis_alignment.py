@@ -17,6 +17,12 @@ def _skew(v: torch.Tensor) -> torch.Tensor:
     )
 
 
+def _link_name(key: str, value) -> str:
+    if not isinstance(value, str) or not value:
+        raise TaskConfigError(f"{key} must be a non-empty link name, got {value!r}")
+    return value
+
+
 class AxisAlignment(PDTask):
     r"""Equality: keep the link's axis ``R u`` equal to the world axis ``v`` (e.g. a held book's x axis
     along world x).
@@ -39,13 +45,12 @@ class AxisAlignment(PDTask):
 
     equality = True
 
+    link = Checked(_link_name)
     local_axis = Checked(as_unit_vector, 3)
     target_axis = Checked(as_unit_vector, 3)
 
     def __init__(self, link: str, local_axis, target_axis, *, kp: float = 1.0, kd: float = 2.0, name: str = "axis_alignment"):
         super().__init__(name, kp, kd)
-        if not isinstance(link, str) or not link:
-            raise TaskConfigError(f"link must be a non-empty link name, got {link!r}")
         self.link = link
         self.local_axis = local_axis
         self.target_axis = target_axis

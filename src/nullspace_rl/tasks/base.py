@@ -52,15 +52,45 @@ class TaskKinematics(NamedTuple):
     bias: torch.Tensor
 
 
+class Checked:
+    """A parameter (of a task, say) checked at every assignment, the constructor's included:
+    ``check(name, value, *args)`` returns the value stored (converted, e.g. to a unit vector) or
+    raises :class:`TaskConfigError` naming the parameter. Reading it returns that stored object, so
+    the tasks' caches keyed on the parameters' identity see an assignment."""
+
+    def __init__(self, check, *args, optional: bool = False):
+        self.check, self.args, self.optional = check, args, optional
+
+    def __set_name__(self, owner, name: str) -> None:
+        self.name, self.slot = name, f"_{name}_value"
+
+    def __get__(self, obj, owner=None):
+        if obj is None:
+            return self
+        try:
+            return obj.__dict__[self.slot]
+        except KeyError:
+            raise AttributeError(f"{type(obj).__name__}.{self.name} is not set yet") from None
+
+    def __set__(self, obj, value) -> None:
+        obj.__dict__[self.slot] = None if self.optional and value is None else self.check(self.name, value, *self.args)
+
+
+def check_name(key: str, value) -> str:
+    """``value`` if it is a non-empty string, else :class:`TaskConfigError` naming ``key``."""
+    if not isinstance(value, str) or not value:
+        raise TaskConfigError(f"task {key} must be a non-empty string, got {value!r}")
+    return value
+
+
 class Task(ABC):
     """Base class: a named task of ``dim`` rows, all equality or all inequality."""
 
     #: True if the rows are equalities ``A q̈ = b``; False for inequalities ``A q̈ ≤ b``.
     equality: bool = False
+    name = Checked(check_name)
 
     def __init__(self, name: str):
-        if not isinstance(name, str) or not name:
-            raise TaskConfigError(f"task name must be a non-empty string, got {name!r}")
         self.name = name
 
     @property
@@ -107,30 +137,6 @@ def check_positive(name: str, value: float) -> float:
     if not (v > 0.0) or v == float("inf"):
         raise TaskConfigError(f"{name} must be a finite positive number, got {value!r}")
     return v
-
-
-class Checked:
-    """A parameter (of a task, say) checked at every assignment, the constructor's included:
-    ``check(name, value, *args)`` returns the value stored (converted, e.g. to a unit vector) or
-    raises :class:`TaskConfigError` naming the parameter. Reading it returns that stored object, so
-    the tasks' caches keyed on the parameters' identity see an assignment."""
-
-    def __init__(self, check, *args, optional: bool = False):
-        self.check, self.args, self.optional = check, args, optional
-
-    def __set_name__(self, owner, name: str) -> None:
-        self.name, self.slot = name, f"_{name}_value"
-
-    def __get__(self, obj, owner=None):
-        if obj is None:
-            return self
-        try:
-            return obj.__dict__[self.slot]
-        except KeyError:
-            raise AttributeError(f"{type(obj).__name__}.{self.name} is not set yet") from None
-
-    def __set__(self, obj, value) -> None:
-        obj.__dict__[self.slot] = None if self.optional and value is None else self.check(self.name, value, *self.args)
 
 
 class PDTask(Task):
