@@ -11,7 +11,8 @@ at the episode's last state, and the rows of the target phase's constraints that
 safe-entry check there
 (:func:`nullspace_rl.transforms.unsafe_entry_rows` with the margin and tolerance of the switch's
 ``target_phase_safe``, or none of either when it has no such part): ``{"task", "row", "error",
-"rate"}``, largest error first, at most ``max_rows``.
+"rate"}``, largest error first, at most ``max_rows``. A run that has not finished (no
+``summary.json``) is refused, as is a setting that ``conf/inspect_switch.yaml`` does not have.
 """
 
 from __future__ import annotations

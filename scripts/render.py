@@ -6,6 +6,9 @@ Debian's ``libosmesa6``; ``scripts/setup_env.sh`` sets both up).
     python scripts/render.py env=panda_book frames=[0,50,299] mp4=true
     python scripts/render.py run=<run directory>     # its policy.pt on its own env, safety and episode settings
 
+``run=`` refuses a run that has not finished (no ``summary.json``: its ``policy.pt`` is of an earlier
+finish), and a setting that neither ``conf/render.yaml`` nor its groups have is refused by name.
+
 Writes ``<env>_step<k>.png`` for each requested policy step (and ``<env>.mp4``) and prints their
 paths, the last line as JSON.
 """

@@ -235,17 +235,26 @@ def _as_settings(task: list[str]) -> dict:
     return {key: _value(value) for key, _, value in (o.partition("=") for o in task)}
 
 
-def _own_hydra_overrides(overrides) -> list[str]:
-    return [o for o in overrides or [] if not o.startswith("hydra.mode=")]
+def _own_hydra_overrides(overrides) -> list[tuple[str, str]]:
+    return [o.partition("=")[::2] for o in overrides or [] if not o.startswith("hydra.mode=")]
+
+
+def same_hydra_overrides(job: list[str] | None, multirun: list[str] | None) -> bool:
+    """Whether a job's Hydra overrides are its multirun's: the same keys in the same order, each with
+    the multirun's value, or any value where that holds an interpolation (a job records
+    ``hydra.sweep.subdir=${hydra:runtime.choices.algo}/seed${seed}`` resolved, ``naf/seed1``)."""
+    mine, theirs = _own_hydra_overrides(job), _own_hydra_overrides(multirun)
+    return len(mine) == len(theirs) and all(
+        k == key and (v == value or "${" in value) for (k, v), (key, value) in zip(mine, theirs))
 
 
 def sweep_covers(multirun: dict, command: dict) -> bool:
     """Whether a job's recorded ``command`` (``{"mode", "task", "hydra"}``) is one the multirun
-    launched: the same Hydra overrides (output directory, launcher, ...) and task overrides that
-    are exactly one of :func:`sweep_jobs`. A job of a later multirun into the same directory, or
-    of one with more or fewer settings, is not covered (Hydra keeps the last ``multirun.yaml``
-    there, even of a multirun that trained nothing)."""
-    if _own_hydra_overrides(command.get("hydra")) != _own_hydra_overrides(multirun["overrides"].get("hydra")):
+    launched: the same Hydra overrides (output directory, launcher, ...; :func:`same_hydra_overrides`)
+    and task overrides that are exactly one of :func:`sweep_jobs`. A job of a later multirun into
+    the same directory, or of one with more or fewer settings, is not covered (Hydra keeps the last
+    ``multirun.yaml`` there, even of a multirun that trained nothing)."""
+    if not same_hydra_overrides(command.get("hydra"), multirun["overrides"].get("hydra")):
         return False
     jobs = sweep_jobs(multirun)
     return jobs is not None and _as_settings(command["task"]) in jobs
@@ -260,20 +269,22 @@ def multirun_files(directory: Path) -> list[Path]:
 
 
 def run_commands(dirs: list[Path], runs: list[dict]) -> list[str]:
-    """The commands that made ``runs``, for each of ``dirs``: the command of each multirun saved in
-    or above the directory (its last one there) that covers some of its runs' jobs
-    (:func:`sweep_covers`), then the command of each job no such multirun covers; each command once."""
-    commands = []
+    """The commands that made ``runs``, in an order that remakes them: for each of ``dirs``, the
+    command of each multirun saved in or above the directory (its last one there) that covers some
+    of its runs' jobs (:func:`sweep_covers`), and the command of each job no such multirun covers;
+    the commands that made runs first, then those that resumed them (:func:`job_commands`: a
+    command's rank is that of the latest start it covers), each command once."""
+    ranked = []  # (rank, command): 0 made a run, k its k-th resume that trained it further
     for d in dirs:
-        jobs = [c for r in runs if r["dir"].is_relative_to(Path(d)) for c in job_commands(r["dir"])]
+        jobs = [(rank, c) for r in runs if r["dir"].is_relative_to(Path(d)) for rank, c in enumerate(job_commands(r["dir"]))]
         for mr in multirun_files(d):
             multirun = saved_hydra(mr)
-            covered = [c for c in jobs if sweep_covers(multirun, c)]
+            covered = [(rank, c) for rank, c in jobs if sweep_covers(multirun, c)]
             if covered:
-                commands.append(hydra_file_command(mr))
-            jobs = [c for c in jobs if c not in covered]
-        commands += [train_command(**c) for c in jobs]
-    return list(dict.fromkeys(commands))
+                ranked.append((max(rank for rank, _ in covered), hydra_file_command(mr)))
+            jobs = [j for j in jobs if j not in covered]
+        ranked += [(rank, train_command(**c)) for rank, c in jobs]
+    return list(dict.fromkeys(command for _, command in sorted(ranked, key=lambda rc: rc[0])))
 
 
 def _value(text: str):

@@ -105,6 +105,15 @@ def test_a_job_is_covered_only_by_a_multirun_that_launches_exactly_its_overrides
     assert report.sweep_covers({"overrides": {"task": ["+experiment=quick"], "hydra": []}}, _job("+experiment=quick"))
 
 
+def test_a_jobs_resolved_hydra_override_matches_its_multiruns_interpolation(report):
+    """A job records its Hydra overrides resolved; the multirun keeps ``${...}`` as given."""
+    subdir = "hydra.sweep.subdir=${hydra:runtime.choices.algo}/seed${seed}"
+    multirun = {"overrides": {"task": ["algo=naf", "seed=0,1"], "hydra": ["hydra.sweep.dir=/m", subdir]}}
+    assert report.sweep_covers(multirun, _job("algo=naf", "seed=1", hydra=["hydra.sweep.dir=/m", "hydra.sweep.subdir=naf/seed1"]))
+    assert not report.sweep_covers(multirun, _job("algo=naf", "seed=1", hydra=["hydra.sweep.dir=/n", "hydra.sweep.subdir=naf/seed1"]))
+    assert not report.sweep_covers(multirun, _job("algo=naf", "seed=1", hydra=["hydra.sweep.dir=/m"]))
+
+
 def test_the_command_line_wins_over_an_experiments_sweep_as_in_hydra(report):
     """``+experiment=quick seed=1`` into a directory of ``+experiment=quick`` runs launches seed 1
     only: the seed-0 jobs are not that multirun's, whatever the experiment file sweeps."""
@@ -162,6 +171,29 @@ def test_a_run_resumed_to_train_longer_lists_that_resume_too(report, tmp_path):
     assert report.job_commands(tmp_path) == [made, longer]
     assert report.run_commands([tmp_path], [{"dir": tmp_path}]) == [
         "python scripts/train.py seed=4 train.episodes=2", "python scripts/train.py seed=4 train.episodes=4 resume=true"]
+
+
+def test_the_commands_that_made_runs_come_before_a_multirun_that_resumed_them(report, tmp_path):
+    """Two jobs of a multirun whose record was replaced by a later ``resume=true`` multirun into the
+    same directory: their own commands first, then the resume (in that order they remake the runs)."""
+    from omegaconf import OmegaConf
+
+    resume = ["algo=naf", "seed=0,1", "train.episodes=4", "resume=true"]
+    OmegaConf.save(OmegaConf.create({"hydra": {"mode": "MULTIRUN", "overrides": {"task": resume, "hydra": []}}}),
+                   tmp_path / "multirun.yaml")
+    runs = []
+    for seed in (0, 1):
+        run_dir = tmp_path / f"seed{seed}"
+        run_dir.mkdir()
+        made = {"mode": "MULTIRUN", "task": ["algo=naf", f"seed={seed}", "train.episodes=4"], "hydra": []}
+        again = {"mode": "MULTIRUN", "task": ["algo=naf", f"seed={seed}", "train.episodes=4", "resume=true"], "hydra": []}
+        episodes = {"train": {"episodes": 4}}  # stopped after 2 of 4 episodes, then resumed
+        (run_dir / "run_info.json").write_text(json.dumps([{"start_episode": 0, "command": made, "settings": episodes},
+                                                           {"start_episode": 2, "command": again, "settings": episodes}]))
+        runs.append({"dir": run_dir})
+    assert report.run_commands([tmp_path], runs) == [
+        "python scripts/train.py -m algo=naf seed=0 train.episodes=4", "python scripts/train.py -m algo=naf seed=1 train.episodes=4",
+        "python scripts/train.py -m algo=naf seed=0,1 train.episodes=4 resume=true"]
 
 
 def test_runs_that_started_and_have_no_summary_are_unfinished(report, tmp_path):

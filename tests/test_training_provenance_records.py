@@ -105,7 +105,7 @@ def test_run_setup_refuses_a_run_that_has_not_finished(tmp_path):
     """Resumed and stopped: its policy.pt is of the earlier finish, its settings of the later start."""
     _hydra_run(tmp_path, {"seed": 2, "env": {"name": "planar_reach"}})
     (tmp_path / "policy.pt").write_bytes(b"")
-    with pytest.raises(FileNotFoundError, match=r"not finished \(no summary.json.*give policy=<run>/policy.pt"):
+    with pytest.raises(FileNotFoundError, match=r"not finished \(no summary.json.*finish it with resume=true"):
         run_setup(tmp_path, [], ("env",))
 
 

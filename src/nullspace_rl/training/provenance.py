@@ -191,7 +191,7 @@ def run_setup(run_dir: Path, overrides, owned) -> tuple[DictConfig, Path]:
     if not (run_dir / "summary.json").is_file():  # a resume removes it until the run finishes again
         raise FileNotFoundError(f"run={run_dir}: not finished (no summary.json: stopped, or resumed and not yet done); "
                                 "its policy.pt is of an earlier finish and its settings of the latest start; "
-                                "finish it with resume=true, or give policy=<run>/policy.pt with the settings to use")
+                                "finish it with resume=true")
     return run_config(run_dir), policy
 
 
