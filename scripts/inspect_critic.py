@@ -9,7 +9,8 @@ mean reward, mean ``Q(s, a)``, mean TD target ``r + γ (1 - terminated) V_target
 root-mean-square TD error, and quantiles of ``Q(s, a)`` over all transitions
 (``nullspace_rl.training.critic_fit``). With ``greedy_episode=true`` it also plays one episode of
 the run's greedy policy and adds, under ``greedy_episode``, the critic's ``Q(s_t, a_t)`` there
-against the discounted return ``G_t`` the episode collected (``greedy_episode_values``). A setting that ``conf/inspect_critic.yaml`` does not have is refused by name.
+against the discounted return ``G_t`` the episode collected (``greedy_episode_values``). A
+setting that ``conf/inspect_critic.yaml`` does not have is refused by name.
 """
 
 from __future__ import annotations
