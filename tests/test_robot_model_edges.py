@@ -105,3 +105,16 @@ def test_link_and_object_indices_one_past_the_end_are_refused():
         mjcf_chain.chain_from_model(model, bodies=[model.nbody])
     with pytest.raises(RobotModelError, match=rf"joint id {model.njnt} out of range \[0, {model.njnt}\)"):
         mjcf_chain.chain_from_model(model, joints=[model.njnt])
+
+
+def test_a_joint_state_of_the_wrong_size_is_named_with_its_own_shape():
+    robot = load_robot("planar3")
+    with pytest.raises(ValueError, match=r"q must have shape \(B, 3\) or \(3,\), got \(4,\)"):
+        robot.state(torch.zeros(4, dtype=torch.float64))
+    with pytest.raises(ValueError, match=r"got \(2, 2, 3\)"):
+        robot.state(torch.zeros(2, 2, 3, dtype=torch.float64))
+
+
+def test_joint_names_given_as_one_string_are_refused():
+    with pytest.raises(RobotModelError, match="joint_names must be a list of joint names, got the string 'j1'"):
+        Robot.from_mjcf(XML, end_effector="ee", joint_names="j1")

@@ -113,6 +113,8 @@ class Robot:
         if joint_names is None:
             dof_joints = path_joints
         else:
+            if isinstance(joint_names, str):  # a list of its letters otherwise
+                raise RobotModelError(f"joint_names must be a list of joint names, got the string {joint_names!r}")
             joint_names = list(joint_names)
             unknown = [n for n in joint_names if n not in path_joint_names]
             if unknown:
@@ -499,11 +501,9 @@ class Robot:
     def _joint_input(self, x, name: str) -> torch.Tensor:
         x = _as_float64(x, name)
         n = self.dof
-        if x.ndim == 1:
-            x = x.unsqueeze(0)
-        if x.ndim != 2 or x.shape[-1] != n:
+        if (x.ndim not in (1, 2)) or x.shape[-1] != n:
             raise ValueError(f"{name} must have shape (B, {n}) or ({n},), got {tuple(x.shape)}")
-        return x
+        return x.unsqueeze(0) if x.ndim == 1 else x
 
 
 def name_to_id(model: mujoco.MjModel, kind: mujoco.mjtObj, name, what: str) -> int:
