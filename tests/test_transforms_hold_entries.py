@@ -151,3 +151,13 @@ def test_a_buffer_removed_between_steps_is_gone_from_every_repeat():
     del add.extra
     step(env, 1.0)
     assert [a.item() for a in base.actions] == [1.0] * 3
+
+
+def test_the_reward_mode_assigned_later_is_checked_as_at_construction():
+    hold = HoldCommand(3)
+    with pytest.raises(TransformConfigError, match=r"reward must be one of \('last', 'sum'\), got 'mean'"):
+        hold.reward = "mean"  # would step as "last", silently
+    hold.reward = "sum"
+    assert hold.reward == "sum"
+    with pytest.raises(TransformConfigError, match=r"reward must be one of \('last', 'sum'\), got 'mean'"):
+        HoldCommand(3, reward="mean")

@@ -11,7 +11,7 @@ from torchrl.envs import TransformedEnv
 
 from test_transforms_env import KinematicEnv, Planar3Env, table1
 from nullspace_rl.robot import Robot
-from nullspace_rl.transforms import NullSpaceProjection, baseline_controller
+from nullspace_rl.transforms import NullSpaceProjection, TransformConfigError, baseline_controller
 from nullspace_rl.transforms._common import MissingEntryError
 
 
@@ -131,3 +131,11 @@ def test_a_nested_base_action_is_written_where_it_is(robot):
     executed = out["next", "nullspace", "joint_command"]
     assert executed.abs().sum() > 0
     torch.testing.assert_close(out["next", "joint_velocity"], executed)  # the env moved with what it received
+
+
+def test_clip_command_assigned_later_is_checked_as_at_construction(robot):
+    projection = NullSpaceProjection(table1(robot))
+    with pytest.raises(TransformConfigError, match="clip_command must be True or False, got 'no'"):
+        projection.clip_command = "no"  # a true string: clipping would stay on, silently
+    projection.clip_command = False
+    assert projection.clip_command is False

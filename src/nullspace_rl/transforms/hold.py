@@ -59,6 +59,12 @@ _OPTIONAL = {
 }
 
 
+def _reward_mode(name: str, value) -> str:
+    if not isinstance(value, str) or value not in REWARD_MODES:
+        raise TransformConfigError(f"{name} must be one of {REWARD_MODES}, got {value!r}")
+    return value
+
+
 class HoldCommand(EnvStepTransform):
     """Repeat each policy action for ``num_steps`` inner steps on fresh observations.
 
@@ -111,6 +117,8 @@ class HoldCommand(EnvStepTransform):
 
     #: inner steps per policy step, an integer ≥ 1 (checked at every assignment).
     num_steps = Setting(lambda _h, name, v: _num_steps(name, v))
+    #: one of :data:`REWARD_MODES` (checked at every assignment).
+    reward = Setting(lambda _h, name, v: _reward_mode(name, v))
 
     def __init__(
         self,
@@ -124,8 +132,7 @@ class HoldCommand(EnvStepTransform):
         penalty_key: NestedKey | None = DEFAULT_PENALTY_KEY,
     ):
         _num_steps("num_steps", num_steps)
-        if reward not in REWARD_MODES:
-            raise TransformConfigError(f"reward must be one of {REWARD_MODES}, got {reward!r}")
+        _reward_mode("reward", reward)
         super().__init__()
         self.num_steps = num_steps
         self.reward = reward

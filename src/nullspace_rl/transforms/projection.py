@@ -28,6 +28,7 @@ from nullspace_rl.control import HierarchicalController
 from nullspace_rl.transforms._common import (
     EnvStepTransform,
     MissingEntryError,
+    Setting,
     TransformConfigError,
     by_phase,
     check_distinct_outputs,
@@ -105,6 +106,9 @@ class NullSpaceProjection(EnvStepTransform):
 
     invertible = True
 
+    #: clip the command to the bound before solving (checked at every assignment).
+    clip_command = Setting(flag)
+
     def __init__(
         self,
         controllers: Union[HierarchicalController, Mapping[str, HierarchicalController]],
@@ -178,7 +182,7 @@ class NullSpaceProjection(EnvStepTransform):
         self.dof = first.robot.dof
         self.command_dim = d
         self._command_bound = bound.clone()
-        self.clip_command = flag(self, "clip_command", clip_command)
+        self.clip_command = clip_command
         self.dt = dt
         self.joint_command = joint_command
         self.action_key = action_key
