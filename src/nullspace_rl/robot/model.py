@@ -393,7 +393,7 @@ class Robot:
                 raise ValueError(
                     f"offsets must have shape (K, 3) = ({k}, 3) or (B, K, 3) = (B, {k}, 3), got {tuple(offsets.shape)}"
                 )
-            if not math.isfinite(float(offsets.sum())):
+            if not math.isfinite(float(offsets.detach().sum())):
                 raise ValueError("offsets contain NaN or inf (or overflow)")
         t = self._tables
         return PointSet(
