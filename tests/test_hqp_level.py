@@ -88,8 +88,15 @@ def test_levels_may_come_from_a_generator():
 
 
 def test_rows_whose_squares_overflow_are_refused():
-    """A_eqᵀA_eq of finite rows can overflow; solving on it reported a violated level as solved."""
-    level = Level(A_eq=np.diag([1e160, 1.0]), b_eq=np.ones(2))
+    """A_eqᵀA_eq of finite rows can overflow; solving on it reported a violated level as solved.
+    A row whose own squared norm overflows is refused where the level is made: with DAQP, level 0's
+    ``x0 + x1 = 1`` written with entries of 1.3e154 came out as ``x0 + x1 = 5``, marked solved."""
+    with pytest.raises(HQPConfigError, match=r"Level: the squared norm of an A_eq row overflows float64"):
+        Level(A_eq=np.diag([1e160, 1.0]), b_eq=np.ones(2))
+    v = 1.3e154
+    with pytest.raises(HQPConfigError, match=r"LevelBatch: the squared norm of an A_eq row overflows float64"):
+        LevelBatch(A_eq=np.array([[[v, v]]]), b_eq=np.array([[v]]))
+    level = Level(A_eq=np.array([[1.2e154, 0.0], [1.2e154, 0.0]]), b_eq=np.ones(2))  # each row's square is finite
     for solver in ("piqp", "daqp"):
         with pytest.raises(HQPConfigError, match=r"level 0: A_eqᵀA_eq or A_eqᵀb_eq overflows float64"):
             HierarchicalQP(2, solver=solver).solve([level])
@@ -125,7 +132,7 @@ def test_rows_too_large_on_a_lower_level_are_refused_before_any_solve(solver):
     qp = HierarchicalQP(3, solver=solver)
     top = Level(A_ineq=np.array([[1.0, 0.0, 0.0]]), b_ineq=np.array([-1.0]))
     with pytest.raises(HQPConfigError, match=r"level 1: A_eqᵀA_eq"):
-        qp.solve([top, Level(A_eq=np.array([[1e200, 0.0, 0.0]]), b_eq=np.array([1.0]))])
+        qp.solve([top, Level(A_eq=np.array([[1.2e154, 0.0, 0.0], [1.2e154, 0.0, 0.0]]), b_eq=np.ones(2))])
     assert qp._workspaces == [[]]  # no level's solver was set up
 
 

@@ -88,7 +88,7 @@ class Level:
     Raises:
         HQPConfigError: ``A`` without ``b`` (or the reverse), ``A`` not 2-D, ``b`` not
             1-D, ``len(b)`` different from the rows of ``A``, a non-floating or complex
-            dtype, a NaN/inf entry, or an ``A_ineq`` row whose squared norm overflows float64.
+            dtype, a NaN/inf entry, or a row whose squared norm overflows float64.
     """
 
     __slots__ = ("A_ineq", "b_ineq", "A_eq", "b_eq")
@@ -101,7 +101,7 @@ class Level:
     def __init__(self, A_ineq=None, b_ineq=None, A_eq=None, b_eq=None, *, copy: bool = True, validate: bool = True):
         if validate:
             self.A_ineq, self.b_ineq = _as_rows(A_ineq, b_ineq, "A_ineq", "b_ineq", "Level", copy, row_norms=True)
-            self.A_eq, self.b_eq = _as_rows(A_eq, b_eq, "A_eq", "b_eq", "Level", copy)
+            self.A_eq, self.b_eq = _as_rows(A_eq, b_eq, "A_eq", "b_eq", "Level", copy, row_norms=True)
             return
         self.A_ineq, self.b_ineq = (_EMPTY_A, _EMPTY_B) if A_ineq is None else (A_ineq, b_ineq)
         self.A_eq, self.b_eq = (_EMPTY_A, _EMPTY_B) if A_eq is None else (A_eq, b_eq)
@@ -156,7 +156,7 @@ class LevelBatch:
         if validate:
             A_ineq, b_ineq = _as_rows(A_ineq, b_ineq, "A_ineq", "b_ineq", "LevelBatch", copy, batched=True,
                                       row_norms=True)
-            A_eq, b_eq = _as_rows(A_eq, b_eq, "A_eq", "b_eq", "LevelBatch", copy, batched=True)
+            A_eq, b_eq = _as_rows(A_eq, b_eq, "A_eq", "b_eq", "LevelBatch", copy, batched=True, row_norms=True)
             if A_ineq is not None and A_eq is not None and A_ineq.shape[0] != A_eq.shape[0]:
                 raise HQPConfigError(f"LevelBatch: A_ineq has {A_ineq.shape[0]} batch elements but A_eq has "
                                      f"{A_eq.shape[0]}")
