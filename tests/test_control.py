@@ -207,14 +207,17 @@ def test_non_finite_rows_are_refused_before_the_qp_levels(model):
         c.solve(torch.as_tensor(START), torch.zeros(3, dtype=torch.float64))
 
 
-def test_level0_failure_brakes_within_acceleration_limits(controller, monkeypatch, caplog):
-    def failed(levels, batch_size):
-        return HQPBatchResult(x=np.full((1, 3), np.nan), has_x=np.zeros(1, dtype=bool),
-                              slacks=[np.full((1, lv.m_ineq + lv.m_eq), np.nan) for lv in levels],
-                              failed_level=np.zeros(1, dtype=np.int64), status=(("x",) * 4,),
-                              iterations=np.zeros((1, 4), dtype=np.int64))
+def level0_fails(levels, batch_size):
+    """``HierarchicalQP.solve_batch`` of a QP that fails at level 0 for every element (3 joints)."""
+    n = len(levels)
+    return HQPBatchResult(x=np.full((batch_size, 3), np.nan), has_x=np.zeros(batch_size, dtype=bool),
+                          slacks=[np.full((batch_size, lv.m_ineq + lv.m_eq), np.nan) for lv in levels],
+                          failed_level=np.zeros(batch_size, dtype=np.int64), status=(("x",) * n,) * batch_size,
+                          iterations=np.zeros((batch_size, n), dtype=np.int64))
 
-    monkeypatch.setattr(controller.qp, "solve_batch", failed)
+
+def test_level0_failure_brakes_within_acceleration_limits(controller, monkeypatch, caplog):
+    monkeypatch.setattr(controller.qp, "solve_batch", level0_fails)
     qd = torch.tensor([3.0, -0.001, 0.0], dtype=torch.float64)
     with caplog.at_level("WARNING"):
         out = controller.solve(torch.as_tensor(START), qd, torch.zeros(2, dtype=torch.float64))
@@ -237,14 +240,7 @@ def test_braking_keeps_within_a_joint_limit_tasks_tighter_acceleration_limits(mo
     hw = robot.limits
     tight = LimitRecord(hw.position_lower, hw.position_upper, hw.velocity, torch.tensor([2.0, 1e9, 2.0], dtype=torch.float64))
     controller = HierarchicalController(robot, [[JointLimits(tight, DT)], [Posture(START)]], DT)
-
-    def failed(levels, batch_size):
-        return HQPBatchResult(x=np.full((1, 3), np.nan), has_x=np.zeros(1, dtype=bool),
-                              slacks=[np.full((1, lv.m_ineq + lv.m_eq), np.nan) for lv in levels],
-                              failed_level=np.zeros(1, dtype=np.int64), status=(("x",) * 2,),
-                              iterations=np.zeros((1, 2), dtype=np.int64))
-
-    monkeypatch.setattr(controller.qp, "solve_batch", failed)
+    monkeypatch.setattr(controller.qp, "solve_batch", level0_fails)
     qd = torch.tensor([1.5, -1.5, 0.05], dtype=torch.float64)
     out = controller.solve(torch.as_tensor(START), qd)
     limit = torch.minimum(tight.acceleration, hw.acceleration)

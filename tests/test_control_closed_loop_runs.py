@@ -8,9 +8,8 @@ import mujoco
 import numpy as np
 import pytest
 
-from test_control import DT, at_start
+from test_control import DT, at_start, level0_fails
 from nullspace_rl.control import run_closed_loop, velocity_actuators
-from nullspace_rl.hqp import HQPBatchResult
 from nullspace_rl.robot import asset_path
 
 
@@ -20,19 +19,11 @@ def _setup(dt=DT):
     return model, data, controller
 
 
-def _level0_fails(levels, batch_size):
-    n = len(levels)
-    return HQPBatchResult(x=np.full((batch_size, 3), np.nan), has_x=np.zeros(batch_size, dtype=bool),
-                          slacks=[np.full((batch_size, lv.m_ineq + lv.m_eq), np.nan) for lv in levels],
-                          failed_level=np.zeros(batch_size, dtype=np.int64), status=(("x",) * n,) * batch_size,
-                          iterations=np.zeros((batch_size, n), dtype=np.int64))
-
-
 def test_the_brakes_of_a_run_are_counted_from_its_own_start(monkeypatch):
     """A controller that braked in an earlier run: the next run's log counts only the brakes of that run."""
     model, data, controller = _setup()
     with monkeypatch.context() as m:
-        m.setattr(controller.qp, "solve_batch", _level0_fails)
+        m.setattr(controller.qp, "solve_batch", level0_fails)
         first = run_closed_loop(model, data, controller, 2, DT, command=lambda k: np.zeros(2))
     assert first.brakes == 2 and controller.brake_count == 2
     second = run_closed_loop(model, data, controller, 2, DT, command=lambda k: np.zeros(2))
