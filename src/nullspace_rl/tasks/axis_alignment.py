@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import torch
 
-from .base import Checked, PDTask, TaskConfigError, TaskKinematics
+from .base import Checked, PDTask, TaskKinematics, check_name
 from .geometry import as_unit_vector
 
 
@@ -15,12 +15,6 @@ def _skew(v: torch.Tensor) -> torch.Tensor:
     return torch.stack(
         [torch.stack([z, -w, y], -1), torch.stack([w, z, -x], -1), torch.stack([-y, x, z], -1)], -2
     )
-
-
-def _link_name(key: str, value) -> str:
-    if not isinstance(value, str) or not value:
-        raise TaskConfigError(f"{key} must be a non-empty link name, got {value!r}")
-    return value
 
 
 class AxisAlignment(PDTask):
@@ -45,7 +39,7 @@ class AxisAlignment(PDTask):
 
     equality = True
 
-    link = Checked(_link_name)
+    link = Checked(check_name, "link", "link name")
     local_axis = Checked(as_unit_vector, 3)
     target_axis = Checked(as_unit_vector, 3)
 

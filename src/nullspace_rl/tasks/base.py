@@ -76,10 +76,11 @@ class Checked:
         obj.__dict__[self.slot] = None if self.optional and value is None else self.check(self.name, value, *self.args)
 
 
-def check_name(key: str, value) -> str:
-    """``value`` if it is a non-empty string, else :class:`TaskConfigError` naming ``key``."""
+def check_name(key: str, value, label: str = "task name", kind: str = "string") -> str:
+    """``value`` if it is a non-empty string, else :class:`TaskConfigError` naming the parameter
+    (``label``: a task's name by default, e.g. ``"link"`` for a link's)."""
     if not isinstance(value, str) or not value:
-        raise TaskConfigError(f"task {key} must be a non-empty string, got {value!r}")
+        raise TaskConfigError(f"{label} must be a non-empty {kind}, got {value!r}")
     return value
 
 

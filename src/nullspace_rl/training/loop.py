@@ -33,6 +33,7 @@ from tqdm import tqdm
 from nullspace_rl.evaluation import constraint_names, episode_stats, split_episodes
 from nullspace_rl.experiment import OBSERVATION_KEY, make_experiment_env
 from nullspace_rl.objectives import NonFiniteLossError
+from nullspace_rl.settings import known
 from nullspace_rl.training.agents import SCHEDULED_SETTINGS, make_agent
 from nullspace_rl.training.checkpoint import load_checkpoint, save_checkpoint, save_policy
 from nullspace_rl.training.episode_log import EpisodeLog, check_logger, read_episodes
@@ -99,13 +100,12 @@ def check_run_settings(cfg: DictConfig) -> None:
     ``train.episodes``, ``resume`` and ``progress_bar`` True or False, and not
     ``algo.store_violating=false`` with ``safety.terminate=false``), or ``ValueError`` for a ``logger``
     that is not one of ``LOGGERS`` or cannot be imported; checked before the run directory is touched."""
-    unknown = sorted(set(cfg) - set(RUN_TOP_SETTINGS), key=str)
-    if unknown:  # e.g. +resum=true
-        raise TrainingError(f"unknown settings {unknown}; known: {list(RUN_TOP_SETTINGS)}")
-    for group, known in (("train", TRAIN_SETTINGS), ("episode", EPISODE_SETTINGS)):
-        unknown = sorted(set(cfg[group]) - set(known), key=str)
-        if unknown:
-            raise TrainingError(f"{group}: unknown settings {unknown}; known: {list(known)}")
+    try:  # e.g. +resum=true
+        for group, settings, names in (("", cfg, RUN_TOP_SETTINGS), ("train", cfg.train, TRAIN_SETTINGS),
+                                       ("episode", cfg.episode, EPISODE_SETTINGS)):
+            known(group, settings, names)
+    except ValueError as exc:
+        raise TrainingError(str(exc)) from None
     for name, value, minimum in (("train.episodes", cfg.train.episodes, 1), ("torch_threads", cfg.torch_threads, 1),
                                  ("seed", cfg.seed, None), ("train.parallel_episodes", parallel_episodes(cfg), 1)):
         if isinstance(value, bool) or not isinstance(value, int) or (minimum is not None and value < minimum):
