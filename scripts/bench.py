@@ -119,8 +119,7 @@ def _experiment_env(env_cfg, safety_cfg, episode, num_envs: int = 1, threads: in
     if threads is not None:  # a ParallelEnv worker
         torch.set_num_threads(threads)
     batch = {"num_envs": num_envs} if num_envs > 1 else {}  # a single env: as on versions before num_envs
-    return make_experiment_env(env_cfg, safety_cfg, policy_rate_hz=episode.policy_rate_hz,
-                               max_policy_steps=episode.max_policy_steps, **batch)
+    return make_experiment_env(env_cfg, safety_cfg, **episode, **batch)
 
 
 def training_throughput(cfg: DictConfig, algo: str, workdir: Path, parallel: int = 1) -> dict:

@@ -90,8 +90,7 @@ def main(cfg: DictConfig) -> None:
         raise SystemExit(_TAKEN.format(results))
     torch.manual_seed(env_seed)
     setup, policy_spec = (cfg, cfg.policy) if cfg.run is None else evaluation_setup(run_path(cfg.run))
-    env = make_experiment_env(setup.env, setup.safety, policy_rate_hz=setup.episode.policy_rate_hz,
-                              max_policy_steps=setup.episode.max_policy_steps)
+    env = make_experiment_env(setup.env, setup.safety, **setup.episode)
     env.set_seed(env_seed)
     policy = load_policy(policy_spec, env, command=cfg.command)
     stats = []

@@ -65,8 +65,7 @@ def main(cfg: DictConfig) -> None:
     if not safety.get("switches"):
         raise ValueError(f"{run}: the env {run_cfg.env.name!r} has no phase switches")
     torch.manual_seed(int(run_cfg.seed))
-    env = make_experiment_env(run_cfg.env, run_cfg.safety, policy_rate_hz=run_cfg.episode.policy_rate_hz,
-                              max_policy_steps=run_cfg.episode.max_policy_steps)
+    env = make_experiment_env(run_cfg.env, run_cfg.safety, **run_cfg.episode)
     env.set_seed(int(run_cfg.seed))
     rollout, stats = run_episode(env, load_policy(str(policy), env), int(run_cfg.episode.max_policy_steps))
     last = rollout[-1]["next"]

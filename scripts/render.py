@@ -89,8 +89,7 @@ def main(cfg: DictConfig) -> None:
                                                                             RUN_SETTINGS)
     out = Path(str(cfg.out_dir)) if cfg.out_dir else Path(HydraConfig.get().runtime.output_dir)
     out.mkdir(parents=True, exist_ok=True)  # before the episode: an out_dir that cannot be made fails at once
-    env = make_experiment_env(setup.env, setup.safety, policy_rate_hz=setup.episode.policy_rate_hz,
-                              max_policy_steps=setup.episode.max_policy_steps)
+    env = make_experiment_env(setup.env, setup.safety, **setup.episode)
     try:
         env.set_seed(seed)
         policy = load_policy(str(policy_spec), env, command=cfg.command)

@@ -892,14 +892,21 @@ def test_parallel_episodes_that_cannot_play_the_run_are_refused(tmp_path, overri
     assert not any(tmp_path.iterdir())
 
 
-def test_a_run_recorded_before_parallel_episodes_existed_resumes_with_one_at_a_time():
+def test_a_run_recorded_before_settings_existed_resumes_with_the_values_it_had():
+    """``train.parallel_episodes``, ``episode.hold_reward`` and the networks' layout were added to
+    conf/ after runs were recorded without them: such a run resumes at the values it ran with."""
     from nullspace_rl.training.loop import _resumable
 
-    old = {"seed": 0, "train": {"episodes": 10, "noise_scale": 1.2}}
-    assert _resumable(old) == _resumable({"seed": 0, "train": {"episodes": 20, "noise_scale": 1.2,
-                                                                "parallel_episodes": 1}})
-    assert _resumable(old) != _resumable({"seed": 0, "train": {"episodes": 10, "noise_scale": 1.2,
-                                                                "parallel_episodes": 2}})
+    old = {"seed": 0, "train": {"episodes": 10, "noise_scale": 1.2}, "episode": {"policy_rate_hz": 10},
+           "algo": {"name": "naf", "hidden": 128}}
+    now = {"seed": 0, "train": {"episodes": 20, "noise_scale": 1.2, "parallel_episodes": 1},
+           "episode": {"policy_rate_hz": 10, "hold_reward": "last"},
+           "algo": {"name": "naf", "hidden": 128, "num_hidden_layers": 2, "output_init_scale": 0.1,
+                    "diag_offset": 1e-3}}
+    assert _resumable(old) == _resumable(now)
+    for group, key, other in (("train", "parallel_episodes", 2), ("episode", "hold_reward", "sum"),
+                              ("algo", "num_hidden_layers", 3), ("algo", "diag_offset", 0.01)):
+        assert _resumable(old) != _resumable({**now, group: {**now[group], key: other}}), key
 
 
 @pytest.mark.parametrize("algo", ["ddpg", "naf"])
@@ -921,7 +928,8 @@ def _small_ddpg(updates_per_episode=3, tau=0.01, batch_size=4):
 
     from nullspace_rl.training.agents import DDPGAgent
 
-    algo = dict(gamma=0.99, tau=tau, actor_lr=1e-3, critic_lr=1e-3, hidden=16, batch_size=batch_size, buffer_size=100,
+    algo = dict(gamma=0.99, tau=tau, actor_lr=1e-3, critic_lr=1e-3, hidden=16, output_init_scale=0.1,
+                batch_size=batch_size, buffer_size=100,
                 store_violating=True, updates_per_episode=updates_per_episode, grad_clip=0.0,
                 noise=dict(theta=0.15, sigma=0.2, dt=1.0))
     return DDPGAgent(3, Bounded(-1.0, 1.0, shape=(2,)), algo, dict(noise_scale=1.0, noise_scale_end=0.0, exploration_end=10))

@@ -31,7 +31,8 @@ def test_no_update_until_the_replay_holds_a_batch():
 
 
 def _ddpg(theta=0.15, dt=1.0, start=1.0, end=0.0):
-    algo = dict(gamma=0.99, tau=0.01, actor_lr=1e-3, critic_lr=1e-3, hidden=16, batch_size=4, buffer_size=100,
+    algo = dict(gamma=0.99, tau=0.01, actor_lr=1e-3, critic_lr=1e-3, hidden=16, output_init_scale=0.1,
+                batch_size=4, buffer_size=100,
                 store_violating=True, updates_per_episode=1, grad_clip=0.0, noise=dict(theta=theta, sigma=0.2, dt=dt))
     return DDPGAgent(3, Bounded(-1.0, 1.0, shape=(2,)), algo, dict(noise_scale=start, noise_scale_end=end, exploration_end=10))
 

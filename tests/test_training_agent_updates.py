@@ -23,12 +23,14 @@ NOISE = dict(theta=0.15, sigma=0.2, dt=1.0)
 
 
 def _ddpg_cfg(**kw):
-    return {**dict(gamma=0.99, tau=0.01, actor_lr=1e-3, critic_lr=1e-3, hidden=8, batch_size=4, buffer_size=100,
+    return {**dict(gamma=0.99, tau=0.01, actor_lr=1e-3, critic_lr=1e-3, hidden=8, output_init_scale=0.1,
+                   batch_size=4, buffer_size=100,
                    store_violating=True, updates_per_episode=1, grad_clip=0.0, noise=NOISE), **kw}
 
 
 def _naf_cfg(**kw):
-    return {**dict(gamma=0.99, tau=0.01, lr=1e-3, hidden=8, batch_size=4, buffer_size=100, store_violating=True,
+    return {**dict(gamma=0.99, tau=0.01, lr=1e-3, hidden=8, num_hidden_layers=2, output_init_scale=0.1,
+                   diag_offset=1e-3, batch_size=4, buffer_size=100, store_violating=True,
                    updates_per_episode=1, grad_clip=0.0, input_norm="none", noise=NOISE), **kw}
 
 
@@ -143,7 +145,8 @@ def test_an_update_returns_the_mean_of_each_loss_over_its_gradient_steps(make):
 def test_reinforce_returns_its_two_losses_and_minimizes_their_sum(monkeypatch):
     """The step's gradient is that of ``loss_actor + loss_entropy``."""
     torch.manual_seed(0)
-    agent = ReinforceAgent(3, SPEC, dict(gamma=0.99, lr=1e-3, hidden=8, entropy_coeff=0.5, grad_clip=0.0), SCHEDULE)
+    agent = ReinforceAgent(3, SPEC, dict(gamma=0.99, lr=1e-3, hidden=8, min_variance=0.0, entropy_coeff=0.5,
+                                         grad_clip=0.0), SCHEDULE)
     seen = []
     real_step = agent.optimizer.step
 
@@ -157,7 +160,8 @@ def test_reinforce_returns_its_two_losses_and_minimizes_their_sum(monkeypatch):
     with torch.no_grad():
         out = agent.policy(episode.select("observation").clone())
     episode["action"] = out["action"]
-    probe = ReinforceAgent(3, SPEC, dict(gamma=0.99, lr=1e-3, hidden=8, entropy_coeff=0.5, grad_clip=0.0), SCHEDULE)
+    probe = ReinforceAgent(3, SPEC, dict(gamma=0.99, lr=1e-3, hidden=8, min_variance=0.0, entropy_coeff=0.5,
+                                         grad_clip=0.0), SCHEDULE)
     probe.loss.load_state_dict(agent.loss.state_dict())
     expected_losses = probe.loss(episode.detach())
     (expected_losses["loss_actor"] + expected_losses["loss_entropy"]).backward()
@@ -171,7 +175,7 @@ def test_reinforce_returns_its_two_losses_and_minimizes_their_sum(monkeypatch):
 
 def test_reinforce_leaves_out_a_transition_that_ended_in_a_physics_error():
     """As the replay learners do: the update is the one on the episode without it."""
-    cfg = dict(gamma=0.99, lr=1e-3, hidden=8, entropy_coeff=0.5, grad_clip=0.0)
+    cfg = dict(gamma=0.99, lr=1e-3, hidden=8, min_variance=0.0, entropy_coeff=0.5, grad_clip=0.0)
     episode = _episode(5, physics_error=torch.tensor([[False]] * 4 + [[True]]))
     episode["next", "done"][-1] = episode["next", "terminated"][-1] = True
     torch.manual_seed(0)
@@ -211,7 +215,8 @@ def test_reinforce_clips_its_gradient_norm_only_with_a_positive_grad_clip(monkey
 
     def agent(clip):
         torch.manual_seed(0)
-        return ReinforceAgent(3, SPEC, dict(gamma=0.99, lr=1e-3, hidden=8, entropy_coeff=0.0, grad_clip=clip),
+        return ReinforceAgent(3, SPEC, dict(gamma=0.99, lr=1e-3, hidden=8, min_variance=0.0, entropy_coeff=0.0,
+                                            grad_clip=clip),
                               SCHEDULE)
 
     def episode(a):

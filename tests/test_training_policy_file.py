@@ -17,13 +17,16 @@ OBS, ACT = 3, 2
 SPEC = Bounded(-torch.ones(ACT), torch.ones(ACT), shape=(ACT,))
 SCHEDULE = {"noise_scale": 0.5, "noise_scale_end": 0.1, "exploration_end": 10}
 ALGOS = {
-    "naf": dict(name="naf", gamma=0.99, tau=0.01, lr=1e-3, hidden=8, batch_size=4, buffer_size=100,
+    "naf": dict(name="naf", gamma=0.99, tau=0.01, lr=1e-3, hidden=8, num_hidden_layers=2, output_init_scale=0.1,
+                diag_offset=1e-3, batch_size=4, buffer_size=100,
                 store_violating=True, updates_per_episode=1, grad_clip=0.0, input_norm="none",
                 noise=dict(theta=0.15, sigma=0.2, dt=1.0)),
-    "ddpg": dict(name="ddpg", gamma=0.99, tau=0.01, actor_lr=1e-3, critic_lr=1e-3, hidden=8, batch_size=4,
+    "ddpg": dict(name="ddpg", gamma=0.99, tau=0.01, actor_lr=1e-3, critic_lr=1e-3, hidden=8, output_init_scale=0.1,
+                 batch_size=4,
                  buffer_size=100, store_violating=True, updates_per_episode=1, grad_clip=0.0,
                  noise=dict(theta=0.15, sigma=0.2, dt=1.0)),
-    "reinforce": dict(name="reinforce", gamma=0.99, lr=1e-3, hidden=8, entropy_coeff=0.0, grad_clip=0.0),
+    "reinforce": dict(name="reinforce", gamma=0.99, lr=1e-3, hidden=8, min_variance=0.0, entropy_coeff=0.0,
+                      grad_clip=0.0),
 }
 
 
@@ -50,6 +53,22 @@ def test_a_saved_policy_loads_and_acts_as_the_greedy_policy_did(tmp_path, algo):
         torch.testing.assert_close(_act(actor, obs), _act(agent.greedy, obs))
     state = torch.load(tmp_path / "policy.pt", weights_only=True)
     assert (state["algo"], state["obs_dim"], state["action_dim"], state["hidden"]) == (algo, OBS, ACT, 8)
+
+
+def test_a_naf_policy_of_another_depth_loads_with_its_own_depth(tmp_path):
+    """``algo.num_hidden_layers=3``: the file records the depth and the loaded torso has three layers;
+    a file saved before it recorded the depth loads with the two layers every run then had."""
+    agent = make_agent({**ALGOS["naf"], "num_hidden_layers": 3}, OBS, SPEC, SCHEDULE)
+    save_policy(tmp_path / "policy.pt", "naf", agent, OBS, SPEC, hidden=8, num_hidden_layers=3)
+    actor = load_actor(tmp_path / "policy.pt", _env())
+    obs = torch.randn(4, OBS)
+    with torch.no_grad():
+        torch.testing.assert_close(_act(actor, obs), _act(agent.greedy, obs))
+    older = make_agent(ALGOS["naf"], OBS, SPEC, SCHEDULE)
+    save_policy(tmp_path / "older.pt", "naf", older, OBS, SPEC, hidden=8)
+    assert "num_hidden_layers" not in torch.load(tmp_path / "older.pt", weights_only=True)
+    with torch.no_grad():
+        torch.testing.assert_close(_act(load_actor(tmp_path / "older.pt", _env()), obs), _act(older.greedy, obs))
 
 
 @pytest.mark.parametrize("obs, act", [(OBS + 1, ACT), (OBS, ACT + 1)])

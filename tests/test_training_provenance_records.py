@@ -18,6 +18,7 @@ from nullspace_rl.training.provenance import (
     run_lock,
     run_settings,
     run_setup,
+    with_added_settings,
 )
 
 
@@ -84,8 +85,30 @@ def test_run_config_takes_the_recorded_groups_whole_over_hydras_file(tmp_path):
     _hydra_run(tmp_path, {"seed": 5, "algo": {"name": "naf", "lr": 0.1, "extra": 1}, "logger": "csv"},
                [{"start_episode": 0, "settings": {"seed": 0, "algo": {"name": "naf", "lr": 0.001}}}])
     cfg = run_config(tmp_path)
-    assert cfg.seed == 0 and OmegaConf.to_container(cfg.algo) == {"name": "naf", "lr": 0.001}
+    added = {"num_hidden_layers": 2, "output_init_scale": 0.1, "diag_offset": 1e-3}  # NAF's settings added since
+    assert cfg.seed == 0 and OmegaConf.to_container(cfg.algo) == {"name": "naf", "lr": 0.001, **added}
     assert cfg.logger == "csv"
+
+
+@pytest.mark.parametrize("algo, added", [
+    ("naf", {"num_hidden_layers": 2, "output_init_scale": 0.1, "diag_offset": 1e-3}),
+    ("ddpg", {"output_init_scale": 0.1}),
+    ("reinforce", {"min_variance": 0.0}),
+])
+def test_a_run_recorded_before_settings_were_added_reads_with_the_values_it_ran_with(tmp_path, algo, added):
+    """The network layout and HoldCommand's reward mode came into conf/ after runs had been made
+    with them fixed in code; such a run's config has them at those values, and the settings it
+    recorded itself are kept."""
+    recorded = {"seed": 0, "algo": {"name": algo, "hidden": 128}, "episode": {"policy_rate_hz": 10},
+                "train": {"episodes": 4}}
+    _hydra_run(tmp_path, recorded, [{"start_episode": 0, "settings": recorded}])
+    cfg = run_config(tmp_path)
+    assert OmegaConf.to_container(cfg.algo) == {"name": algo, "hidden": 128, **added}
+    assert OmegaConf.to_container(cfg.episode) == {"policy_rate_hz": 10, "hold_reward": "last"}
+    assert OmegaConf.to_container(cfg.train) == {"episodes": 4, "parallel_episodes": 1}
+    own = {**recorded, "algo": {"name": algo, **{k: 7 for k in added}}, "episode": {"hold_reward": "sum"}}
+    assert with_added_settings(own) == {**own, "train": {"episodes": 4, "parallel_episodes": 1}}
+    assert own["train"] == {"episodes": 4}  # a new dict: the caller's settings are left as they were
 
 
 def test_run_config_of_a_directory_without_hydra_config_is_refused(tmp_path):

@@ -4,7 +4,8 @@ gamma: 0.99
 tau: 0.001
 actor_lr: 1.0e-4           # the reference's; the paper states one learning rate, 1e-3, for all methods
 critic_lr: 1.0e-3
-hidden: 128
+hidden: 128                # units of each of the two hidden layers (layer norm, ReLU), actor and critic
+output_init_scale: 0.1     # the output layers start at 0.1 × PyTorch's default initial weights and biases
 batch_size: 512
 buffer_size: 1000000
 store_violating: false     # false: a transition that violated a constraint is not stored, as in the reference

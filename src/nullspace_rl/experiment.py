@@ -88,9 +88,11 @@ def policy_observation_keys(base_env) -> list[str]:
 
 
 def make_experiment_env(env_cfg: Mapping, safety_cfg: Mapping, *, policy_rate_hz: float, max_policy_steps: int,
-                        num_envs: int = 1) -> TransformedEnv:
+                        hold_reward: str = "last", num_envs: int = 1) -> TransformedEnv:
     """The env an agent trains and is evaluated on (see the module docstring); batch size
-    ``[num_envs]`` when ``num_envs > 1``, else ``[]``."""
+    ``[num_envs]`` when ``num_envs > 1``, else ``[]``. ``policy_rate_hz``, ``max_policy_steps`` and
+    ``hold_reward`` (the :class:`~nullspace_rl.transforms.HoldCommand` reward mode) are an episode's
+    settings (``conf/episode/``)."""
     max_policy_steps = _positive_int("max_policy_steps", max_policy_steps)
     num_envs = _positive_int("num_envs", num_envs)
     check_safety_keys(safety_cfg)
@@ -112,6 +114,7 @@ def make_experiment_env(env_cfg: Mapping, safety_cfg: Mapping, *, policy_rate_hz
         regularization=safety_cfg["regularization"],
         qp_solver=safety_cfg["qp_solver"],
         command_bound=safety_cfg["command_bound"],
+        hold_reward=hold_reward,
     )
     env.append_transform(StepCounter(max_steps=max_policy_steps))
     obs_keys = policy_observation_keys(task)

@@ -91,6 +91,10 @@ def _count(name: str, value, minimum: int) -> int:
     return value
 
 
+def _output_init_scale(cfg: Mapping) -> float:
+    return _number("algo.output_init_scale", cfg["output_init_scale"], low=0.0, low_inclusive=False)
+
+
 def _scheduled(name: str, cfg: Mapping, schedule: Mapping) -> tuple[str, object]:
     """A setting the env's schedule (``train``) may set instead of ``algo``: its full name and value."""
     return (f"train.{name}", schedule[name]) if name in schedule else (f"algo.{name}", cfg[name])
@@ -259,8 +263,13 @@ class NAFAgent(_ReplayAgent):
         if cfg["input_norm"] == "batch" and self.batch_size < 2:
             raise AgentConfigError(f"algo.input_norm=batch normalizes over the minibatch: the batch size must be "
                                    f"at least 2, got {self.batch_size}")
-        self.qnet = make_naf_network(obs_dim, action_spec.shape[-1], low, high, hidden=cfg["hidden"],
-                                     input_norm=cfg["input_norm"])
+        self.qnet = make_naf_network(
+            obs_dim, action_spec.shape[-1], low, high, hidden=_count("algo.hidden", cfg["hidden"], minimum=1),
+            num_hidden_layers=_count("algo.num_hidden_layers", cfg["num_hidden_layers"], minimum=1),
+            output_init_scale=_output_init_scale(cfg),
+            diag_offset=_number("algo.diag_offset", cfg["diag_offset"], low=0.0),
+            input_norm=cfg["input_norm"],
+        )
         self.qnet.eval()  # acting normalizes with running statistics; update() trains on batch ones
         self.greedy = self.qnet.greedy_actor()
         self.exploration = _OUExploration(self.greedy, action_spec, cfg["noise"], schedule)
@@ -292,7 +301,9 @@ class DDPGAgent(_ReplayAgent):
     def __init__(self, obs_dim: int, action_spec, cfg: Mapping, schedule: Mapping):
         super().__init__(cfg, schedule)
         low, high = action_spec.space.low, action_spec.space.high
-        self.actor, self.critic = make_ddpg_actor_critic(obs_dim, action_spec.shape[-1], low, high, hidden=cfg["hidden"])
+        self.actor, self.critic = make_ddpg_actor_critic(obs_dim, action_spec.shape[-1], low, high,
+                                                         hidden=_count("algo.hidden", cfg["hidden"], minimum=1),
+                                                         output_init_scale=_output_init_scale(cfg))
         self.greedy = self.actor
         self.exploration = _OUExploration(self.actor, action_spec, cfg["noise"], schedule)
         self.explore = self.exploration.explore
@@ -321,7 +332,9 @@ class ReinforceAgent:
 
     def __init__(self, obs_dim: int, action_spec, cfg: Mapping, schedule: Mapping):
         low, high = action_spec.space.low, action_spec.space.high
-        self.policy = make_reinforce_policy(obs_dim, action_spec.shape[-1], low, high, hidden=cfg["hidden"])
+        self.policy = make_reinforce_policy(obs_dim, action_spec.shape[-1], low, high,
+                                            hidden=_count("algo.hidden", cfg["hidden"], minimum=1),
+                                            min_variance=_number("algo.min_variance", cfg["min_variance"], low=0.0))
         self.explore = self.policy  # samples (ExplorationType.RANDOM) during rollouts
         self.greedy = DeterministicActor(self.policy)  # its mean, whatever the caller's exploration type
         self.loss = EpisodicReinforceLoss(self.policy, gamma=_gamma(cfg),
@@ -357,18 +370,17 @@ class ReinforceAgent:
 
 _AGENTS = {"ddpg": DDPGAgent, "naf": NAFAgent, "reinforce": ReinforceAgent}
 
-#: The ``algo`` settings each algorithm reads (``conf/algo/<name>.yaml``). REINFORCE also takes the
-#: replay learners' ``batch_size``, ``buffer_size``, ``updates_per_episode`` and ``store_violating``
-#: and ignores them (it keeps no replay), so that one override (``++algo.<name>=...``) can serve a
-#: sweep over the three algorithms.
+#: The ``algo`` settings each algorithm needs (``conf/algo/<name>.yaml``). REINFORCE also takes the
+#: replay learners' settings (:data:`IGNORED_ALGO_SETTINGS`) and ignores them (it keeps no replay), so
+#: that one override (``++algo.<name>=...``) can serve a sweep over the three algorithms.
 ALGO_SETTINGS = {
-    "ddpg": ("name", "gamma", "tau", "actor_lr", "critic_lr", "hidden", "batch_size", "buffer_size", "store_violating",
-             "updates_per_episode", "grad_clip", "noise"),
-    "naf": ("name", "gamma", "tau", "lr", "hidden", "batch_size", "buffer_size", "store_violating",
-            "updates_per_episode", "grad_clip", "input_norm", "noise"),
-    "reinforce": ("name", "gamma", "lr", "hidden", "entropy_coeff", "grad_clip",
-                  "batch_size", "buffer_size", "updates_per_episode", "store_violating"),
+    "ddpg": ("name", "gamma", "tau", "actor_lr", "critic_lr", "hidden", "output_init_scale", "batch_size",
+             "buffer_size", "store_violating", "updates_per_episode", "grad_clip", "noise"),
+    "naf": ("name", "gamma", "tau", "lr", "hidden", "num_hidden_layers", "output_init_scale", "diag_offset",
+            "batch_size", "buffer_size", "store_violating", "updates_per_episode", "grad_clip", "input_norm", "noise"),
+    "reinforce": ("name", "gamma", "lr", "hidden", "min_variance", "entropy_coeff", "grad_clip"),
 }
+IGNORED_ALGO_SETTINGS = {"reinforce": ("batch_size", "buffer_size", "updates_per_episode", "store_violating")}
 
 
 def make_agent(algo: Mapping, obs_dim: int, action_spec, schedule: Mapping):
@@ -377,7 +389,11 @@ def make_agent(algo: Mapping, obs_dim: int, action_spec, schedule: Mapping):
     name = algo.get("name")
     if name not in _AGENTS:
         raise AgentConfigError(f"algo.name: unknown algorithm {name!r}; known: {list(ALGOS)}")
-    unknown = sorted(set(algo) - set(ALGO_SETTINGS[name]), key=str)
+    known = (*ALGO_SETTINGS[name], *IGNORED_ALGO_SETTINGS.get(name, ()))
+    unknown = sorted(set(algo) - set(known), key=str)
     if unknown:  # a mistyped setting would otherwise leave the default in force, silently
-        raise AgentConfigError(f"algo: {name} has no setting {unknown}; its settings: {list(ALGO_SETTINGS[name])}")
+        raise AgentConfigError(f"algo: {name} has no setting {unknown}; its settings: {list(known)}")
+    missing = [k for k in ALGO_SETTINGS[name] if k not in algo]
+    if missing:
+        raise AgentConfigError(f"algo: {name} needs the settings {missing} (conf/algo/{name}.yaml has them all)")
     return _AGENTS[name](obs_dim, action_spec, algo, schedule)

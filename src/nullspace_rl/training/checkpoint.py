@@ -132,9 +132,10 @@ def _check_sizes(directory: Path, expected: dict[str, int] | None) -> None:
 
 
 def save_policy(path: Path, algo: str, agent, obs_dim: int, action_spec, hidden: int,
-                input_norm: str = "none") -> None:
+                input_norm: str = "none", num_hidden_layers: int | None = None) -> None:
     """The greedy policy: enough to rebuild it with the builders of :mod:`nullspace_rl.objectives`
-    (``input_norm``: NAF's observation normalization, ``algo.input_norm``)."""
+    (``input_norm`` and ``num_hidden_layers``: NAF's observation normalization and torso depth,
+    ``algo.input_norm`` and ``algo.num_hidden_layers``; ``None``: the builder's default)."""
     _atomic_save({
         "format": POLICY_FORMAT,
         "algo": algo,
@@ -144,6 +145,7 @@ def save_policy(path: Path, algo: str, agent, obs_dim: int, action_spec, hidden:
         "action_high": action_spec.space.high.detach().clone(),
         "hidden": int(hidden),
         "input_norm": input_norm,
+        **({} if num_hidden_layers is None else {"num_hidden_layers": int(num_hidden_layers)}),
         "state_dict": _unwrapped(agent.greedy).state_dict(),
     }, path)
 
@@ -180,7 +182,8 @@ def load_actor(path: Path, env):
         )
     args = (obs_dim, action_dim, saved_low, saved_high, state["hidden"])
     if state["algo"] == "naf":
-        actor = make_naf_network(*args, input_norm=state.get("input_norm", "none")).greedy_actor()
+        layers = {"num_hidden_layers": state["num_hidden_layers"]} if "num_hidden_layers" in state else {}
+        actor = make_naf_network(*args, input_norm=state.get("input_norm", "none"), **layers).greedy_actor()
     elif state["algo"] == "ddpg":
         actor = make_ddpg_actor_critic(*args)[0]
     elif state["algo"] == "reinforce":

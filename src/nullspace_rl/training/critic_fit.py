@@ -54,8 +54,7 @@ def _load_run(run_dir: Path):
         raise TrainingError(f"{run_dir}: algo {cfg.algo.name!r} has no critic (only ddpg and naf runs do)")
     if not (run_dir / "checkpoint.pt").is_file():
         raise TrainingError(f"{run_dir}: no checkpoint.pt (a run saves one after each episode)")  # before building the env
-    env = make_experiment_env(cfg.env, cfg.safety, policy_rate_hz=cfg.episode.policy_rate_hz,
-                              max_policy_steps=cfg.episode.max_policy_steps)
+    env = make_experiment_env(cfg.env, cfg.safety, **cfg.episode)
     agent = make_agent(cfg.algo, env.observation_spec[OBSERVATION_KEY].shape[-1], env.action_spec, cfg.train)
     load_checkpoint(run_dir, agent)
     return cfg, env, agent

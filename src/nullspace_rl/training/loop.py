@@ -39,7 +39,7 @@ from nullspace_rl.training.checkpoint import load_checkpoint, save_checkpoint, s
 from nullspace_rl.training.episode_log import EpisodeLog, check_logger, read_episodes
 from nullspace_rl.training.files import replace_text
 from nullspace_rl.training.provenance import (first_difference, read_run_info, record_start, recorded_settings, run_lock,
-                                              run_settings)
+                                              run_settings, with_added_settings)
 
 log = logging.getLogger(__name__)
 
@@ -76,17 +76,17 @@ def parallel_episodes(cfg: DictConfig):
 
 def _resumable(settings: dict) -> dict:
     """The settings a resumed run must share with its first start: all but ``train.episodes``
-    (a run may be resumed to train for longer); ``train.parallel_episodes`` is 1 in runs recorded
-    before it existed."""
-    train = {"parallel_episodes": 1, **settings["train"]}
-    return {**settings, "train": {k: v for k, v in train.items() if k != "episodes"}}
+    (a run may be resumed to train for longer); settings added since a run was recorded have
+    their earlier values (:func:`~nullspace_rl.training.provenance.with_added_settings`)."""
+    settings = with_added_settings(settings)
+    return {**settings, "train": {k: v for k, v in settings["train"].items() if k != "episodes"}}
 
 
 #: The settings of a task's training schedule (``conf/train/<env>.yaml``) and of an episode
 #: (``conf/episode/``): a mistyped one would leave the default in force, silently.
 TRAIN_SETTINGS = ("episodes", "noise_scale", "noise_scale_end", "exploration_end", "parallel_episodes",
                   *SCHEDULED_SETTINGS)
-EPISODE_SETTINGS = ("policy_rate_hz", "max_policy_steps")
+EPISODE_SETTINGS = ("policy_rate_hz", "max_policy_steps", "hold_reward")
 #: The top-level settings of ``conf/config.yaml`` with its groups.
 RUN_TOP_SETTINGS = ("env", "algo", "safety", "episode", "train", "seed", "resume", "logger", "progress_bar",
                     "torch_threads")
@@ -144,8 +144,7 @@ def _train(cfg: DictConfig, run_dir: Path) -> dict:
     torch.set_num_threads(int(cfg.torch_threads))
     torch.manual_seed(int(cfg.seed))
     parallel = parallel_episodes(cfg)
-    env = make_experiment_env(cfg.env, cfg.safety, policy_rate_hz=cfg.episode.policy_rate_hz,
-                              max_policy_steps=cfg.episode.max_policy_steps, num_envs=parallel)
+    env = make_experiment_env(cfg.env, cfg.safety, **cfg.episode, num_envs=parallel)
     env.append_transform(InitTracker())
     env.set_seed(int(cfg.seed))
     obs_dim = env.observation_spec[OBSERVATION_KEY].shape[-1]
@@ -206,7 +205,7 @@ def _train(cfg: DictConfig, run_dir: Path) -> dict:
         save_checkpoint(run_dir, agent, first + parallel)
 
     save_policy(run_dir / "policy.pt", cfg.algo.name, agent, obs_dim, action_spec, cfg.algo.hidden,
-                input_norm=cfg.algo.get("input_norm", "none"))
+                input_norm=cfg.algo.get("input_norm", "none"), num_hidden_layers=cfg.algo.get("num_hidden_layers"))
     history = read_episodes(records.path)
     last = history[-20:]
     summary = {

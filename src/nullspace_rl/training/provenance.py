@@ -33,6 +33,17 @@ from nullspace_rl.training.files import replace_text
 
 INFO_FILE = "run_info.json"
 RUN_SETTINGS = ("seed", "env", "safety", "algo", "train", "episode")  # what decides the numbers a run makes
+#: Settings ``conf/`` gained after runs were recorded without them, at the value such runs had:
+#: ``(group, algo.name or None for every algorithm, key) -> value``.
+ADDED_SETTINGS = {
+    ("train", None, "parallel_episodes"): 1,
+    ("episode", None, "hold_reward"): "last",
+    ("algo", "naf", "num_hidden_layers"): 2,
+    ("algo", "naf", "output_init_scale"): 0.1,
+    ("algo", "naf", "diag_offset"): 1e-3,
+    ("algo", "ddpg", "output_init_scale"): 0.1,
+    ("algo", "reinforce", "min_variance"): 0.0,
+}
 _PACKAGES = ("nullspace_rl", "torch", "torchrl", "tensordict", "mujoco", "dm_control", "piqp", "daqp", "pytorch_kinematics")
 _SOURCE = Path(__file__).resolve().parent
 
@@ -161,10 +172,22 @@ def recorded_settings(records: list[dict]) -> dict | None:
     return next((r["settings"] for r in reversed(records) if r.get("settings")), None)
 
 
+def with_added_settings(settings: dict) -> dict:
+    """``settings`` (a run's :data:`RUN_SETTINGS` as plain values) with the ones it lacks of
+    :data:`ADDED_SETTINGS` at the values runs had before they were added; a new dict."""
+    settings = {k: dict(v) if isinstance(v, dict) else v for k, v in settings.items()}
+    for (group, algo, key), value in ADDED_SETTINGS.items():
+        values = settings.get(group)
+        if isinstance(values, dict) and (algo is None or settings.get("algo", {}).get("name") == algo):
+            values.setdefault(key, value)
+    return settings
+
+
 def run_config(run_dir: Path) -> DictConfig:
     """The configuration of the run in ``run_dir``: Hydra's ``.hydra/config.yaml`` with the settings
     that decide what the run trains (:data:`RUN_SETTINGS`) as its latest start recorded them (see
-    the module docstring); Hydra's file alone for runs made before starts recorded them.
+    the module docstring); Hydra's file alone for runs made before starts recorded them. Settings
+    added since the run was made have their earlier values (:func:`with_added_settings`).
     ``FileNotFoundError`` when the directory holds no Hydra config."""
     path = Path(run_dir) / ".hydra" / "config.yaml"
     if not path.is_file():
@@ -172,6 +195,9 @@ def run_config(run_dir: Path) -> DictConfig:
     cfg = OmegaConf.load(path)
     for key, value in (recorded_settings(read_run_info(run_dir)) or {}).items():
         cfg[key] = value  # the whole group, not merged into the one Hydra wrote
+    run = OmegaConf.to_container(cfg, resolve=False)
+    for key, value in with_added_settings({k: run[k] for k in RUN_SETTINGS if k in run}).items():
+        cfg[key] = value
     return cfg
 
 
