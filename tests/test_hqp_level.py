@@ -208,3 +208,43 @@ def test_backend_and_settings_are_fixed_at_construction():
         with pytest.raises(AttributeError):
             setattr(qp, name, {})
     assert HierarchicalQP(3, solver="daqp").fallback_settings["max_iter"] == 100
+
+
+def _copies(obj):
+    import copy
+    import pickle
+
+    return {"copy": copy.copy(obj), "deepcopy": copy.deepcopy(obj), "pickle": pickle.loads(pickle.dumps(obj))}
+
+
+def test_copies_of_a_level_keep_its_arrays_read_only():
+    level = Level(A_ineq=np.ones((2, 3)), b_ineq=np.zeros(2), A_eq=np.eye(3), b_eq=np.arange(3.0))
+    for how, clone in _copies(level).items():
+        for name in ("A_ineq", "b_ineq", "A_eq", "b_eq"):
+            array = getattr(clone, name)
+            np.testing.assert_array_equal(array, getattr(level, name))
+            assert not array.flags.writeable, (how, name)
+            with pytest.raises(ValueError):
+                array[0] = 1.0
+        assert (clone.m_ineq, clone.m_eq) == (2, 3)
+    empty = _copies(Level())["deepcopy"]
+    assert empty.is_empty and not empty.A_eq.flags.writeable and not empty.b_ineq.flags.writeable
+
+
+def test_copies_of_a_level_batch_keep_its_arrays_read_only():
+    batch = LevelBatch(A_eq=np.ones((2, 1, 3)), b_eq=np.zeros((2, 1)))
+    for how, clone in _copies(batch).items():
+        assert (clone.batch_size, clone.m_ineq, clone.m_eq) == (2, 0, 1)
+        assert clone.A_ineq is None and clone.b_ineq is None
+        for name in ("A_eq", "b_eq"):
+            np.testing.assert_array_equal(getattr(clone, name), getattr(batch, name))
+            assert not getattr(clone, name).flags.writeable, (how, name)
+
+
+def test_a_copy_of_an_unvalidated_level_keeps_writeable_arrays_writeable():
+    """``validate=False`` takes the arrays as given: a copy's are read-only only where the level's are."""
+    frozen = np.ones(2)
+    frozen.flags.writeable = False
+    level = Level(A_eq=np.eye(2), b_eq=frozen, copy=False, validate=False)
+    clone = _copies(level)["deepcopy"]
+    assert clone.A_eq.flags.writeable and not clone.b_eq.flags.writeable

@@ -71,6 +71,22 @@ def _as_float_array(value, name: str, where: str, copy: bool = True) -> np.ndarr
     return np.array(arr, dtype=np.float64, order="C", copy=True)
 
 
+def _getstate(self) -> tuple[dict, tuple[str, ...]]:
+    """For pickling and copying: the attributes, and the names of the read-only arrays among them."""
+    state = {name: getattr(self, name) for name in self.__slots__}
+    return state, tuple(name for name, value in state.items()
+                        if isinstance(value, np.ndarray) and not value.flags.writeable)
+
+
+def _setstate(self, state: tuple[dict, tuple[str, ...]]) -> None:
+    """Set the attributes; the arrays that were read-only are made so again (numpy's copies are not)."""
+    values, read_only = state
+    for name, value in values.items():
+        setattr(self, name, value)
+    for name in read_only:
+        values[name].flags.writeable = False
+
+
 class Level:
     """Rows of one priority level: ``A_ineq x <= b_ineq`` and ``A_eq x = b_eq``.
 
@@ -84,6 +100,8 @@ class Level:
     skips every check: for a caller that has already checked shapes, dtype (float64) and
     finiteness, and whose inequality rows cannot be too large to square (a robot's Jacobians),
     e.g. of a whole batch at once.
+
+    A copy (``copy.copy``, ``copy.deepcopy``, pickling) keeps the arrays read-only.
 
     Raises:
         HQPConfigError: ``A`` without ``b`` (or the reverse), ``A`` not 2-D, ``b`` not
@@ -135,6 +153,9 @@ class Level:
         w_eq = self.A_eq @ x - self.b_eq if self.m_eq else _EMPTY_B
         return np.concatenate((w_ineq, w_eq))
 
+    __getstate__ = _getstate
+    __setstate__ = _setstate
+
     def __repr__(self) -> str:
         n = next((A.shape[1] for A in (self.A_ineq, self.A_eq) if A.shape[0]), None)
         return f"Level(m_ineq={self.m_ineq}, m_eq={self.m_eq}, n={n})"
@@ -147,7 +168,8 @@ class LevelBatch:
     ``A_ineq`` is ``(B, m_ineq, n)`` and ``b_ineq`` ``(B, m_ineq)``, likewise the equality rows;
     either pair may be ``None`` (zero rows). Checked and copied as in :class:`Level` (``copy`` and
     ``validate`` as there), the batch axes of the given pairs must have one length.
-    :meth:`Level.batch` makes a batch of one from a level without copying.
+    :meth:`Level.batch` makes a batch of one from a level without copying. A copy keeps the arrays
+    read-only, as a :class:`Level`'s does.
     """
 
     __slots__ = ("A_ineq", "b_ineq", "A_eq", "b_eq", "batch_size", "m_ineq", "m_eq")
@@ -179,6 +201,9 @@ class LevelBatch:
             *((None, None) if not self.m_eq else (self.A_eq[i], self.b_eq[i])),
             copy=False, validate=False,
         )
+
+    __getstate__ = _getstate
+    __setstate__ = _setstate
 
     def __repr__(self) -> str:
         A = self.A_ineq if self.m_ineq else self.A_eq

@@ -25,6 +25,42 @@ DEFAULT_RETRY_SETTINGS: Mapping[str, Any] = MappingProxyType({"tau": 0.95, "prec
 SOLVERS = ("piqp", "daqp")
 
 
+def _non_negative(name: str, value) -> float:
+    """``value`` as a float; HQPConfigError unless it is a finite number >= 0."""
+    if not _is_real(value) or value < 0:
+        raise HQPConfigError(f"HierarchicalQP: {name} must be a finite number >= 0, got {value!r}")
+    return float(value)
+
+
+def _flag(name: str, value) -> bool:
+    """``value`` as a bool; HQPConfigError unless it is True or False (numpy's included)."""
+    if not isinstance(value, (bool, np.bool_)):
+        raise HQPConfigError(f"HierarchicalQP: {name} must be True or False, got {value!r}")
+    return bool(value)
+
+
+class _Checked:
+    """An instance attribute checked at every assignment: ``check(name, value)`` returns the value
+    stored (under the attribute's own name in the instance's ``__dict__``) or raises."""
+
+    def __init__(self, check):
+        self.check = check
+
+    def __set_name__(self, owner, name: str) -> None:
+        self.name = name
+
+    def __get__(self, obj, owner=None):
+        if obj is None:
+            return self
+        try:
+            return obj.__dict__[self.name]
+        except KeyError:
+            raise AttributeError(f"{type(obj).__name__!r} object has no attribute {self.name!r}") from None
+
+    def __set__(self, obj, value) -> None:
+        obj.__dict__[self.name] = self.check(self.name, value)
+
+
 class HierarchicalQP:
     r"""Solve a stack of levels in strict priority order (level 0 first).
 
@@ -75,6 +111,12 @@ class HierarchicalQP:
     optimum, or ``None`` if no level with rows solved before it (level 0 failed, or every level
     above it is empty); :attr:`failure_count` is incremented and one warning logged.
 
+    ``regularization``, ``equality_band``, ``inequality_band``, ``shortcut`` and ``log_failures``
+    are attributes that may be assigned after construction: each is checked at every assignment as
+    the constructor checks it (HQPConfigError naming it and the value), and the next solve uses it.
+    ``n`` is read-only: the levels' solvers are sized for it, another ``n`` needs another
+    HierarchicalQP (as do another backend or backend settings).
+
     Args:
         n: Number of decision variables.
         regularization: λ >= 0, weight of ``½λ‖x‖²`` at every level.
@@ -97,7 +139,17 @@ class HierarchicalQP:
         solver: ``"piqp"`` (default) or ``"daqp"`` (with PIQP as the fallback).
         log_failures: log a warning for each failed solve (off for a caller that logs its own, as
             :class:`~nullspace_rl.control.HierarchicalController` does with the result's status).
+
+    Raises:
+        HQPConfigError: a parameter out of its range or of the wrong type, ``solver_settings`` or
+            ``retry_settings`` not a mapping with string keys, or a setting the backend refuses.
     """
+
+    regularization = _Checked(_non_negative)
+    equality_band = _Checked(_non_negative)
+    inequality_band = _Checked(_non_negative)
+    shortcut = _Checked(_flag)
+    log_failures = _Checked(_flag)
 
     def __init__(
         self,
@@ -119,27 +171,19 @@ class HierarchicalQP:
             raise HQPConfigError(f"HierarchicalQP: solver must be one of {list(SOLVERS)}, got {solver!r}")
         if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
             raise HQPConfigError(f"HierarchicalQP: n must be a positive integer, got {n!r}")
-        for name, value in (
-            ("regularization", regularization),
-            ("equality_band", equality_band),
-            ("inequality_band", inequality_band),
-        ):
-            if not _is_real(value) or value < 0:
-                raise HQPConfigError(f"HierarchicalQP: {name} must be a finite number >= 0, got {value!r}")
+        self._n = int(n)
+        self.regularization = regularization
+        self.equality_band = equality_band
+        self.inequality_band = inequality_band
         for name, value in (("eps_abs", eps_abs), ("eps_rel", eps_rel)):
             if not _is_real(value) or value <= 0:
                 raise HQPConfigError(f"HierarchicalQP: {name} must be a finite number > 0, got {value!r}")
         if isinstance(max_iter, bool) or not isinstance(max_iter, (int, np.integer)) or max_iter < 1:
             raise HQPConfigError(f"HierarchicalQP: max_iter must be a positive integer, got {max_iter!r}")
-        self.n = int(n)
-        self.regularization = float(regularization)
-        self.equality_band = float(equality_band)
-        self.inequality_band = float(inequality_band)
-        for name, flag in (("shortcut", shortcut), ("log_failures", log_failures)):
-            if not isinstance(flag, (bool, np.bool_)):
-                raise HQPConfigError(f"HierarchicalQP: {name} must be True or False, got {flag!r}")
-        self.shortcut = bool(shortcut)
-        self.log_failures = bool(log_failures)
+        self.shortcut = shortcut
+        self.log_failures = log_failures
+        solver_settings = _settings_dict(solver_settings, "solver_settings")
+        retry_settings = _settings_dict(retry_settings, "retry_settings")
         self._solver = solver
         piqp_settings = {
             "eps_abs": eps_abs,
@@ -153,12 +197,12 @@ class HierarchicalQP:
             "max_iter": max_iter,
         }
         if solver == "piqp":
-            self._settings: dict[str, Any] = {**piqp_settings, **(solver_settings or {})}
+            self._settings: dict[str, Any] = {**piqp_settings, **solver_settings}
             self._fallback_settings: dict[str, Any] | None = None
         else:
-            self._settings = {"primal_tol": eps_abs, "dual_tol": eps_rel, **(solver_settings or {})}
+            self._settings = {"primal_tol": eps_abs, "dual_tol": eps_rel, **solver_settings}
             self._fallback_settings = piqp_settings
-        self._retry_settings: dict[str, Any] = dict(retry_settings or {})
+        self._retry_settings: dict[str, Any] = retry_settings
         _check_settings(solver, self._settings, "solver_settings")
         _check_settings("piqp", self._retry_settings, "retry_settings")
         self.failure_count = 0  # solves with a failed level
@@ -296,9 +340,19 @@ class HierarchicalQP:
         return HQPBatchResult(x=x, has_x=has_x, slacks=slacks, failed_level=failed_level, status=tuple(status),
                               iterations=iterations)
 
-    # The backend and its settings are fixed at construction, where they are checked: the levels'
-    # solvers are set up with them once and then only updated. Another backend or settings need
+    # n, the backend and its settings are fixed at construction, where they are checked: the levels'
+    # solvers are set up with them once and then only updated. Another n, backend or settings need
     # another HierarchicalQP.
+    @property
+    def n(self) -> int:
+        """Number of decision variables (read-only)."""
+        return self._n
+
+    @n.setter
+    def n(self, value) -> None:
+        raise AttributeError(f"HierarchicalQP.n is read-only (it is {self._n}, assigned {value!r}): the levels' "
+                             "solvers are sized for it; another n needs another HierarchicalQP")
+
     @property
     def solver(self) -> str:
         """The QP backend, ``"piqp"`` or ``"daqp"``."""
@@ -414,6 +468,20 @@ def _is_real(value) -> bool:
     """A finite real number (``bool`` is not one)."""
     return (not isinstance(value, bool) and isinstance(value, (int, float, np.integer, np.floating))
             and bool(np.isfinite(value)))
+
+
+def _settings_dict(settings: Mapping[str, Any] | None, what: str) -> dict[str, Any]:
+    """A copy of ``settings`` (``{}`` for None); HQPConfigError unless it is a Mapping with string keys."""
+    if settings is None:
+        return {}
+    if not isinstance(settings, Mapping):
+        raise HQPConfigError(f"HierarchicalQP: {what} must be a mapping of setting names to values, got "
+                             f"{type(settings).__name__} {settings!r}")
+    for name in settings:
+        if not isinstance(name, str):
+            raise HQPConfigError(f"HierarchicalQP: {what}: a setting's name must be a string, got {name!r} "
+                                 f"({type(name).__name__})")
+    return dict(settings)
 
 
 def _check_settings(solver: str, settings: Mapping[str, Any], what: str) -> None:
