@@ -85,6 +85,19 @@ def _check_other_links(point_links: Sequence[str], spheres: Sequence[LinkSphere]
                 "their distance never changes; attach the sphere to another link")
 
 
+def _check_moved_apart(points, pi: torch.Tensor, ci: torch.Tensor, num_points: int) -> None:
+    """``TaskConfigError`` for a (point, sphere) row whose two links the same joints move (``points.mask``):
+    a sphere on a link rigidly fixed to the point's (e.g. a body without joints below it) keeps its
+    distance, like one on the point's own link."""
+    mask = points.mask[:, 0, :]
+    for row, (p, c) in enumerate(zip(pi.tolist(), ci.tolist())):
+        if torch.equal(mask[p], mask[c]):
+            raise TaskConfigError(
+                f"spheres[{c - num_points}] is on link {points.links[c]!r}, which the same joints move as point "
+                f"{p}'s link {points.links[p]!r} (no joint between them): their distance never changes; attach "
+                "the sphere to a link a joint moves relative to the point")
+
+
 class SphereConstraint(DistancePointTask):
     r"""Inequality: keep every point ``p`` outside fixed spheres (centres ``c_j`` in the world).
 
@@ -156,8 +169,10 @@ class SelfCollisionConstraint(QuantityTask):
     Args:
         point: a :class:`~nullspace_rl.robot.types.PointRef` (or a sequence of them).
         spheres: a non-empty sequence of :class:`LinkSphere` (or ``(link, center, radius)`` tuples),
-            e.g. from :func:`spheres_along`, on links other than the point's (``TaskConfigError``
-            otherwise: on the point's own link the distance never changes).
+            e.g. from :func:`spheres_along`, on links that a joint moves relative to the point's
+            (``TaskConfigError`` otherwise: on the point's own link, or on one fixed to it without a
+            joint between them, the distance never changes; the latter is found at the first use
+            with a robot, a controller's construction).
         kp, kd: positive gains.
     """
 
@@ -168,6 +183,7 @@ class SelfCollisionConstraint(QuantityTask):
         self.points = PointSet(point, "point")
         self.spheres = spheres
         self._cached = None  # see _tables
+        self._rigid_checked = None  # the robot PointSet last checked by _check_moved_apart
 
     @property
     def spheres(self) -> tuple:
@@ -227,10 +243,18 @@ class SelfCollisionConstraint(QuantityTask):
         return cached[1:]
 
     def point_sets(self, robot) -> tuple:
-        return (self._tables()[0].for_robot(robot),)
+        every, pi, ci, _, _ = self._tables()
+        points = every.for_robot(robot)
+        if self._rigid_checked is not points:
+            _check_moved_apart(points, pi, ci, len(self.points))
+            self._rigid_checked = points
+        return (points,)
 
     def quantity(self, state) -> Quantity:
         every, pi, ci, row_radii, _ = self._tables()
+        robot = getattr(state, "robot", None)
+        if robot is not None:
+            self.point_sets(robot)  # the check of the rows' links, once per robot PointSet
         allq = every.quantity(state)
         return _outside(allq.take(pi) - allq.take(ci), row_radii)
 
@@ -239,6 +263,6 @@ class SelfCollisionConstraint(QuantityTask):
         robot = getattr(state, "robot", None)
         if robot is None or not hasattr(state, "positions"):
             return super().error(state)
-        every, pi, ci, row_radii, _ = self._tables()
-        p = state.positions(every.for_robot(robot))  # (B, K, 3)
+        _, pi, ci, row_radii, _ = self._tables()
+        p = state.positions(self.point_sets(robot)[0])  # (B, K, 3)
         return row_radii - torch.linalg.vector_norm(p[:, pi] - p[:, ci], dim=-1)
