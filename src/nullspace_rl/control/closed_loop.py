@@ -6,6 +6,14 @@ control period), then advances the physics by one control period. The task error
 the simulator's joint state at the start of every control step and once after the last one. A run
 stops at unstable physics (MuJoCo's own reset of a state with NaN, Inf or huge values, or a joint
 state that is not finite) and says where in its log.
+
+The QP's ``q̈`` is realised only as far as the velocity actuators track their command. The shipped
+arms are built for that (velocity actuators of ``kv`` 300 and 1000 that track a command within a
+few physics steps; the planar arm moves in the horizontal plane, the Panda's moving bodies are
+gravity-compensated, ``gravcomp="1"``). On an arm whose actuators lag, or which gravity drags
+against them, the joint state drifts from the QP's prediction and a constraint can be crossed
+while every level's slack is 0; the errors measured here are the simulator's, so such a drift
+shows in them.
 """
 
 from __future__ import annotations
