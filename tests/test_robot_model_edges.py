@@ -118,3 +118,53 @@ def test_a_joint_state_of_the_wrong_size_is_named_with_its_own_shape():
 def test_joint_names_given_as_one_string_are_refused():
     with pytest.raises(RobotModelError, match="joint_names must be a list of joint names, got the string 'j1'"):
         Robot.from_mjcf(XML, end_effector="ee", joint_names="j1")
+
+
+# The middle body and its joint have no name: they go by body2 and joint1, as link_names lists them.
+NAMELESS = """
+<mujoco>
+  <worldbody>
+    <body name="a">
+      <joint name="j1" type="hinge" axis="0 0 1"/>
+      <geom size="0.05"/>
+      <body pos="0.3 0 0">
+        <joint type="hinge" axis="0 0 1"/>
+        <geom size="0.05"/>
+        <body name="tip" pos="0.3 0 0">
+          <joint name="j3" type="hinge" axis="0 0 1"/>
+          <geom size="0.05"/>
+          <site name="ee" pos="0.1 0 0"/>
+        </body>
+      </body>
+    </body>
+  </worldbody>
+</mujoco>
+"""
+
+
+def test_a_nameless_body_is_an_end_effector_by_the_name_link_names_gives_it():
+    robot = Robot.from_mjcf(NAMELESS, end_effector="ee")
+    assert robot.link_names == ("a", "body2", "tip") and robot.joint_names == ("j1", "joint1", "j3")
+    middle = Robot.from_mjcf(NAMELESS, end_effector="body2", joint_names=["j1", "joint1"])
+    assert middle.link_names == ("a", "body2") and middle.end_effector.link == "body2"
+    model = mujoco.MjModel.from_xml_string(NAMELESS)
+    data = mujoco.MjData(model)
+    data.qpos[:] = [0.4, -0.7, 0.2]
+    mujoco.mj_forward(model, data)
+    state = middle.state(torch.tensor([0.4, -0.7], dtype=torch.float64))
+    torch.testing.assert_close(state.points([middle.end_effector.link], torch.zeros(1, 3, dtype=torch.float64))[0][0, 0],
+                               torch.tensor(data.xpos[2], dtype=torch.float64), atol=1e-12, rtol=0)
+    with pytest.raises(RobotModelError, match=r"neither a site nor a body of the model; sites: \['ee'\]; "
+                                              r"bodies: \['a', 'body2', 'tip'\]"):
+        Robot.from_mjcf(NAMELESS, end_effector="body9")
+
+
+@pytest.mark.parametrize("taken, match", [
+    (('name="tip"', 'name="body2"'), r"body 2 has no name, and 'body2', the name it goes by, is another body's"),
+    (('name="j3"', 'name="joint1"'), r"joint 1 has no name, and 'joint1', the name it goes by, is another joint's"),
+])
+def test_a_nameless_body_or_joint_whose_generated_name_another_has_is_refused_naming_it(taken, match):
+    """Before, the two shared one frame name of the chain, and the error blamed the joint axes or the
+    joint order."""
+    with pytest.raises(RobotModelError, match=match + ": give (body 2|joint 1) a name in the model"):
+        Robot.from_mjcf(NAMELESS.replace(*taken), end_effector="ee")

@@ -175,6 +175,8 @@ def chain_from_model(
                     f"{body_name(model, int(model.jnt_bodyid[j]))!r}, which is not in the chain"
                 )
 
+    check_distinct_names(model, "body", [0, *body_ids])  # the chain's frames are named after them
+    check_distinct_names(model, "joint", [j for b in body_ids for j in _body_joints(model, b)])
     root = Frame(body_name(model, 0), link=Link(body_name(model, 0)), joint=Joint(dtype=_DTYPE))
     last_frame = {0: root}
     # Children are visited in body-id order, which is MuJoCo's depth-first order.
@@ -258,14 +260,43 @@ def _joint_range(model: mujoco.MjModel, joint_id: int) -> tuple[float, float] | 
     return float(lo), float(hi)
 
 
+_KINDS = {
+    "body": (mujoco.mjtObj.mjOBJ_BODY, "nbody", body_name),
+    "joint": (mujoco.mjtObj.mjOBJ_JOINT, "njnt", joint_name),
+}
+
+
+def named_id(model: mujoco.MjModel, kind: str, name: str) -> int:
+    """Id of the body or joint (``kind``) going by ``name``: its own name, or the ``body<id>`` /
+    ``joint<id>`` of one without a name (:func:`body_name`, :func:`joint_name`); -1 for none."""
+    obj, count, name_of = _KINDS[kind]
+    i = mujoco.mj_name2id(model, obj, name)
+    if i < 0:
+        i = next((j for j in range(getattr(model, count)) if name_of(model, j) == name), -1)
+    return i
+
+
+def check_distinct_names(model: mujoco.MjModel, kind: str, ids: Iterable[int]) -> None:
+    """``RobotModelError`` when two of the bodies or joints ``ids`` go by one name: MuJoCo's names
+    are distinct, but a nameless one's ``body<id>``/``joint<id>`` can be another's own name."""
+    _, _, name_of = _KINDS[kind]
+    seen: dict[str, int] = {}
+    for i in ids:
+        name = name_of(model, i)
+        if name in seen:
+            nameless = i if not getattr(model, kind)(i).name else seen[name]
+            raise RobotModelError(f"{kind} {nameless} has no name, and {name!r}, the name it goes by, is another "
+                                  f"{kind}'s: give {kind} {nameless} a name in the model")
+        seen[name] = i
+
+
 def _object_id(model: mujoco.MjModel, kind: str, ref: int | str) -> int:
-    """Id of the body or joint (``kind``) named or numbered ``ref``; an unknown one lists the names."""
-    obj, count, name_of = {
-        "body": (mujoco.mjtObj.mjOBJ_BODY, model.nbody, body_name),
-        "joint": (mujoco.mjtObj.mjOBJ_JOINT, model.njnt, joint_name),
-    }[kind]
+    """Id of the body or joint (``kind``) named (:func:`named_id`) or numbered ``ref``; an unknown one
+    lists the names."""
+    _, count, name_of = _KINDS[kind]
+    count = getattr(model, count)
     if isinstance(ref, str):
-        i = mujoco.mj_name2id(model, obj, ref)
+        i = named_id(model, kind, ref)
         if i < 0:
             raise RobotModelError(f"no {kind} named {ref!r}; {kind}s: {[name_of(model, j) for j in range(count)]}")
         return i

@@ -42,6 +42,7 @@ from nullspace_rl.robot.mjcf_chain import (
     body_name,
     body_path,
     joint_name,
+    named_id,
     serial_chain_from_model,
 )
 from nullspace_rl.robot.serial_fk import SerialFK
@@ -188,11 +189,11 @@ class Robot:
             if int(model.site_bodyid[sid]) == 0:
                 raise RobotModelError(f"end effector {name!r} is a site of the world body, which no joint moves")
             return int(model.site_bodyid[sid]), np.array(model.site_pos[sid], dtype=np.float64)
-        bid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, name)
+        bid = named_id(model, "body", name)  # a nameless body by the name link_names gives it
         if bid > 0:
             return bid, np.zeros(3)
         sites = [model.site(i).name for i in range(model.nsite)]
-        bodies = [model.body(i).name for i in range(1, model.nbody)]
+        bodies = [body_name(model, i) for i in range(1, model.nbody)]
         raise RobotModelError(
             f"end effector {name!r} is neither a site nor a body of the model; sites: {sites}; bodies: {bodies}"
         )
