@@ -54,8 +54,9 @@ from nullspace_rl.envs import load_env_config, make_env
 from nullspace_rl.envs.safety import phases as safety_phases
 from nullspace_rl.experiment import OBSERVATION_KEY, make_experiment_env, policy_steps_per_decision
 from nullspace_rl.hqp.solver import SOLVERS
-from nullspace_rl.settings import choices, integer
+from nullspace_rl.settings import choices, file_settings, integer, known
 from nullspace_rl.training.agents import make_agent
+from nullspace_rl.training.loop import EPISODE_SETTINGS
 
 TRAIN_SCRIPT = Path(__file__).resolve().parent / "train.py"
 CONF = Path(__file__).resolve().parent.parent / "conf"
@@ -191,7 +192,10 @@ def time_gradient_steps(cfg: DictConfig, algo: str, obs_dim: int, action_spec) -
 
 
 def check_config(cfg: DictConfig) -> None:
-    """Refuse settings the run could only fail on later, naming the key."""
+    """Refuse settings the run could only fail on later, or that it does not have (a misspelt one
+    would be ignored), naming the key."""
+    known("", cfg, file_settings(CONF / "bench.yaml"))
+    known("episode", cfg.episode, EPISODE_SETTINGS)
     choices("qp_solvers", cfg.qp_solvers, SOLVERS)
     for key in ("repeats", "physics_steps", "controller_states", "env_policy_steps", "batch_policy_steps",
                 "gradient_steps", "gradient_replay", "train_episodes", "torch_threads"):

@@ -39,6 +39,7 @@ from __future__ import annotations
 import contextlib
 import json
 import time
+from pathlib import Path
 
 import hydra
 import mujoco
@@ -52,7 +53,7 @@ from nullspace_rl.hqp import LevelBatch
 from nullspace_rl.hqp.solver import SOLVERS
 from nullspace_rl.robot import asset_path, load_robot
 from nullspace_rl.robot.kinematics import KinematicState
-from nullspace_rl.settings import choices, flag, integer
+from nullspace_rl.settings import choices, file_settings, flag, integer, known
 from nullspace_rl.tasks import TaskStack
 
 
@@ -204,7 +205,9 @@ def time_breakdown(controller: HierarchicalController, states, passes: int = 3) 
 
 
 def check_config(cfg: DictConfig) -> None:
-    """Refuse, before any work, settings the run could only fail on later or misread, naming the key."""
+    """Refuse, before any work, settings the run could only fail on later or misread, or that it does
+    not have (a misspelt one would be ignored), naming the key."""
+    known("", cfg, file_settings(Path(__file__).resolve().parents[1] / "conf" / "bench_controller.yaml"))
     for key in ("repeats", "batch", "physics_repeats", "qp_passes", "torch_threads"):
         integer(key, cfg[key], 1)
     integer("seed", cfg.seed, 0)

@@ -25,6 +25,7 @@ from __future__ import annotations
 import json
 import time
 from collections.abc import Mapping
+from pathlib import Path
 
 import hydra
 import numpy as np
@@ -34,7 +35,7 @@ from omegaconf import DictConfig
 
 from bench_controller import _controller, _states  # scripts/ is on sys.path when this script runs
 from nullspace_rl.hqp import HierarchicalQP, Level
-from nullspace_rl.settings import choices, integer
+from nullspace_rl.settings import choices, file_settings, integer, known
 
 HQP_BACKENDS = ("piqp", "daqp")
 QPSOLVERS_BACKENDS = ("quadprog",)
@@ -96,7 +97,9 @@ def check_backends(cfg: DictConfig) -> None:
     """Refuse, before any work, an unknown or missing backend, a reference outside ``backends``, a
     number of states or passes that is not a positive integer, and ``solver_settings`` that are not
     a mapping of the hierarchical QP's backends (PIQP, DAQP) to mappings of settings (the settings
-    themselves are checked by ``HierarchicalQP``)."""
+    themselves are checked by ``HierarchicalQP``), or a setting the script does not have (a misspelt
+    one would be ignored)."""
+    known("", cfg, file_settings(Path(__file__).resolve().parents[1] / "conf" / "bench_qp_solvers.yaml"))
     for key in ("repeats", "passes"):
         integer(key, cfg[key], 1)
     for backend in choices("backends", cfg.backends, (*HQP_BACKENDS, *QPSOLVERS_BACKENDS)):

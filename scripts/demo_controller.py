@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import json
 import time
+from pathlib import Path
 
 import hydra
 import mujoco
@@ -21,11 +22,12 @@ from omegaconf import DictConfig
 
 from nullspace_rl.control import HierarchicalController, build_levels, run_closed_loop
 from nullspace_rl.robot import Robot, asset_path
-from nullspace_rl.settings import integer, real, vector
+from nullspace_rl.settings import file_settings, integer, known, real, vector
 
 
 @hydra.main(config_path="../conf", config_name="demo_controller", version_base="1.3")
 def main(cfg: DictConfig) -> None:
+    known("", cfg, file_settings(Path(__file__).resolve().parents[1] / "conf" / "demo_controller.yaml"))
     control_rate = real("control_rate_hz", cfg.control_rate_hz, positive=True)
     command_rate = real("command_rate_hz", cfg.command_rate_hz, positive=True)
     duration = real("duration_s", cfg.duration_s, positive=True)

@@ -84,6 +84,10 @@ CHECKS = {"bench": "check_config", "bench_controller": "check_config", "bench_qp
      "solver_settings.pigp: not a backend of the hierarchical QP; known: ['piqp', 'daqp']"),
     ("bench_qp_solvers", "solver_settings.piqp=3", "solver_settings.piqp: expected a mapping of settings, got 3"),
     ("bench_qp_solvers", "solver_settings=null", "solver_settings: expected a mapping of backend to settings, got None"),
+    ("bench", "+batch_size=[8]", "unknown settings ['batch_size']"),
+    ("bench", "+episode.max_steps=3", "episode: unknown settings ['max_steps']"),
+    ("bench_controller", "+brakdown=true", "unknown settings ['brakdown']"),
+    ("bench_qp_solvers", "+repeat=3", "unknown settings ['repeat']"),
 ])
 def test_benchmarks_refuse_bad_settings(script, override, message):
     with pytest.raises(ValueError, match=re.escape(message)):
@@ -179,6 +183,7 @@ def test_bench_refuses_gradient_settings_it_could_not_time(override, match):
     ("start_q=[2.5,-0.8,-2.5]", "start_q: joints [0, 2] outside the joint limits"),
     ("start_q=[0.3,-0.8]", "start_q must have 3 entries, got 2"),
     ("command_rate_hz=30", "command_rate_hz (30) must divide control_rate_hz (100)"),
+    ("+comand_bound=5", "unknown settings ['comand_bound']"),
 ])
 def test_demo_controller_refuses_bad_settings_before_the_run(tmp_path, override, message):
     done = subprocess.run([sys.executable, str(ROOT / "scripts" / "demo_controller.py"), override,

@@ -76,3 +76,11 @@ def test_a_scripts_settings_are_its_config_files_keys_and_groups(tmp_path):
                     "  - _self_\n"
                     "policy: random\nseed: 0\nhydra:\n  run:\n    dir: x\n")
     assert file_settings(path) == ("env", "safety", "policy", "seed")
+
+
+def test_a_scripts_settings_include_those_of_a_config_its_defaults_list_by_name(tmp_path):
+    """``bench_qp_solvers.yaml`` takes ``bench_controller.yaml`` whole: its settings are the script's too."""
+    (tmp_path / "base.yaml").write_text("defaults:\n  - stack@planar.stack: planar3_table1\n  - _self_\n"
+                                        "planar: {robot: planar3}\nrepeats: 300\n")
+    (tmp_path / "script.yaml").write_text("defaults:\n  - base\n  - _self_\npasses: 5\nrepeats: 10\n")
+    assert file_settings(tmp_path / "script.yaml") == ("planar", "repeats", "passes")

@@ -7,6 +7,7 @@ Hydra hands a script plain values from its config and the command line, where ``
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 
@@ -36,13 +37,26 @@ def known(group: str, settings, names) -> None:
 
 def file_settings(path) -> tuple[str, ...]:
     """The top-level settings a script's own Hydra config file declares: its keys but ``defaults``
-    and ``hydra``, and the config groups its defaults list names (not Hydra's own, ``override hydra/...``)."""
+    and ``hydra``, the config groups its defaults list names (not Hydra's own, ``override hydra/...``),
+    and those of another config of its directory that its defaults list by name (``- bench_controller``)."""
     from omegaconf import OmegaConf
 
+    path = Path(path)
     cfg = OmegaConf.to_container(OmegaConf.load(path))
-    groups = [key for entry in cfg.get("defaults", []) if isinstance(entry, dict) for key in entry
+    defaults = cfg.get("defaults", [])
+    groups = [_group_key(key) for entry in defaults if isinstance(entry, dict) for key in entry
               if not key.split()[-1].startswith("hydra/")]
-    return tuple(groups + [key for key in cfg if key not in ("defaults", "hydra")])
+    inherited = [key for entry in defaults if isinstance(entry, str) and entry != "_self_"
+                 for key in file_settings(path.parent / f"{entry}.yaml")]
+    own = groups + [key for key in cfg if key not in ("defaults", "hydra")]
+    return tuple(dict.fromkeys(inherited + own))
+
+
+def _group_key(entry: str) -> str:
+    """The top-level key a defaults-list group fills: ``env`` for ``env``, ``planar`` for
+    ``stack@planar.stack`` (the group placed at another package)."""
+    name = entry.split()[-1]
+    return name.split("@", 1)[1].split(".")[0] if "@" in name else name
 
 
 def real(key: str, value, low: float | None = None, positive: bool = False) -> float:
