@@ -2,7 +2,7 @@
   Franka Emika Panda, written from Franka's published kinematics (no meshes, capsule/box geometry).
 
   Kinematics: Craig's modified DH parameters (a, d, alpha) of joint i, from Franka's documentation (see
-  docs/reference "Franka Panda reaching"): the transform from frame i-1 to frame i is
+  docs/reference.md, "Franka Panda reaching"): the transform from frame i-1 to frame i is
   RotX(alpha_i) TransX(a_i) RotZ(theta_i) TransZ(d_i), i.e. body i sits at pos = (a, -d sin(alpha), d cos(alpha))
   with orientation RotX(alpha) in its parent, and its hinge turns about its own z axis:
       J1 (0, 0.333, 0)   J2 (0, 0, -pi/2)   J3 (0, 0.316, pi/2)   J4 (0.0825, 0, pi/2)

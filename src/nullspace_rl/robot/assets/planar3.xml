@@ -1,5 +1,5 @@
 <!--
-  3-DOF planar reaching arm (paper Fig. 1a; numbers from docs/reference "3-DOF planar reaching").
+  3-DOF planar reaching arm (paper Fig. 1a; numbers from docs/reference.md, "3-DOF planar reaching").
 
   Kinematics: three hinges about the world z axis, the arm moves in the x-y plane (z = 0).
   Links 0.5, 0.3, 0.2 m along each link's x axis. Joint zero offsets (yaw) pi/4, -pi/8, -pi/8 are the
