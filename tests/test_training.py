@@ -893,8 +893,9 @@ def test_parallel_episodes_that_cannot_play_the_run_are_refused(tmp_path, overri
 
 
 def test_a_run_recorded_before_settings_existed_resumes_with_the_values_it_had():
-    """``train.parallel_episodes``, ``episode.hold_reward`` and the networks' layout were added to
-    conf/ after runs were recorded without them: such a run resumes at the values it ran with."""
+    """``train.parallel_episodes``, ``episode.hold_reward``, ``algo.store_violating`` and the networks'
+    layout were added to conf/ after runs were recorded without them: such a run resumes at the values
+    it ran with (it stored every transition: refused with today's ``store_violating=false``)."""
     from nullspace_rl.training.loop import _resumable
 
     old = {"seed": 0, "train": {"episodes": 10, "noise_scale": 1.2}, "episode": {"policy_rate_hz": 10},
@@ -902,10 +903,11 @@ def test_a_run_recorded_before_settings_existed_resumes_with_the_values_it_had()
     now = {"seed": 0, "train": {"episodes": 20, "noise_scale": 1.2, "parallel_episodes": 1},
            "episode": {"policy_rate_hz": 10, "hold_reward": "last"},
            "algo": {"name": "naf", "hidden": 128, "num_hidden_layers": 2, "output_init_scale": 0.1,
-                    "diag_offset": 1e-3}}
+                    "diag_offset": 1e-3, "store_violating": True}}
     assert _resumable(old) == _resumable(now)
     for group, key, other in (("train", "parallel_episodes", 2), ("episode", "hold_reward", "sum"),
-                              ("algo", "num_hidden_layers", 3), ("algo", "diag_offset", 0.01)):
+                              ("algo", "num_hidden_layers", 3), ("algo", "diag_offset", 0.01),
+                              ("algo", "store_violating", False)):
         assert _resumable(old) != _resumable({**now, group: {**now[group], key: other}}), key
 
 

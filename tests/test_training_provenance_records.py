@@ -85,14 +85,15 @@ def test_run_config_takes_the_recorded_groups_whole_over_hydras_file(tmp_path):
     _hydra_run(tmp_path, {"seed": 5, "algo": {"name": "naf", "lr": 0.1, "extra": 1}, "logger": "csv"},
                [{"start_episode": 0, "settings": {"seed": 0, "algo": {"name": "naf", "lr": 0.001}}}])
     cfg = run_config(tmp_path)
-    added = {"num_hidden_layers": 2, "output_init_scale": 0.1, "diag_offset": 1e-3}  # NAF's settings added since
+    added = {"num_hidden_layers": 2, "output_init_scale": 0.1, "diag_offset": 1e-3,  # NAF's settings added since
+             "store_violating": True}
     assert cfg.seed == 0 and OmegaConf.to_container(cfg.algo) == {"name": "naf", "lr": 0.001, **added}
     assert cfg.logger == "csv"
 
 
 @pytest.mark.parametrize("algo, added", [
-    ("naf", {"num_hidden_layers": 2, "output_init_scale": 0.1, "diag_offset": 1e-3}),
-    ("ddpg", {"output_init_scale": 0.1}),
+    ("naf", {"num_hidden_layers": 2, "output_init_scale": 0.1, "diag_offset": 1e-3, "store_violating": True}),
+    ("ddpg", {"output_init_scale": 0.1, "store_violating": True}),
     ("reinforce", {"min_variance": 0.0}),
 ])
 def test_a_run_recorded_before_settings_were_added_reads_with_the_values_it_ran_with(tmp_path, algo, added):

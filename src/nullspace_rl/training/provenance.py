@@ -38,6 +38,8 @@ RUN_SETTINGS = ("seed", "env", "safety", "algo", "train", "episode")  # what dec
 ADDED_SETTINGS = {
     ("train", None, "parallel_episodes"): 1,
     ("episode", None, "hold_reward"): "last",
+    ("algo", "naf", "store_violating"): True,  # runs before it stored every transition
+    ("algo", "ddpg", "store_violating"): True,
     ("algo", "naf", "num_hidden_layers"): 2,
     ("algo", "naf", "output_init_scale"): 0.1,
     ("algo", "naf", "diag_offset"): 1e-3,
