@@ -248,7 +248,8 @@ def main(cfg: DictConfig) -> None:
     def controller(task, levels, solver):
         dt = float(task.config["control_timestep"])
         built = build_levels(task.robot, levels, dt)
-        return HierarchicalController(task.robot, built, dt, regularization=safety["regularization"], solver=solver)
+        return HierarchicalController(task.robot, built, dt, regularization=safety["regularization"], solver=solver,
+                                      qp_settings=safety["qp"])
 
     for name, task in tasks.items():
         for phase, levels in safety_phases(task.safety_config).items():

@@ -97,18 +97,23 @@ def test_run_config_takes_the_recorded_groups_whole_over_hydras_file(tmp_path):
     ("reinforce", {"min_variance": 0.0}),
 ])
 def test_a_run_recorded_before_settings_were_added_reads_with_the_values_it_ran_with(tmp_path, algo, added):
-    """The network layout and HoldCommand's reward mode came into conf/ after runs had been made
-    with them fixed in code; such a run's config has them at those values, and the settings it
-    recorded itself are kept."""
+    """The network layout, HoldCommand's reward mode and the QP's numerics came into conf/ after runs
+    had been made with them fixed in code; such a run's config has them at those values, and the
+    settings it recorded itself are kept."""
     recorded = {"seed": 0, "algo": {"name": algo, "hidden": 128}, "episode": {"policy_rate_hz": 10},
-                "train": {"episodes": 4}}
+                "train": {"episodes": 4}, "safety": {"mode": "nullspace"}}
     _hydra_run(tmp_path, recorded, [{"start_episode": 0, "settings": recorded}])
     cfg = run_config(tmp_path)
     assert OmegaConf.to_container(cfg.algo) == {"name": algo, "hidden": 128, **added}
     assert OmegaConf.to_container(cfg.episode) == {"policy_rate_hz": 10, "hold_reward": "last"}
     assert OmegaConf.to_container(cfg.train) == {"episodes": 4, "parallel_episodes": 1}
+    assert OmegaConf.to_container(cfg.safety) == {"mode": "nullspace", "qp": {
+        "equality_band": 1e-5, "inequality_band": 1e-6, "eps_abs": 1e-11, "eps_rel": 1e-11, "max_iter": 100}}
     own = {**recorded, "algo": {"name": algo, **{k: 7 for k in added}}, "episode": {"hold_reward": "sum"}}
-    assert with_added_settings(own) == {**own, "train": {"episodes": 4, "parallel_episodes": 1}}
+    filled = with_added_settings(own)
+    assert filled == {**own, "train": {"episodes": 4, "parallel_episodes": 1}, "safety": filled["safety"]}
+    filled["safety"]["qp"]["max_iter"] = 7  # a copy of its own: the next run's backfill is unchanged
+    assert with_added_settings(own)["safety"]["qp"]["max_iter"] == 100
     assert own["train"] == {"episodes": 4}  # a new dict: the caller's settings are left as they were
 
 

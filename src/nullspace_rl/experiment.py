@@ -24,8 +24,10 @@ import math
 from collections.abc import Mapping
 
 import numpy as np
+from omegaconf import DictConfig, OmegaConf
 from torchrl.envs import CatTensors, DoubleToFloat, StepCounter, TransformedEnv
 
+from nullspace_rl.control import QP_SETTINGS
 from nullspace_rl.envs import ArmEnvBatch, make_env
 from nullspace_rl.hqp import SOLVERS
 from nullspace_rl.transforms import SAFETY_MODES, make_safe_env
@@ -39,13 +41,14 @@ class ExperimentConfigError(ValueError):
 
 
 #: The settings of a ``safety`` group (``conf/safety/*.yaml``), all required.
-SAFETY_KEYS = ("mode", "threshold", "penalty_weight", "terminate", "regularization", "qp_solver", "command_bound")
+SAFETY_KEYS = ("mode", "threshold", "penalty_weight", "terminate", "regularization", "qp_solver", "qp", "command_bound")
 
 
 def check_safety_keys(safety_cfg: Mapping) -> None:
     """``ExperimentConfigError`` naming the ``safety`` settings missing from ``safety_cfg`` or unknown
-    to it (a mistyped key would otherwise be ignored), or a ``mode`` or ``qp_solver`` that is not one
-    of its choices (the other settings are checked under their own names where they are used)."""
+    to it (a mistyped key would otherwise be ignored), a ``mode`` or ``qp_solver`` that is not one
+    of its choices, or a ``qp`` that is not a mapping of :data:`~nullspace_rl.control.QP_SETTINGS`
+    (the other settings are checked under their own names where they are used)."""
     keys = set(safety_cfg)
     missing = [k for k in SAFETY_KEYS if k not in keys]
     unknown = sorted(keys - set(SAFETY_KEYS))
@@ -57,6 +60,17 @@ def check_safety_keys(safety_cfg: Mapping) -> None:
     for key, choices in (("mode", SAFETY_MODES), ("qp_solver", SOLVERS)):
         if safety_cfg[key] not in choices:
             raise ExperimentConfigError(f"safety.{key} must be one of {list(choices)}, got {safety_cfg[key]!r}")
+    qp = safety_cfg["qp"]
+    if not isinstance(qp, Mapping):
+        raise ExperimentConfigError(f"safety.qp must be a mapping of the hierarchical QP's settings, got {qp!r}")
+    unknown = sorted((k for k in qp if k not in QP_SETTINGS), key=str)
+    if unknown:
+        raise ExperimentConfigError(f"safety.qp: unknown {unknown}; known: {list(QP_SETTINGS)}")
+
+
+def _plain(value):
+    """A config node as plain Python values (the controllers keep them, and are pickled with them)."""
+    return OmegaConf.to_container(value, resolve=True) if isinstance(value, DictConfig) else value
 
 
 def _positive_int(name: str, value) -> int:
@@ -113,6 +127,7 @@ def make_experiment_env(env_cfg: Mapping, safety_cfg: Mapping, *, policy_rate_hz
         terminate=safety_cfg["terminate"],
         regularization=safety_cfg["regularization"],
         qp_solver=safety_cfg["qp_solver"],
+        qp_settings=_plain(safety_cfg["qp"]),
         command_bound=safety_cfg["command_bound"],
         hold_reward=hold_reward,
     )

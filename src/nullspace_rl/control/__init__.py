@@ -6,7 +6,7 @@ MuJoCo physics with velocity-controlled joints.
 """
 
 from nullspace_rl.control.closed_loop import ClosedLoopLog, run_closed_loop, velocity_actuators
-from nullspace_rl.control.controller import ControllerConfigError, ControlOutput, HierarchicalController
+from nullspace_rl.control.controller import QP_SETTINGS, ControllerConfigError, ControlOutput, HierarchicalController
 from nullspace_rl.control.spec import TASK_TYPES, StackSpecError, build_levels, build_task, resolve_points
 
 __all__ = [
@@ -14,6 +14,7 @@ __all__ = [
     "ControlOutput",
     "ControllerConfigError",
     "HierarchicalController",
+    "QP_SETTINGS",
     "StackSpecError",
     "TASK_TYPES",
     "build_levels",

@@ -26,8 +26,10 @@ from __future__ import annotations
 
 import logging
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import Sequence
+from types import MappingProxyType
+from typing import Any, Sequence
 
 import numpy as np
 import torch
@@ -41,6 +43,12 @@ log = logging.getLogger(__name__)
 
 class ControllerConfigError(ValueError):
     """The stack given to :class:`HierarchicalController` is malformed."""
+
+
+#: The :class:`~nullspace_rl.hqp.HierarchicalQP` keywords a controller passes on (``qp_settings``);
+#: ``n``, ``regularization``, ``solver`` and ``log_failures`` are the controller's own.
+QP_SETTINGS = ("equality_band", "inequality_band", "eps_abs", "eps_rel", "max_iter", "shortcut", "solver_settings",
+               "retry_settings")
 
 
 @dataclass
@@ -72,6 +80,9 @@ class HierarchicalController:
         dt: control period in seconds (used by the braking fallback).
         regularization: λ of the objective ``½(‖w‖² + λ‖q̈‖²)``.
         solver: the QP backend of :class:`~nullspace_rl.hqp.HierarchicalQP`, ``"piqp"`` or ``"daqp"``.
+        qp_settings: further keywords of the :class:`~nullspace_rl.hqp.HierarchicalQP` (those of
+            :data:`QP_SETTINGS`: the frozen rows' bands, the backend's tolerances, ...), checked
+            there; ``None`` or ``{}`` for its defaults.
         compile: evaluate the kinematics and the rows of :meth:`solve` as one ``torch.compile``d graph
             (see the module docstring); :meth:`state`, :meth:`level_rows` and :meth:`errors` stay eager.
     """
@@ -84,6 +95,7 @@ class HierarchicalController:
         regularization: float = 5e-5,
         *,
         solver: str = "piqp",
+        qp_settings: Mapping[str, Any] | None = None,
         compile: bool = False,
     ):
         if not isinstance(compile, bool):
@@ -109,7 +121,9 @@ class HierarchicalController:
             raise ControllerConfigError(f"dt must be a finite positive number (the control period in s), got {dt!r}")
         self.robot = robot
         self.dt = float(dt)
-        self.qp = HierarchicalQP(robot.dof, regularization=regularization, solver=solver, log_failures=False)
+        self._qp_settings = _qp_settings(qp_settings)
+        self.qp = HierarchicalQP(robot.dof, regularization=regularization, solver=solver, log_failures=False,
+                                 **self._qp_settings)
         commands = [t for t in self.tasks if isinstance(t, AccelerationCommand)]
         if len(commands) > 1:
             raise ControllerConfigError("at most one AccelerationCommand task per stack")
@@ -149,6 +163,11 @@ class HierarchicalController:
         state = self.__dict__.copy()
         state["_compiled"] = None
         return state
+
+    @property
+    def qp_settings(self) -> Mapping[str, Any]:
+        """The further :class:`~nullspace_rl.hqp.HierarchicalQP` keywords it was made with (read-only)."""
+        return MappingProxyType(self._qp_settings)
 
     @property
     def tasks(self) -> list[Task]:
@@ -348,3 +367,14 @@ def _failure(result: HQPResult) -> tuple[int, str, int]:
 def _numpy(t: torch.Tensor) -> np.ndarray:
     return t.numpy(force=True)
 
+
+def _qp_settings(settings) -> dict[str, Any]:
+    """``settings`` as a dict of :data:`QP_SETTINGS` keywords, else ControllerConfigError naming them."""
+    if settings is None:
+        return {}
+    if not isinstance(settings, Mapping):
+        raise ControllerConfigError(f"qp_settings must be a mapping of HierarchicalQP keywords, got {settings!r}")
+    unknown = sorted((k for k in settings if k not in QP_SETTINGS), key=str)
+    if unknown:
+        raise ControllerConfigError(f"qp_settings: unknown {unknown}; known: {list(QP_SETTINGS)}")
+    return dict(settings)

@@ -17,6 +17,7 @@ settings), so after a refused start they hold the refused settings: :func:`run_c
 from __future__ import annotations
 
 import contextlib
+import copy
 import datetime
 import fcntl
 import json
@@ -38,6 +39,8 @@ RUN_SETTINGS = ("seed", "env", "safety", "algo", "train", "episode")  # what dec
 ADDED_SETTINGS = {
     ("train", None, "parallel_episodes"): 1,
     ("episode", None, "hold_reward"): "last",
+    ("safety", None, "qp"): {"equality_band": 1e-5, "inequality_band": 1e-6, "eps_abs": 1e-11, "eps_rel": 1e-11,
+                             "max_iter": 100},
     ("algo", "naf", "store_violating"): True,  # runs before it stored every transition
     ("algo", "ddpg", "store_violating"): True,
     ("algo", "naf", "num_hidden_layers"): 2,
@@ -181,7 +184,7 @@ def with_added_settings(settings: dict) -> dict:
     for (group, algo, key), value in ADDED_SETTINGS.items():
         values = settings.get(group)
         if isinstance(values, dict) and (algo is None or settings.get("algo", {}).get("name") == algo):
-            values.setdefault(key, value)
+            values.setdefault(key, copy.deepcopy(value))
     return settings
 
 

@@ -26,7 +26,7 @@ def baseline_controller(
     Call as ``baseline_controller(controller)`` with a full :class:`HierarchicalController`, or as
     ``baseline_controller(robot, levels, dt)`` with a stack spec (``conf/stack/*.yaml``'s ``levels``,
     or already built task levels). ``regularization`` and ``solver`` (the QP backend) default to the
-    full controller's (5e-5 and ``"piqp"`` for a stack spec).
+    full controller's (5e-5 and ``"piqp"`` for a stack spec), and its ``qp_settings`` are kept.
     """
     if isinstance(robot_or_controller, HierarchicalController):
         full = robot_or_controller
@@ -36,6 +36,7 @@ def baseline_controller(
         lam = full.qp.regularization if regularization is None else regularization
         solver = full.qp.solver if solver is None else solver
         command = full.command_task
+        qp_settings = full.qp_settings
     else:
         robot = robot_or_controller
         if not isinstance(robot, Robot):
@@ -47,10 +48,12 @@ def baseline_controller(
         built = levels if _is_built(levels) else build_levels(robot, levels, dt)
         full = HierarchicalController(robot, built, dt)
         command = full.command_task
+        qp_settings = None
         lam = 5e-5 if regularization is None else regularization
     if command is None:
         raise TransformConfigError("the stack has no acceleration_command task: there is no RL task to keep")
-    return HierarchicalController(robot, [[command]], dt, regularization=lam, solver=solver or "piqp")
+    return HierarchicalController(robot, [[command]], dt, regularization=lam, solver=solver or "piqp",
+                                  qp_settings=qp_settings)
 
 
 def _is_built(levels) -> bool:

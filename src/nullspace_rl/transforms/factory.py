@@ -33,6 +33,7 @@ def make_safe_env(
     terminate: bool = True,
     regularization: float = 5e-5,
     qp_solver: str = "piqp",
+    qp_settings: Mapping[str, Any] | None = None,
     joint_position_key="joint_position",
     joint_velocity_key="joint_velocity",
     action_key="action",
@@ -64,6 +65,9 @@ def make_safe_env(
             every float64 entry, so the first control step of each policy step is solved at the
             float32-rounded ``q, q̇`` the tensordict then holds (the repeats at the env's float64 ones).
         qp_solver: the hierarchical QP's solver, ``"piqp"`` or ``"daqp"`` (see ``docs/performance.md``).
+        qp_settings: further :class:`~nullspace_rl.hqp.HierarchicalQP` keywords of the controllers
+            built from stack specs (``HierarchicalController(qp_settings=...)``: the frozen rows'
+            bands, the backend's tolerances and iterations); a controller given as a stack keeps its own.
 
     The remaining keywords are passed to the transforms of the same name.
     """
@@ -75,7 +79,8 @@ def make_safe_env(
         raise TransformConfigError(f"hold_reward must be one of {REWARD_MODES}, got {hold_reward!r}")
     phased = isinstance(stacks, Mapping) and "levels" not in stacks
     items = dict(stacks) if phased else {"default": stacks}
-    full = {name: _controller(robot, s, dt, regularization, qp_solver, f"stacks[{name!r}]") for name, s in items.items()}
+    full = {name: _controller(robot, s, dt, regularization, qp_solver, qp_settings, f"stacks[{name!r}]")
+            for name, s in items.items()}
     if switches and not phased:
         raise TransformConfigError("switches need several phases: pass stacks as a mapping phase name -> stack")
     used = {n: (c if safety == "nullspace" else baseline_controller(c)) for n, c in full.items()}
@@ -101,7 +106,7 @@ def make_safe_env(
 
 
 def _controller(robot: Robot, stack: Any, dt: float, regularization: float, qp_solver: str,
-                path: str) -> HierarchicalController:
+                qp_settings: Mapping[str, Any] | None, path: str) -> HierarchicalController:
     if isinstance(stack, HierarchicalController):
         return stack
     if isinstance(stack, Mapping):
@@ -109,4 +114,5 @@ def _controller(robot: Robot, stack: Any, dt: float, regularization: float, qp_s
             raise TransformConfigError(f"{path}: a stack spec is a list of levels or {{levels: [...]}}")
         stack = stack["levels"]
     levels = build_levels(robot, stack, dt, f"{path}.levels")
-    return HierarchicalController(robot, levels, dt, regularization=regularization, solver=qp_solver)
+    return HierarchicalController(robot, levels, dt, regularization=regularization, solver=qp_solver,
+                                  qp_settings=qp_settings)
