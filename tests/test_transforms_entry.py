@@ -95,8 +95,9 @@ def test_tolerance_moves_the_bounds_out_for_the_check():
     assert unsafe_entry_rows([just_outside, inside], state, {"tolerance": 1e-5}) == []
     blocked = unsafe_entry_rows([just_outside], moving, {"tolerance": 1e-5})
     assert len(blocked) == 1 and blocked[0]["rate"] == pytest.approx(1e-4)
-    with pytest.raises(PhaseSpecError, match="tolerance"):
-        unsafe_entry_rows([just_outside], state, {"tolerance": "small"})
+    for tolerance in ("small", "1e-5", True):  # a number's string or a flag is not a number
+        with pytest.raises(PhaseSpecError, match="tolerance: expected a number >= 0"):
+            unsafe_entry_rows([just_outside], state, {"tolerance": tolerance})
     with pytest.raises(PhaseSpecError, match="no PD constraint"):
         unsafe_entry_rows([], state)
 

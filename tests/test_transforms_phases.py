@@ -196,7 +196,7 @@ def test_spec_errors_name_the_entry(robot):
         ConstraintPhases(["C0", "C1"], [{**ok, "condition": {"type": "above"}}], robot=robot)
     with pytest.raises(PhaseSpecError, match=r"switches\[0\]\.condition\.height: missing"):
         ConstraintPhases(["C0", "C1"], [{**ok, "condition": {"type": "points_above", "points": "ee"}}], robot=robot)
-    for height in (float("nan"), float("-inf"), "inf"):  # would never hold (NaN) or always (-inf)
+    for height in (float("nan"), float("-inf"), "inf", "0.555", True):  # never holds (NaN), always (-inf); not numbers
         with pytest.raises(PhaseSpecError, match=r"switches\[0\]\.condition\.height: expected a finite number"):
             ConstraintPhases(["C0", "C1"], [{**ok, "condition": {**RIGHT_OF_055, "height": height}}], robot=robot)
     with pytest.raises(PhaseSpecError, match=r"switches\[0\]\.condition\.points"):

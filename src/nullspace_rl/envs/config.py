@@ -77,10 +77,10 @@ def load_env_config(name: str, cfg: Any = None, overrides: Mapping | None = None
     elif isinstance(cfg, DictConfig):
         base = OmegaConf.create(OmegaConf.to_container(cfg, resolve=False))
     elif isinstance(cfg, Mapping):
-        base = OmegaConf.create(_plain(cfg, resolve=False))
+        base = _create(cfg, "cfg")
     else:
         raise EnvConfigError(f"cfg must be None, a mapping or a path to a YAML file, got {type(cfg).__name__}")
-    extra = OmegaConf.create(_plain(dict(overrides or {}), resolve=False))
+    extra = _create(dict(overrides or {}), "an override")
     try:
         merged = OmegaConf.merge(base, extra)
     except OmegaConfBaseException as exc:
@@ -166,11 +166,25 @@ def _merge_conflict(base: Any, extra: Any, path: str = "") -> str | None:
     return None
 
 
+def _create(value: Mapping, what: str) -> DictConfig:
+    """``value`` as an OmegaConf config, numpy and torch values as their plain ones; EnvConfigError for
+    a value a config cannot hold."""
+    try:
+        return OmegaConf.create(_plain(value, resolve=False))
+    except OmegaConfBaseException as exc:
+        raise EnvConfigError(f"{what}: {str(exc).splitlines()[0]} (a config holds numbers, strings, "
+                             "lists and mappings)") from None
+
+
 def _plain(value: Any, resolve: bool) -> Any:
+    """Plain Python containers and values: a numpy array or scalar and a torch tensor as their
+    ``tolist()`` (``solve_site_ik``'s ``q`` can be given as a ``start_q`` as it is)."""
     if isinstance(value, (DictConfig, ListConfig)):
         return OmegaConf.to_container(value, resolve=resolve)
     if isinstance(value, Mapping):
         return {k: _plain(v, resolve) for k, v in value.items()}
     if isinstance(value, (list, tuple)):
         return [_plain(v, resolve) for v in value]
+    if not isinstance(value, (str, bytes)) and callable(getattr(value, "tolist", None)):
+        return _plain(value.tolist(), resolve)
     return value

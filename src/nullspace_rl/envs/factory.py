@@ -10,7 +10,8 @@ an unknown environment name, unknown config keys, a control timestep that is not
 of the physics timestep, an end effector that is not a site on the robot (reaching), a goal whose
 length is not the number of axes of the RL task (initial phase), a goal (or target line) out of the
 arm's reach, a start pose outside the robot limit set's joint limits, a start pose violating a
-constraint above the RL task (initial phase, at rest), and malformed stacks.
+constraint of the initial phase (at any level: the monitor measures them all; at rest), and
+malformed stacks.
 
 Reach check: the arm cannot place a point farther from its first joint's anchor than
 ``R = Σ‖a_{i+1} − a_i‖ + ‖p − a_n‖`` (``a_i`` the joint anchors in chain order, ``p`` the point; each
@@ -215,7 +216,7 @@ def _check_actuators(physics, robot: Robot) -> None:
 
 def _check_start(q, robot: Robot, limits_name: str) -> np.ndarray:
     try:
-        q = scene_mod.float_array(q).reshape(-1)
+        q = scene_mod.float_array(q)
     except (TypeError, ValueError):
         raise EnvConfigError(f"start_q must be {robot.dof} numbers, got {q!r}") from None
     if q.shape != (robot.dof,) or not np.all(np.isfinite(q)):
@@ -287,10 +288,10 @@ def _check_goal(cfg: Mapping, physics, robot: Robot, end_effector: str, rl_task:
     model = physics.model.ptr
     value = require(cfg, "goal")
     try:
-        goal = scene_mod.float_array(value).reshape(-1)
+        goal = scene_mod.float_array(value)
     except (TypeError, ValueError):
         goal = None
-    if goal is None or goal.shape[0] != dim or not np.all(np.isfinite(goal)):
+    if goal is None or goal.shape != (dim,) or not np.all(np.isfinite(goal)):
         raise EnvConfigError(
             f"goal must be {dim} finite numbers, one per axis of the RL task of the initial phase, got {value!r}"
         )

@@ -20,7 +20,7 @@ This is the form :func:`nullspace_rl.transforms.make_safe_env` takes: ``stacks =
 (phase name → ``{levels}``, in order), ``switches = safety["switches"]``, ``dt`` = the env's
 ``control_timestep``. The null-space stack of a phase is its ``levels``; the baseline stack is the RL
 task's level alone (:func:`rl_level_index` finds it). The environments use this section only to draw
-the geometry and to refuse a start pose that already violates a constraint above the RL task.
+the geometry and to refuse a start pose that already violates a constraint of the initial phase.
 """
 
 from __future__ import annotations
@@ -138,17 +138,16 @@ def _check_condition_points(robot: Robot, condition: Mapping, path: str) -> None
 
 
 def check_start_pose(robot: Robot, safety: Mapping, built: Mapping, q, start_key: str = "start_q") -> None:
-    """Refuse a start pose (at rest) violating a constraint of a level above the RL task, in the initial phase.
+    """Refuse a start pose (at rest) violating a constraint of the initial phase, at any level: the
+    constraint monitor measures every inequality task of the stack, so the episode would end at its
+    first step.
 
-    Every inequality task above the RL task's level is evaluated with its ``error()`` at ``(q, 0)``;
-    an error ``> 0`` is a violation.
+    Every inequality task is evaluated with its ``error()`` at ``(q, 0)``; an error ``> 0`` is a violation.
     """
     phase = initial_phase(safety)
-    levels_spec = phases(safety)[phase]
-    rl = rl_level_index(levels_spec, f"safety.phases.{phase}.levels")
     q = torch.as_tensor(q, dtype=torch.float64).reshape(1, -1)
     state = robot.state(q, torch.zeros_like(q))
-    for p, level in enumerate(built[phase][:rl]):
+    for p, level in enumerate(built[phase]):
         for i, task in enumerate(level):
             if task.equality:
                 continue

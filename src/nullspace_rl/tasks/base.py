@@ -15,6 +15,7 @@ from __future__ import annotations
 from abc import ABC, abstractmethod
 from typing import NamedTuple
 
+import numpy as np
 import torch
 
 
@@ -129,7 +130,7 @@ class Task(ABC):
 def check_positive(name: str, value: float) -> float:
     """Return ``value`` as a float if it is a finite positive number (a gain, time step, radius, ...),
     else raise :class:`TaskConfigError` naming ``name``."""
-    if isinstance(value, bool):  # float(True) is 1.0: a flag where a number belongs
+    if isinstance(value, (bool, np.bool_, str, bytes)):  # float(True) is 1.0, float("1") 1.0: not numbers
         raise TaskConfigError(f"{name} must be a positive number, got {value!r}")
     try:
         v = float(value)

@@ -62,7 +62,7 @@ class BoxConstraint(LinearPointTask):
 
     @property
     def row_labels(self) -> list[str]:
-        """``"<link>[k] lower x"`` … ``"<link>[k] upper z"``, one per row."""
+        """``"<link>[k] lower x"`` … ``"<link>[k] upper z"``, one per row: the task's point ``k``, on ``link``."""
         return [
             f"{link}[{k}] {side} {ax}"
             for k, link in enumerate(self.points.links)

@@ -32,6 +32,7 @@ from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
+import numpy as np
 import torch
 from tensordict import TensorDict, TensorDictBase
 from tensordict.utils import NestedKey, unravel_key
@@ -94,16 +95,24 @@ def _check_keys(spec: Mapping, allowed: set[str], path: str) -> None:
         raise PhaseSpecError(f"{path}: unknown keys {unknown} for type {spec.get('type')!r}; accepted: {sorted(allowed)}")
 
 
+def _number(value) -> float:
+    """``value`` as a float if it is a number, else NaN (which every check here refuses): a string
+    such as ``"0.555"`` or a flag is not one, though ``float`` would take it."""
+    if isinstance(value, (bool, np.bool_, str, bytes)):
+        return float("nan")
+    try:
+        return float(value)
+    except (TypeError, ValueError):
+        return float("nan")
+
+
 def points_above(robot: Robot | None, spec: Mapping, path: str) -> Condition:
     """All ``points`` strictly above ``height`` along ``axis`` (default ``[0, 0, 1]``): ``axis·p > height``."""
     _check_keys(spec, {"points", "height", "axis"}, path)
     points = _point_list(robot, spec, path)
     if "height" not in spec:
         raise PhaseSpecError(f"{path}.height: missing")
-    try:
-        height = float(spec["height"])
-    except (TypeError, ValueError):
-        height = float("nan")
+    height = _number(spec["height"])
     if not math.isfinite(height):  # a NaN height would never hold, -inf always
         raise PhaseSpecError(f"{path}.height: expected a finite number, got {spec['height']!r}")
     axis = _vector(spec, "axis", path, default=[0.0, 0.0, 1.0])
@@ -185,10 +194,7 @@ def _entry_settings(spec: Mapping, path: str) -> tuple[float, float]:
     _check_keys(spec, {"margin", "tolerance"}, path)
     values = []
     for name in ("margin", "tolerance"):
-        try:
-            value = float(spec.get(name, 0.0))
-        except (TypeError, ValueError):
-            value = float("nan")
+        value = _number(spec.get(name, 0.0))
         if not value >= 0:
             raise PhaseSpecError(f"{path}.{name}: expected a number >= 0, got {spec.get(name)!r}")
         values.append(value)
