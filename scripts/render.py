@@ -49,7 +49,7 @@ def render_episode(env, policy, max_steps: int, width: int, height: int, camera:
     """Frames of one episode: after the reset, then after every policy step."""
     physics = env.base_env.physics
     # The offscreen framebuffer is sized from the model's visual settings when the first frame is
-    # rendered (MuJoCo's default 640 x 480); the scene is built in code, so set them here.
+    # rendered (the scenes' OFFSCREEN_SIZE): enlarged here for a larger frame.
     visual = physics.model.vis.global_
     visual.offwidth, visual.offheight = max(visual.offwidth, width), max(visual.offheight, height)
     frames = []

@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+import os
 import re
+import subprocess
+import sys
 
 import mujoco
 import numpy as np
@@ -212,3 +215,27 @@ def test_bad_scene_value_is_refused_naming_its_key(case):
     name, cfg, overrides, key = BAD_SCENE[case]
     with pytest.raises(EnvConfigError, match=re.escape(key)):
         make_dm_env(name, cfg, **overrides)
+
+
+
+FRAMES = """
+from nullspace_rl.envs import make_env
+physics = make_env("planar_reach").physics
+print(physics.model.vis.global_.offwidth, physics.model.vis.global_.offheight)
+frame = physics.render(height=600, width=800, camera_id=0)
+print(frame.shape, frame.std() > 0)
+pixels = make_env("planar_reach", env_kwargs={"from_pixels": True, "pixels_only": False,
+                                              "render_kwargs": {"width": 800, "height": 600, "camera_id": 0}})
+print(tuple(pixels.reset()["pixels"].shape), flush=True)
+"""
+
+
+def test_a_frame_wider_than_mujocos_default_framebuffer_renders():
+    """The scenes are built in code, so there is no XML in which to enlarge MuJoCo's 640 × 480
+    offscreen framebuffer: it is made 1920 × 1080, and an 800 × 600 frame renders, through
+    ``physics.render`` and through ``from_pixels`` (in a process of its own, as the render script
+    runs: OpenGL contexts are not shared with the test process)."""
+    env = {**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "osmesa")}
+    done = subprocess.run([sys.executable, "-c", FRAMES], capture_output=True, text=True, env=env, timeout=300)
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert done.stdout.split("\n")[:3] == ["1920 1080", "(600, 800, 3) True", "(600, 800, 3)"]

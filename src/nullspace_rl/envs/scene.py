@@ -111,14 +111,24 @@ def look_at(pos, target) -> np.ndarray:
     return np.concatenate([right, np.cross(right, f)])
 
 
+#: The offscreen framebuffer of a scene (width, height): frames up to this size, through
+#: ``from_pixels`` or ``env.physics.render``; MuJoCo's default, 640 × 480, would refuse an 800 px one.
+#: It is only allocated when the scene is first rendered.
+OFFSCREEN_SIZE = (1920, 1080)
+
+
 def new_scene(robot_asset: str, model_name: str) -> mjcf.RootElement:
-    """The shipped robot asset as the root of a new scene model."""
+    """The shipped robot asset as the root of a new scene model, with an offscreen framebuffer of at
+    least :data:`OFFSCREEN_SIZE`."""
     try:
         path = asset_path(robot_asset)
     except (RobotModelError, TypeError) as exc:
         raise EnvConfigError(f"robot.asset: {exc}") from None
     model = mjcf.from_path(path)
     model.model = model_name
+    visual = model.visual.get_children("global")
+    visual.offwidth = max(visual.offwidth or 640, OFFSCREEN_SIZE[0])
+    visual.offheight = max(visual.offheight or 480, OFFSCREEN_SIZE[1])
     return model
 
 
