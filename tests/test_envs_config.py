@@ -181,6 +181,8 @@ BAD = {
                    "exactly one RL task"),
     "unknown switch phase": ("panda_book", {"safety": {"switches": [{"from": "C0", "to": "C2", "condition": {}}]}},
                              "safety.switches[0].to"),
+    "switch into its own phase": ("panda_book", {"safety": {"switches": [{"from": "C0", "to": "C0", "condition": {}}]}},
+                                  "safety.switches[0]: from and to are the same phase 'C0'"),
     "unknown switch point": ("panda_book", {"safety": {"switches": [{
         "from": "C0", "to": "C1", "condition": {"type": "points_above", "points": ["book_corner_9"], "height": 0.5},
     }]}}, "safety.switches[0].condition.points"),

@@ -97,7 +97,7 @@ def build_phases(robot: Robot, safety: Mapping, dt: float) -> dict[str, list]:
 
 
 def check_switches(robot: Robot, safety: Mapping) -> None:
-    """``safety.switches``: a list of ``{from, to, condition[, name]}`` between known phases, with
+    """``safety.switches``: a list of ``{from, to, condition[, name]}`` between two known phases, with
     resolvable condition points, also in the conditions nested in an ``of`` list (the condition
     itself is the phase transform's to interpret)."""
     switches = safety.get("switches")
@@ -117,6 +117,8 @@ def check_switches(robot: Robot, safety: Mapping) -> None:
         for key in ("from", "to"):
             if switch.get(key) not in names:
                 raise EnvConfigError(f"{path}.{key}: unknown phase {switch.get(key)!r}; phases: {names}")
+        if switch["from"] == switch["to"]:
+            raise EnvConfigError(f"{path}: from and to are the same phase {switch['to']!r}")
         condition = switch.get("condition")
         if not isinstance(condition, Mapping):
             raise EnvConfigError(f"{path}.condition: expected a mapping with a 'type', got {condition!r}")
