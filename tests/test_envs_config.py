@@ -181,6 +181,14 @@ BAD = {
                    "exactly one RL task"),
     "unknown switch phase": ("panda_book", {"safety": {"switches": [{"from": "C0", "to": "C2", "condition": {}}]}},
                              "safety.switches[0].to"),
+    "unknown switch condition type": ("panda_book", {"safety": {"switches": [{"from": "C0", "to": "C1", "condition": {
+        "type": "allx"}}]}}, "safety.switches[0].condition.type: unknown condition type 'allx'"),
+    "switch height not a number": ("panda_book", {"safety": {"switches": [{"from": "C0", "to": "C1", "condition": {
+        "type": "points_above", "points": ["book_corner_0"], "height": "0.555"}}]}},
+        "safety.switches[0].condition.height: expected a finite number, got '0.555'"),
+    "misspelt switch condition key": ("panda_book", {"safety": {"switches": [{"from": "C0", "to": "C1", "condition": {
+        "type": "points_above", "points": ["book_corner_0"], "heigth": 0.5}}]}},
+        "safety.switches[0].condition: unknown keys ['heigth'] for type 'points_above'"),
     "switch into its own phase": ("panda_book", {"safety": {"switches": [{"from": "C0", "to": "C0", "condition": {}}]}},
                                   "safety.switches[0]: from and to are the same phase 'C0'"),
     "unknown switch point": ("panda_book", {"safety": {"switches": [{

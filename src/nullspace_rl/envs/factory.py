@@ -11,7 +11,7 @@ of the physics timestep, an end effector that is not a site on the robot (reachi
 length is not the number of axes of the RL task (initial phase), a goal (or target line) out of the
 arm's reach, a start pose outside the robot limit set's joint limits, a start pose violating a
 constraint of the initial phase (at any level: the monitor measures them all; at rest), and
-malformed stacks.
+malformed stacks or phase switches (each switch's condition built as the phase transform builds it).
 
 Reach check: the arm cannot place a point farther from its first joint's anchor than
 ``R = Σ‖a_{i+1} − a_i‖ + ‖p − a_n‖`` (``a_i`` the joint anchors in chain order, ``p`` the point; each
@@ -395,7 +395,7 @@ def make_dm_env(name: str | None = None, cfg: Any = None, **overrides) -> ArmEnv
         _check_goal(config, physics, robot, end_effector, _rl_task(config["safety"], built))
     else:
         _check_lines(config, physics, robot, info["corners"])
-    safety_mod.check_switches(robot, config["safety"])
+    safety_mod.check_switches(robot, config["safety"], built)
     safety_mod.check_start_pose(robot, config["safety"], built, q0)
 
     task = entry.task(physics, robot, config, info, end_effector)

@@ -96,10 +96,14 @@ def build_phases(robot: Robot, safety: Mapping, dt: float) -> dict[str, list]:
     return out
 
 
-def check_switches(robot: Robot, safety: Mapping) -> None:
+def check_switches(robot: Robot, safety: Mapping, built: Mapping | None = None) -> None:
     """``safety.switches``: a list of ``{from, to, condition[, name]}`` between two known phases, with
-    resolvable condition points, also in the conditions nested in an ``of`` list (the condition
-    itself is the phase transform's to interpret)."""
+    resolvable condition points, also in the conditions nested in an ``of`` list; with ``built``
+    (:func:`build_phases`), each condition as the phase transform builds it
+    (:func:`nullspace_rl.transforms.build_condition`: its type, keys and values)."""
+    from nullspace_rl.transforms.phases import build_condition
+
+
     switches = safety.get("switches")
     if not switches:
         return
@@ -123,6 +127,12 @@ def check_switches(robot: Robot, safety: Mapping) -> None:
         if not isinstance(condition, Mapping):
             raise EnvConfigError(f"{path}.condition: expected a mapping with a 'type', got {condition!r}")
         _check_condition_points(robot, condition, f"{path}.condition")
+        if built is not None:
+            entered = [task for level in built[switch["to"]] for task in level]
+            try:
+                build_condition(robot, condition, f"{path}.condition", entered)
+            except ValueError as exc:  # PhaseSpecError, or a task's own check
+                raise EnvConfigError(str(exc)) from None
 
 
 def _check_condition_points(robot: Robot, condition: Mapping, path: str) -> None:
