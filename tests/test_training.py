@@ -109,6 +109,21 @@ def test_resume_without_a_checkpoint_says_the_run_starts_afresh(tmp_path, caplog
     assert [r["start_episode"] for r in read_run_info(tmp_path)] == [0]
 
 
+@pytest.mark.parametrize("resume", ["true", "false"])
+def test_an_interrupted_run_whose_checkpoint_was_removed_is_not_started_afresh(tmp_path, resume):
+    """Three logged episodes and no checkpoint.pt (one follows every episode, so it was removed):
+    before, resume=true warned and started over, deleting the logged episodes."""
+    train(config("train.episodes=3"), tmp_path)
+    for name in ("summary.json", "policy.pt", "checkpoint.pt"):  # as a run stopped after its third episode, then
+        (tmp_path / name).unlink()
+    log = (tmp_path / "episodes.jsonl").read_text()
+    with pytest.raises(TrainingError, match=r"holds 3 logged episodes but no checkpoint.pt \(removed: one follows "
+                                            r"every 1 episode\(s\)\); a new run there would replace them"):
+        train(config("train.episodes=3", f"resume={resume}"), tmp_path)
+    assert (tmp_path / "episodes.jsonl").read_text() == log
+    assert [r["start_episode"] for r in read_run_info(tmp_path)] == [0]
+
+
 def test_a_finished_run_without_its_checkpoint_is_not_started_afresh(tmp_path):
     """Its checkpoint deleted (e.g. for the space its replay takes), a finished run's directory is
     refused, with resume=true or not, and its results are left as they were."""

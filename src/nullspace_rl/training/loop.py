@@ -92,6 +92,12 @@ RUN_TOP_SETTINGS = ("env", "algo", "safety", "episode", "train", "seed", "resume
                     "torch_threads")
 
 
+def _logged_episodes(run_dir: Path) -> int:
+    """The complete lines of the run's ``episodes.jsonl`` (0 without one)."""
+    path = run_dir / "episodes.jsonl"
+    return path.read_bytes().count(b"\n") if path.is_file() else 0
+
+
 def check_run_settings(cfg: DictConfig) -> None:
     """``TrainingError`` naming top-level settings, or settings of ``train`` or ``episode``, that are not
     theirs (:data:`RUN_TOP_SETTINGS`, :data:`TRAIN_SETTINGS`, :data:`EPISODE_SETTINGS`), or the first
@@ -157,6 +163,11 @@ def _train(cfg: DictConfig, run_dir: Path) -> dict:
     if finished and not (run_dir / "checkpoint.pt").exists():
         raise TrainingError(f"{run_dir} holds a finished run ({', '.join(finished)}) but no checkpoint.pt to continue "
                             "it from; a new run there would replace its results: choose another hydra.run.dir")
+    logged = _logged_episodes(run_dir)
+    if logged > parallel and not (run_dir / "checkpoint.pt").exists():  # a checkpoint follows each batch of episodes
+        raise TrainingError(f"{run_dir} holds {logged} logged episodes but no checkpoint.pt (removed: one follows every "
+                            f"{parallel} episode(s)); a new run there would replace them: move them aside or choose "
+                            "another hydra.run.dir")
     if (run_dir / "checkpoint.pt").exists():
         if not cfg.resume:
             raise TrainingError(f"{run_dir} already holds a run; pass resume=true to continue it, "
