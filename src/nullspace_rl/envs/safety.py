@@ -103,7 +103,6 @@ def check_switches(robot: Robot, safety: Mapping, built: Mapping | None = None) 
     (:func:`nullspace_rl.transforms.build_condition`: its type, keys and values)."""
     from nullspace_rl.transforms.phases import build_condition
 
-
     switches = safety.get("switches")
     if not switches:
         return
