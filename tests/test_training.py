@@ -109,6 +109,17 @@ def test_resume_without_a_checkpoint_says_the_run_starts_afresh(tmp_path, caplog
     assert [r["start_episode"] for r in read_run_info(tmp_path)] == [0]
 
 
+def test_a_resume_removes_a_replay_directory_its_checkpoint_does_not_name(tmp_path):
+    """Stopped after its last checkpoint and before the previous replay's removal, a finished run keeps
+    two replay directories; the resume, which trains nothing, removes the stale one."""
+    import shutil
+
+    train(config("train.episodes=2"), tmp_path)
+    shutil.copytree(tmp_path / "replay-2", tmp_path / "replay-1")
+    train(config("train.episodes=2", "resume=true"), tmp_path)
+    assert sorted(p.name for p in tmp_path.glob("replay-*")) == ["replay-2"]
+
+
 @pytest.mark.parametrize("resume", ["true", "false"])
 def test_an_interrupted_run_whose_checkpoint_was_removed_is_not_started_afresh(tmp_path, resume):
     """Three logged episodes and no checkpoint.pt (one follows every episode, so it was removed):

@@ -6,7 +6,7 @@ import torch
 from tensordict import TensorDict
 from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
 
-from nullspace_rl.training.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
+from nullspace_rl.training.checkpoint import CheckpointError, load_checkpoint, remove_stale_replays, save_checkpoint
 
 
 class _ReplayAgent:
@@ -72,6 +72,34 @@ def test_a_replay_file_that_went_missing_is_refused_naming_it(tmp_path):
     victim.unlink()
     with pytest.raises(CheckpointError, match=rf"replay-1: damaged, .*'{name}'"):
         load_checkpoint(tmp_path, _ReplayAgent())
+
+
+def test_a_replay_directory_without_its_transitions_is_refused_naming_the_files(tmp_path):
+    """Before, a replay directory without ``transitions/`` was read as the whole-buffer layout of
+    earlier versions, and torchrl's loader failed on a file of that layout."""
+    import shutil
+
+    save_checkpoint(tmp_path, _filled(3), 1)
+    shutil.rmtree(tmp_path / "replay-1" / "transitions")
+    with pytest.raises(CheckpointError, match=r"replay-1: damaged, these files do not have the sizes the checkpoint "
+                                              r"recorded: \['transitions/"):
+        load_checkpoint(tmp_path, _ReplayAgent())
+
+
+def test_the_replay_directories_a_checkpoint_does_not_name_are_removed_after_loading_it(tmp_path):
+    """A run stopped after writing checkpoint 2 and before removing ``replay-1``: the resume removes it
+    (with no episode left to train, no later save would)."""
+    import shutil
+
+    agent = _filled(2)
+    save_checkpoint(tmp_path, agent, 1)
+    shutil.copytree(tmp_path / "replay-1", tmp_path / "kept")
+    save_checkpoint(tmp_path, agent, 2)
+    (tmp_path / "kept").rename(tmp_path / "replay-1")  # as the stopped save left it
+    assert load_checkpoint(tmp_path, _ReplayAgent()) == 2
+    remove_stale_replays(tmp_path)
+    assert sorted(p.name for p in tmp_path.iterdir() if p.is_dir()) == ["replay-2"]
+    assert load_checkpoint(tmp_path, _ReplayAgent()) == 2
 
 
 def test_a_checkpoint_naming_a_missing_replay_directory_is_refused(tmp_path):

@@ -82,9 +82,23 @@ def save_checkpoint(run_dir: Path, agent, episodes_done: int) -> None:
         "replay_files": replay_files if replay_dir is not None else None,
     }
     _atomic_save(state, run_dir / "checkpoint.pt")
+    _remove_replays(run_dir, keep=replay_dir)
+
+
+def _remove_replays(run_dir: Path, keep: str | None) -> None:
+    """Remove the replay directories of ``run_dir`` but ``keep`` (those of earlier checkpoints, and
+    one a stopped save left half written)."""
     for old in [run_dir / "replay", *run_dir.glob("replay-*")]:  # "replay": runs saved before replay-<n>
-        if old.name != replay_dir and old.is_dir():
+        if old.name != keep and old.is_dir():
             shutil.rmtree(old, ignore_errors=True)
+
+
+def remove_stale_replays(run_dir: Path) -> None:
+    """After :func:`load_checkpoint`: remove the replay directories its checkpoint does not name. A
+    run stopped between writing a checkpoint and removing the previous replay keeps both otherwise
+    (for good, when it had no episode left to train, so no checkpoint follows)."""
+    state = torch.load(run_dir / "checkpoint.pt", weights_only=True)
+    _remove_replays(run_dir, keep=state.get("replay_dir") or ("replay" if state.get("replay_len") else None))
 
 
 def load_checkpoint(run_dir: Path, agent) -> int:
@@ -107,8 +121,8 @@ def load_checkpoint(run_dir: Path, agent) -> int:
         directory = run_dir / (state.get("replay_dir") or "replay")  # "replay": checkpoints saved before replay-<n>
         if not directory.is_dir():
             raise CheckpointError(f"{path} names the replay buffer {directory}, which is missing")
-        if (directory / _TRANSITIONS).is_dir():
-            _check_sizes(directory, state.get("replay_files"))
+        if (directory / _TRANSITIONS).is_dir() or state.get("replay_files") is not None:
+            _check_sizes(directory, state.get("replay_files"))  # names the files missing or cut short
             replay.extend(TensorDict.load_memmap(directory / _TRANSITIONS))
             replay.writer.load_state_dict(state["replay_writer"])  # where the next transition goes
         else:  # the whole buffer, written by ReplayBuffer.dumps (checkpoints of earlier versions)

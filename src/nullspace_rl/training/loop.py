@@ -35,7 +35,7 @@ from nullspace_rl.experiment import OBSERVATION_KEY, make_experiment_env
 from nullspace_rl.objectives import NonFiniteLossError
 from nullspace_rl.settings import known
 from nullspace_rl.training.agents import SCHEDULED_SETTINGS, make_agent
-from nullspace_rl.training.checkpoint import load_checkpoint, save_checkpoint, save_policy
+from nullspace_rl.training.checkpoint import load_checkpoint, remove_stale_replays, save_checkpoint, save_policy
 from nullspace_rl.training.episode_log import EpisodeLog, check_logger, read_episodes
 from nullspace_rl.training.files import replace_text
 from nullspace_rl.training.provenance import (first_difference, read_run_info, record_start, recorded_settings, run_lock,
@@ -178,6 +178,7 @@ def _train(cfg: DictConfig, run_dir: Path) -> dict:
             raise TrainingError(f"{run_dir} was started with other settings, {diff} (then vs now); "
                                 "resume it with the settings it was started with")
         start_episode = load_checkpoint(run_dir, agent)
+        remove_stale_replays(run_dir)
         log.info("resuming after %d episodes", start_episode)
     elif cfg.resume:  # e.g. a run directory named by the time of the start: the same command makes a new one
         log.warning("resume=true, but %s holds no checkpoint: the run starts from its first episode", run_dir)
