@@ -771,6 +771,9 @@ def test_a_replay_written_whole_by_earlier_versions_still_loads(tmp_path):
 
     shutil.rmtree(tmp_path / "replay-1")
     agent.replay.dumps(tmp_path / "replay-1")  # the format of ReplayBuffer.dumps: the whole storage
+    state = torch.load(tmp_path / "checkpoint.pt", weights_only=True)
+    del state["replay_files"]  # recorded only since the transitions layout
+    torch.save(state, tmp_path / "checkpoint.pt")
     fresh = _ReplayOnly(capacity=5)
     assert load_checkpoint(tmp_path, fresh) == 1
     torch.testing.assert_close(fresh.replay.storage[:3]["x"], agent.replay.storage[:3]["x"], atol=0, rtol=0)

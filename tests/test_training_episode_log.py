@@ -69,3 +69,20 @@ def test_resuming_after_k_episodes_keeps_episodes_before_k_only(tmp_path):
     EpisodeLog(tmp_path, "csv")  # a fresh start (resume_from 0) keeps nothing
     path = tmp_path / "episodes.jsonl"
     assert not path.exists() or read_episodes(path) == []
+
+
+@pytest.mark.parametrize("damage", ["cut", "deleted", "garbled"])
+def test_a_resume_rewrites_the_csv_scalars_of_the_episodes_it_keeps_from_the_checked_log(tmp_path, damage):
+    """A CSV row cut short, deleted or garbled (by a stop, or by hand) does not outlive a resume: the
+    kept episodes' rows are written again from ``episodes.jsonl``, as the logger wrote them."""
+    log = EpisodeLog(tmp_path, "csv")
+    for episode in range(3):
+        log.write(episode, _stats(episode), {"loss_value": 0.5 + episode})
+    scalars = tmp_path / "logs" / "train" / "scalars"
+    intact = {p: p.read_text() for p in scalars.rglob("*.csv")}
+    kept = {p: "".join(text.splitlines(keepends=True)[:2]) for p, text in intact.items()}  # episodes 0 and 1
+    victim = scalars / "episode_return.csv"
+    rows = victim.read_text().splitlines(keepends=True)
+    victim.write_text({"cut": rows[0] + rows[1][:5], "deleted": "".join(rows[1:]), "garbled": "xx,1\n" + "".join(rows)}[damage])
+    EpisodeLog(tmp_path, "csv", resume_from=2)
+    assert {p: p.read_text() for p in scalars.rglob("*.csv")} == kept

@@ -41,9 +41,9 @@ def _lines(path: Path, cut_short_ok: bool = True) -> list[tuple[str, dict]]:
     return parsed
 
 
-def _truncate_jsonl(path: Path, keep: int) -> None:
-    """Keeps the records of episodes ``0 … keep − 1``; ``ValueError`` naming the file unless it holds
-    exactly those, in order."""
+def _truncate_jsonl(path: Path, keep: int) -> list[dict]:
+    """Keeps the records of episodes ``0 … keep − 1`` and returns them; ``ValueError`` naming the file
+    unless it holds exactly those, in order."""
     later = lambda record: isinstance(record.get("episode"), int) and record["episode"] >= keep  # noqa: E731
     kept = [(line, record) for line, record in _lines(path) if not later(record)] if path.is_file() else []
     numbers = [record.get("episode") for _, record in kept]
@@ -57,12 +57,28 @@ def _truncate_jsonl(path: Path, keep: int) -> None:
                          "start the run afresh in another directory")
     if path.is_file():
         replace_text(path, "".join(line + "\n" for line, _ in kept))
+    return [record for _, record in kept]
 
 
-def _truncate_csv_scalars(folder: Path, keep: int) -> None:
-    for csv in folder.glob("**/scalars/**/*.csv"):  # with the nested ones, max_error/<constraint>.csv
-        rows = [r for r in csv.read_text().splitlines() if r.strip()]
-        replace_text(csv, "".join(r + "\n" for r in rows if int(float(r.split(",")[0])) < keep))
+def _scalars(record: Mapping) -> list[tuple[str, float]]:
+    """The ``(name, value)`` scalars :meth:`EpisodeLog.write` logs for an episode's ``record``."""
+    stats = {k: v for k, v in record.items() if k not in ("episode", "losses")}
+    out = [(k, float(v)) for k, v in stats.items() if isinstance(v, (bool, int, float))]
+    out += [(f"max_error/{name}", float(v)) for name, v in stats.get("constraint_max_error", {}).items()]
+    return out + [(name, float(v)) for name, v in record.get("losses", {}).items()]
+
+
+def _rewrite_csv_scalars(folder: Path, records: list[dict]) -> None:
+    """The CSV scalars of ``records`` (the episodes a checkpoint covers, from ``episodes.jsonl``) as
+    the CSV logger writes them (``<step>,<value>``); any other CSV of the run is emptied. Rebuilt from
+    the checked log, so a row cut short, lost or garbled in a CSV does not outlive a resume."""
+    lines: dict[Path, list[str]] = {}
+    for record in records:
+        for name, value in _scalars(record):
+            lines.setdefault(folder / "scalars" / f"{name}.csv", []).append(f"{record['episode']},{value}\n")
+    for csv in [*folder.glob("**/scalars/**/*.csv"), *lines]:  # with the nested ones, max_error/<constraint>.csv
+        csv.parent.mkdir(parents=True, exist_ok=True)
+        replace_text(csv, "".join(lines.get(csv, [])))
 
 
 def check_logger(logger: str) -> None:
@@ -87,10 +103,11 @@ class EpisodeLog:
         log_dir = run_dir / "logs"
         if resume_from == 0:  # a start afresh: nothing logged before is covered by a checkpoint
             self.path.unlink(missing_ok=True)
+            records = []
         else:
-            _truncate_jsonl(self.path, resume_from)
+            records = _truncate_jsonl(self.path, resume_from)
         if logger == "csv":
-            _truncate_csv_scalars(log_dir, resume_from)
+            _rewrite_csv_scalars(log_dir / exp_name, records)
             self.logger = CSVLogger(exp_name=exp_name, log_dir=str(log_dir))
         else:
             from torchrl.record.loggers import TensorboardLogger
