@@ -29,7 +29,7 @@ from collections.abc import Mapping, Sequence
 
 import torch
 
-from nullspace_rl.control import StackSpecError, build_levels, resolve_points
+from nullspace_rl.control import StackSpecError, build_levels
 from nullspace_rl.envs.errors import EnvConfigError
 from nullspace_rl.robot import Robot
 
@@ -96,11 +96,11 @@ def build_phases(robot: Robot, safety: Mapping, dt: float) -> dict[str, list]:
     return out
 
 
-def check_switches(robot: Robot, safety: Mapping, built: Mapping | None = None) -> None:
-    """``safety.switches``: a list of ``{from, to, condition[, name]}`` between two known phases, with
-    resolvable condition points, also in the conditions nested in an ``of`` list; with ``built``
-    (:func:`build_phases`), each condition as the phase transform builds it
-    (:func:`nullspace_rl.transforms.build_condition`: its type, keys and values)."""
+def check_switches(robot: Robot, safety: Mapping, built: Mapping) -> None:
+    """``safety.switches``: a list of ``{from, to, condition[, name]}`` between two known phases, each
+    condition as the phase transform builds it (:func:`nullspace_rl.transforms.build_condition`: its
+    type, keys, values and points, also of the conditions nested in an ``of`` list), with the tasks
+    of the phase it enters (``built``, :func:`build_phases`)."""
     from nullspace_rl.transforms.phases import build_condition
 
     switches = safety.get("switches")
@@ -125,27 +125,11 @@ def check_switches(robot: Robot, safety: Mapping, built: Mapping | None = None) 
         condition = switch.get("condition")
         if not isinstance(condition, Mapping):
             raise EnvConfigError(f"{path}.condition: expected a mapping with a 'type', got {condition!r}")
-        _check_condition_points(robot, condition, f"{path}.condition")
-        if built is not None:
-            entered = [task for level in built[switch["to"]] for task in level]
-            try:
-                build_condition(robot, condition, f"{path}.condition", entered)
-            except ValueError as exc:  # PhaseSpecError, or a task's own check
-                raise EnvConfigError(str(exc)) from None
-
-
-def _check_condition_points(robot: Robot, condition: Mapping, path: str) -> None:
-    """Resolve the ``points`` of ``condition`` and of the conditions in its ``of`` list, recursively."""
-    if "points" in condition:
+        entered = [task for level in built[switch["to"]] for task in level]
         try:
-            resolve_points(robot, condition["points"], f"{path}.points")
-        except StackSpecError as exc:
+            build_condition(robot, condition, f"{path}.condition", entered)
+        except ValueError as exc:  # PhaseSpecError, or a task's own check
             raise EnvConfigError(str(exc)) from None
-    parts = condition.get("of")
-    if isinstance(parts, Sequence) and not isinstance(parts, (str, Mapping)):
-        for i, part in enumerate(parts):
-            if isinstance(part, Mapping):
-                _check_condition_points(robot, part, f"{path}.of[{i}]")
 
 
 def check_start_pose(robot: Robot, safety: Mapping, built: Mapping, q, start_key: str = "start_q") -> None:

@@ -61,7 +61,9 @@ def _truncate_jsonl(path: Path, keep: int) -> list[dict]:
 
 
 def _scalars(record: Mapping) -> list[tuple[str, float]]:
-    """The ``(name, value)`` scalars :meth:`EpisodeLog.write` logs for an episode's ``record``."""
+    """The ``(name, value)`` scalars logged for an episode's ``record``: every number of it
+    (``max_error`` is None when no constraint was active), each constraint's largest error as
+    ``max_error/<name>``, then the losses."""
     stats = {k: v for k, v in record.items() if k not in ("episode", "losses")}
     out = [(k, float(v)) for k, v in stats.items() if isinstance(v, (bool, int, float))]
     out += [(f"max_error/{name}", float(v)) for name, v in stats.get("constraint_max_error", {}).items()]
@@ -76,7 +78,7 @@ def _rewrite_csv_scalars(folder: Path, records: list[dict]) -> None:
     for record in records:
         for name, value in _scalars(record):
             lines.setdefault(folder / "scalars" / f"{name}.csv", []).append(f"{record['episode']},{value}\n")
-    for csv in [*folder.glob("**/scalars/**/*.csv"), *lines]:  # with the nested ones, max_error/<constraint>.csv
+    for csv in dict.fromkeys([*folder.glob("**/scalars/**/*.csv"), *lines]):  # with the nested max_error/<name>.csv
         csv.parent.mkdir(parents=True, exist_ok=True)
         replace_text(csv, "".join(lines.get(csv, [])))
 
@@ -117,12 +119,7 @@ class EpisodeLog:
     def write(self, episode: int, stats: Mapping, losses: Mapping[str, float]) -> None:
         record = {"episode": int(episode), **stats, "losses": dict(losses)}
         append_line(self.path, json.dumps(record, allow_nan=False))  # on disk before the checkpoint that covers it
-        for key, value in stats.items():  # every number of the record (max_error: None when no constraint was active)
-            if isinstance(value, (bool, int, float)):
-                self.logger.log_scalar(key, float(value), step=episode)
-        for name, value in stats["constraint_max_error"].items():
-            self.logger.log_scalar(f"max_error/{name}", value, step=episode)
-        for name, value in losses.items():
+        for name, value in _scalars(record):  # a resume rewrites the CSVs from the records with the same function
             self.logger.log_scalar(name, value, step=episode)
 
 
